@@ -1,0 +1,64 @@
+"""Process-wide JAX/XLA set-up that must happen before JAX initialises its backend.
+
+* ``XLA_FLAGS``: XLA-CPU can deadlock on the first run of a program at batch >= 256 (it compiles, then hangs
+  at 0 % CPU). Disabling the concurrency-optimised scheduler fixes it, so we set that flag by default —
+  unless the user already set ``XLA_FLAGS`` themselves, in which case we leave it alone.
+* Persistent compilation cache: compile time dominates CPU runs, so compiled programs are cached on disk
+  (``$VQLOCO_JAX_CACHE`` or ``~/.cache/vqloco/jax``; set ``VQLOCO_JAX_CACHE=off`` to disable).
+* ``import mujoco.mjx`` prints a harmless "Failed to import warp" twice; :func:`import_mjx` hides it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import sys
+from pathlib import Path
+
+SAFE_XLA_FLAGS = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+
+
+def configure_xla_flags() -> None:
+  """Sets the deadlock-avoiding XLA-CPU flag unless the user set ``XLA_FLAGS``."""
+  if "XLA_FLAGS" in os.environ:
+    return
+  if "jax" in sys.modules:
+    try:
+      import jax._src.xla_bridge as xb  # noqa: PLC0415
+
+      if xb.backends_are_initialized():
+        return  # too late to influence this process
+    except Exception:  # pragma: no cover - private API moved
+      pass
+  os.environ["XLA_FLAGS"] = SAFE_XLA_FLAGS
+
+
+def configure_compilation_cache() -> None:
+  """Enables JAX's persistent compilation cache in a per-user directory."""
+  setting = os.environ.get("VQLOCO_JAX_CACHE", "")
+  if setting.lower() in ("off", "0", "none"):
+    return
+  cache_dir = Path(setting) if setting else Path.home() / ".cache" / "vqloco" / "jax"
+  try:
+    cache_dir.mkdir(parents=True, exist_ok=True)
+  except OSError:
+    return
+  import jax  # noqa: PLC0415
+
+  jax.config.update("jax_compilation_cache_dir", str(cache_dir))
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+  jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def import_mjx():
+  """Imports ``mujoco.mjx`` without its "Failed to import warp" noise and returns the module."""
+  if "mujoco.mjx" in sys.modules:
+    return sys.modules["mujoco.mjx"]
+  buffer = io.StringIO()
+  with contextlib.redirect_stdout(buffer):
+    import mujoco.mjx as mjx  # noqa: PLC0415
+  for line in buffer.getvalue().splitlines():
+    if "warp" not in line:
+      print(line)
+  return mjx

@@ -1,0 +1,145 @@
+"""MJX stepping of the quadruped under PD control: the physics core every env builds on.
+
+One *control step* holds PD targets (q*, q̇*) for ``n_substeps`` physics steps; the torque is recomputed
+from the current q, q̇ at every substep and clipped to the per-env torque limit (vqloco.robot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+
+from vqloco import robot as robot_lib
+from vqloco._runtime import import_mjx
+
+mjx = import_mjx()
+
+
+@struct.dataclass
+class PDParams:
+  """Per-env PD parameters (randomizable). Each field is [12] (or broadcastable to it)."""
+
+  kp: jnp.ndarray
+  kd: jnp.ndarray
+  torque_limit: jnp.ndarray
+
+  @classmethod
+  def nominal(cls, config: robot_lib.PDConfig) -> "PDParams":
+    ones = jnp.ones(robot_lib.NUM_JOINTS)
+    return cls(kp=config.kp * ones, kd=config.kd * ones, torque_limit=config.torque_limit * ones)
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+  """Static description of the simulated robot for jitted code.
+
+  Attributes:
+    robot: ids and constants (NumPy).
+    mjx_model: the MJX model on device.
+    pd: nominal PD configuration (gains, limit, control step).
+    n_substeps: physics steps per control step.
+  """
+
+  robot: robot_lib.RobotModel
+  mjx_model: "mjx.Model"
+  pd: robot_lib.PDConfig
+  n_substeps: int
+
+  @property
+  def control_dt(self) -> float:
+    return self.pd.control_dt
+
+  def joint_angles(self, data: "mjx.Data") -> jnp.ndarray:
+    """[..., 12] joint angles, rad."""
+    return data.qpos[..., self.robot.joint_qpos_adr]
+
+  def joint_velocities(self, data: "mjx.Data") -> jnp.ndarray:
+    """[..., 12] joint velocities, rad/s."""
+    return data.qvel[..., self.robot.joint_qvel_adr]
+
+
+def make_physics(
+    pd: robot_lib.PDConfig | None = None, model: mujoco.MjModel | None = None
+) -> Physics:
+  """Builds the MJX physics for ``model`` (default: the flat-ground scene)."""
+  pd = pd or robot_lib.PDConfig()
+  model = model if model is not None else robot_lib.load_model()
+  robot = robot_lib.make_robot(model)
+  return Physics(
+      robot=robot, mjx_model=mjx.put_model(model), pd=pd, n_substeps=robot.substeps(pd.control_dt)
+  )
+
+
+def make_data(physics: Physics, qpos: jnp.ndarray, qvel: jnp.ndarray | None = None) -> "mjx.Data":
+  """MJX data at state (qpos [nq], qvel [nv]) with kinematics computed. vmap it for a batch."""
+  data = mjx.make_data(physics.mjx_model)
+  qvel = jnp.zeros(physics.mjx_model.nv) if qvel is None else qvel
+  # float time avoids a weakly-typed scalar that would make mjx.step compile twice.
+  data = data.replace(qpos=qpos, qvel=qvel, time=jnp.zeros((), dtype=jnp.float32))
+  return mjx.forward(physics.mjx_model, data)
+
+
+def step_pd(
+    physics: Physics,
+    data: "mjx.Data",
+    q_target: jnp.ndarray,
+    qd_target: jnp.ndarray,
+    pd_params: PDParams,
+    xfrc_applied: jnp.ndarray | None = None,
+) -> "mjx.Data":
+  """Advances one control step: ``n_substeps`` mjx.step calls under the held PD targets.
+
+  Args:
+    physics: static physics description.
+    data: MJX data of one env (vmap for a batch).
+    q_target, qd_target: [12] PD targets held over the control step.
+    pd_params: per-env gains and torque limit.
+    xfrc_applied: optional [nbody, 6] external force/torque (world frame) held over the step.
+
+  Returns:
+    The data after one control step.
+  """
+  robot = physics.robot
+  if xfrc_applied is not None:
+    data = data.replace(xfrc_applied=xfrc_applied)
+
+  def substep(d, _):
+    tau = robot_lib.compute_pd_torque(
+        q_target,
+        qd_target,
+        d.qpos[robot.joint_qpos_adr],
+        d.qvel[robot.joint_qvel_adr],
+        pd_params.kp,
+        pd_params.kd,
+        pd_params.torque_limit,
+    )
+    d = d.replace(ctrl=d.ctrl.at[robot.actuator_ids].set(tau))
+    return mjx.step(physics.mjx_model, d), None
+
+  data, _ = jax.lax.scan(substep, data, None, length=physics.n_substeps)
+  return data
+
+
+def step_action(
+    physics: Physics,
+    data: "mjx.Data",
+    action: jnp.ndarray,
+    action_space: robot_lib.ActionSpace | str,
+    pd_params: PDParams,
+    xfrc_applied: jnp.ndarray | None = None,
+) -> "mjx.Data":
+  """One control step from a policy action in ``action_space`` (see vqloco.robot)."""
+  q = data.qpos[physics.robot.joint_qpos_adr]
+  qd = data.qvel[physics.robot.joint_qvel_adr]
+  q_target, qd_target = robot_lib.compute_pd_targets(action_space, action, q, qd, physics.control_dt)
+  return step_pd(physics, data, q_target, qd_target, pd_params, xfrc_applied)
+
+
+def home_qpos(physics: Physics) -> np.ndarray:
+  """[nq] qpos of the home keyframe."""
+  return physics.robot.home_qpos.copy()
