@@ -1,0 +1,33 @@
+"""Motion data: quaternions and forward kinematics, clips and the flat-array motion library, reference
+sampling, readers for external motion files and automatic gait labels."""
+
+from vqloco.motion.kinematics import (
+    ForwardKinematics,
+    body_poses,
+    foot_positions,
+    foot_positions_in_trunk,
+    gravity_in_body,
+    heading_frame_to_world,
+    heading_quat,
+    make_forward_kinematics,
+    matrix_to_quat,
+    quat_angle_between,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_from_rotvec,
+    quat_from_yaw,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+    quat_rotate_inverse,
+    quat_slerp,
+    quat_standardize,
+    quat_to_axis_angle,
+    quat_to_matrix,
+    quat_to_rotvec,
+    remove_heading,
+    vector_from_heading_frame,
+    vector_to_heading_frame,
+    world_to_heading_frame,
+    yaw_of_quat,
+)
