@@ -1,0 +1,234 @@
+"""Motion-imitation reward kernels (Peng et al. 2020, "Learning Agile Robotic Locomotion Skills by Imitating
+Animals"), a named reward table and its scales.
+
+Every kernel is a pure function of arrays (never the env). The imitation reward is
+
+  r = Σ_name scale[name] · exp(−coef[name] · error[name])
+
+with the errors and defaults
+
+==================== ===== ======= =========================================================================
+name                 scale coef    error
+==================== ===== ======= =========================================================================
+reward_pose          0.5   5       Σ_j (q̂_j − q_j)²                                    (rad²)
+reward_velocity      0.05  0.1     Σ_j (q̂̇_j − q̇_j)²                                    (rad²/s²)
+reward_end_effector  0.2   40      Σ_feet dx² + dy² + 3 dz²                             (m²)
+reward_root_pose     0.15  20      ‖p̂ − p‖² + 0.5 θ²   (θ: angle between root orientations, rad)
+reward_root_velocity 0.1   2       ‖v̂ − v‖² + 0.1 ‖ω̂ − ω‖²   (world frame, m²/s², rad²/s²)
+==================== ===== ======= =========================================================================
+
+End-effector features (motion_imitation's ``imitation_task.py`` convention): dx, dy are the foot's horizontal
+offset from the root expressed in that pose's own heading frame (yaw only), dz the foot's height above the
+ground (world z); see :func:`compute_foot_features`. The scales sum to 1, so a perfect match scores 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping
+
+import jax.numpy as jnp
+from flax import struct
+
+REWARD_NAMES: tuple[str, ...] = (
+    "reward_pose",
+    "reward_velocity",
+    "reward_end_effector",
+    "reward_root_pose",
+    "reward_root_velocity",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitationRewardConfig:
+  """Scales (weights) and exponent coefficients of the imitation reward; defaults from Peng et al. 2020.
+
+  Attributes:
+    scale_pose, scale_velocity, scale_end_effector, scale_root_pose, scale_root_velocity: term weights.
+    coef_pose: exponent coefficient of the joint-angle error, 1/rad².
+    coef_velocity: exponent coefficient of the joint-velocity error, s²/rad².
+    coef_end_effector: exponent coefficient of the foot error, 1/m².
+    end_effector_height_weight: weight of the squared foot-height error inside the foot error.
+    coef_root_pose: exponent coefficient of the root pose error, 1/m².
+    root_angle_weight: weight of θ² (rad²) relative to the root position error (m²).
+    coef_root_velocity: exponent coefficient of the root velocity error, s²/m².
+    root_angular_velocity_weight: weight of ‖Δω‖² relative to ‖Δv‖².
+  """
+
+  scale_pose: float = 0.5
+  scale_velocity: float = 0.05
+  scale_end_effector: float = 0.2
+  scale_root_pose: float = 0.15
+  scale_root_velocity: float = 0.1
+  coef_pose: float = 5.0
+  coef_velocity: float = 0.1
+  coef_end_effector: float = 40.0
+  end_effector_height_weight: float = 3.0
+  coef_root_pose: float = 20.0
+  root_angle_weight: float = 0.5
+  coef_root_velocity: float = 2.0
+  root_angular_velocity_weight: float = 0.1
+
+  def __post_init__(self):
+    for field in dataclasses.fields(self):
+      value = getattr(self, field.name)
+      if field.name.startswith("coef") and not value > 0:
+        raise ValueError(f"ImitationRewardConfig.{field.name} must be > 0, got {value!r}")
+      if not value >= 0:
+        raise ValueError(f"ImitationRewardConfig.{field.name} must be >= 0, got {value!r}")
+
+  @property
+  def scales(self) -> dict[str, float]:
+    """``{reward name: scale}`` for every name in :data:`REWARD_NAMES`."""
+    return {name: getattr(self, "scale_" + name[len("reward_"):]) for name in REWARD_NAMES}
+
+  @property
+  def max_reward(self) -> float:
+    """The reward of a perfect match (the sum of the scales)."""
+    return float(sum(self.scales.values()))
+
+
+@struct.dataclass
+class TrackingFeatures:
+  """The quantities the imitation reward compares, for the robot or for the reference (one pose).
+
+  Attributes:
+    joint_pos: [..., 12] joint angles, rad.
+    joint_vel: [..., 12] joint velocities, rad/s.
+    root_pos: [..., 3] root position, world frame, m.
+    root_quat: [..., 4] root orientation (w, x, y, z).
+    root_lin_vel: [..., 3] root linear velocity, world frame, m/s.
+    root_ang_vel: [..., 3] root angular velocity, world frame, rad/s.
+    foot: [..., 4, 3] foot features of :func:`compute_foot_features` (heading-frame dx, dy; height z), m.
+  """
+
+  joint_pos: jnp.ndarray
+  joint_vel: jnp.ndarray
+  root_pos: jnp.ndarray
+  root_quat: jnp.ndarray
+  root_lin_vel: jnp.ndarray
+  root_ang_vel: jnp.ndarray
+  foot: jnp.ndarray
+
+
+def compute_exp_reward(error: jnp.ndarray, coef: float) -> jnp.ndarray:
+  """exp(−coef · error) for a non-negative error [...] (1 at zero error)."""
+  return jnp.exp(-coef * error)
+
+
+def compute_sum_sq(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """Σ over the last axis of (a − b)²: [..., n] x [..., n] -> [...]."""
+  return jnp.sum(jnp.square(a - b), axis=-1)
+
+
+def compute_quat_angle(q1: jnp.ndarray, q2: jnp.ndarray) -> jnp.ndarray:
+  """Angle of the rotation between two unit quaternions [..., 4] (either sign), rad in [0, π].
+
+  θ = 4·atan2(‖q1 − s q2‖, ‖q1 + s q2‖) with s = sign(q1·q2) (the 4-D angle between the unit vectors is
+  θ/2, and atan2(‖a − b‖, ‖a + b‖) is half of it); unlike 2·acos(|q1·q2|) it stays accurate near θ = 0
+  in float32.
+  """
+  s = jnp.where(jnp.sum(q1 * q2, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+  return 4.0 * jnp.arctan2(
+      jnp.linalg.norm(q1 - s * q2, axis=-1), jnp.linalg.norm(q1 + s * q2, axis=-1)
+  )
+
+
+def compute_yaw(quat: jnp.ndarray) -> jnp.ndarray:
+  """Heading angle (yaw about world z) of a (w, x, y, z) quaternion [..., 4], rad."""
+  w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+  return jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def compute_foot_features(
+    foot_pos: jnp.ndarray, root_pos: jnp.ndarray, root_quat: jnp.ndarray
+) -> jnp.ndarray:
+  """End-effector features: heading-frame horizontal offset from the root, and height above the ground.
+
+  Args:
+    foot_pos: [..., 4, 3] foot positions, world frame, m.
+    root_pos: [..., 3] root position, world frame, m.
+    root_quat: [..., 4] root orientation (w, x, y, z).
+
+  Returns:
+    [..., 4, 3]: (dx, dy) = R_z(−yaw)·(foot − root)_xy and z = the foot's world height, m.
+  """
+  yaw = compute_yaw(root_quat)[..., None]
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  d = foot_pos - root_pos[..., None, :]
+  dx = c * d[..., 0] + s * d[..., 1]
+  dy = -s * d[..., 0] + c * d[..., 1]
+  return jnp.stack([dx, dy, foot_pos[..., 2]], axis=-1)
+
+
+def compute_end_effector_error(
+    foot: jnp.ndarray, foot_ref: jnp.ndarray, height_weight: float
+) -> jnp.ndarray:
+  """Σ_feet dx² + dy² + height_weight·dz² of foot features [..., 4, 3] -> [...], m²."""
+  d2 = jnp.square(foot - foot_ref)
+  return jnp.sum(d2[..., 0] + d2[..., 1] + height_weight * d2[..., 2], axis=-1)
+
+
+def compute_root_pose_error(
+    pos: jnp.ndarray, pos_ref: jnp.ndarray, quat: jnp.ndarray, quat_ref: jnp.ndarray, angle_weight: float
+) -> jnp.ndarray:
+  """‖p̂ − p‖² + angle_weight·θ² for positions [..., 3] (m) and quaternions [..., 4] -> [...]."""
+  return compute_sum_sq(pos, pos_ref) + angle_weight * jnp.square(compute_quat_angle(quat, quat_ref))
+
+
+def compute_root_velocity_error(
+    lin_vel: jnp.ndarray,
+    lin_vel_ref: jnp.ndarray,
+    ang_vel: jnp.ndarray,
+    ang_vel_ref: jnp.ndarray,
+    angular_weight: float,
+) -> jnp.ndarray:
+  """‖v̂ − v‖² + angular_weight·‖ω̂ − ω‖² for [..., 3] velocities (same frame) -> [...]."""
+  return compute_sum_sq(lin_vel, lin_vel_ref) + angular_weight * compute_sum_sq(ang_vel, ang_vel_ref)
+
+
+def compute_imitation_terms(
+    config: ImitationRewardConfig, sim: TrackingFeatures, ref: TrackingFeatures
+) -> dict[str, jnp.ndarray]:
+  """The unscaled reward table ``{name: exp(−coef·error)}`` [...] for every name in :data:`REWARD_NAMES`."""
+  c = config
+  return {
+      "reward_pose": compute_exp_reward(compute_sum_sq(sim.joint_pos, ref.joint_pos), c.coef_pose),
+      "reward_velocity": compute_exp_reward(
+          compute_sum_sq(sim.joint_vel, ref.joint_vel), c.coef_velocity
+      ),
+      "reward_end_effector": compute_exp_reward(
+          compute_end_effector_error(sim.foot, ref.foot, c.end_effector_height_weight),
+          c.coef_end_effector,
+      ),
+      "reward_root_pose": compute_exp_reward(
+          compute_root_pose_error(
+              sim.root_pos, ref.root_pos, sim.root_quat, ref.root_quat, c.root_angle_weight
+          ),
+          c.coef_root_pose,
+      ),
+      "reward_root_velocity": compute_exp_reward(
+          compute_root_velocity_error(
+              sim.root_lin_vel,
+              ref.root_lin_vel,
+              sim.root_ang_vel,
+              ref.root_ang_vel,
+              c.root_angular_velocity_weight,
+          ),
+          c.coef_root_velocity,
+      ),
+  }
+
+
+def scale_rewards(
+    terms: Mapping[str, jnp.ndarray], scales: Mapping[str, float]
+) -> dict[str, jnp.ndarray]:
+  """``{name: scales[name] · terms[name]}``; every term needs a scale.
+
+  Raises:
+    ValueError: a term has no scale.
+  """
+  missing = sorted(set(terms) - set(scales))
+  if missing:
+    raise ValueError(f"reward terms {missing} have no scale (scales given: {sorted(scales)})")
+  return {name: scales[name] * value for name, value in terms.items()}
