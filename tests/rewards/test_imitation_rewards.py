@@ -80,28 +80,6 @@ def test_terms_match_hand_computed_values():
   assert float(sum(scaled.values())) == pytest.approx(0.619809, rel=1e-5)
 
 
-def test_quat_angle_is_sign_invariant_and_accurate_near_zero():
-  q = jnp.asarray(_yaw_quat(0.2))
-  ident = jnp.array([1.0, 0.0, 0.0, 0.0])
-  assert float(rewards.compute_quat_angle(q, ident)) == pytest.approx(0.2, rel=1e-5)
-  assert float(rewards.compute_quat_angle(-q, ident)) == pytest.approx(0.2, rel=1e-5)
-  assert float(rewards.compute_quat_angle(jnp.asarray(_yaw_quat(1e-4)), ident)) == pytest.approx(
-      1e-4, rel=1e-3
-  )
-  half_turn = jnp.array([0.0, 1.0, 0.0, 0.0])
-  assert float(rewards.compute_quat_angle(half_turn, ident)) == pytest.approx(math.pi, rel=1e-6)
-
-
-def test_yaw_ignores_pitch():
-  # q = R_z(0.7) R_y(0.3): yaw stays 0.7.
-  qz = _yaw_quat(0.7)
-  qy = np.array([math.cos(0.15), 0.0, math.sin(0.15), 0.0])
-  w1, v1 = qz[0], qz[1:]
-  w2, v2 = qy[0], qy[1:]
-  q = np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
-  assert float(rewards.compute_yaw(jnp.asarray(q))) == pytest.approx(0.7, abs=1e-6)
-
-
 def test_foot_features_use_the_heading_frame_and_world_height():
   # Root facing +y (yaw 90°); a foot 0.2 m in world +y is 0.2 m ahead (dx), at height 0.05 m.
   foot = jnp.array([[1.0, 2.2, 0.05]] * 4)

@@ -8,11 +8,9 @@ from vqloco.rewards.imitation import (
     compute_exp_reward,
     compute_foot_features,
     compute_imitation_terms,
-    compute_quat_angle,
     compute_root_pose_error,
     compute_root_velocity_error,
     compute_sum_sq,
-    compute_yaw,
     scale_rewards,
 )
 
@@ -24,10 +22,8 @@ __all__ = [
     "compute_exp_reward",
     "compute_foot_features",
     "compute_imitation_terms",
-    "compute_quat_angle",
     "compute_root_pose_error",
     "compute_root_velocity_error",
     "compute_sum_sq",
-    "compute_yaw",
     "scale_rewards",
 ]

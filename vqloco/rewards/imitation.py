@@ -30,6 +30,8 @@ from typing import Mapping
 import jax.numpy as jnp
 from flax import struct
 
+from vqloco.motion import kinematics
+
 REWARD_NAMES: tuple[str, ...] = (
     "reward_pose",
     "reward_velocity",
@@ -121,25 +123,6 @@ def compute_sum_sq(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
   return jnp.sum(jnp.square(a - b), axis=-1)
 
 
-def compute_quat_angle(q1: jnp.ndarray, q2: jnp.ndarray) -> jnp.ndarray:
-  """Angle of the rotation between two unit quaternions [..., 4] (either sign), rad in [0, π].
-
-  θ = 4·atan2(‖q1 − s q2‖, ‖q1 + s q2‖) with s = sign(q1·q2) (the 4-D angle between the unit vectors is
-  θ/2, and atan2(‖a − b‖, ‖a + b‖) is half of it); unlike 2·acos(|q1·q2|) it stays accurate near θ = 0
-  in float32.
-  """
-  s = jnp.where(jnp.sum(q1 * q2, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-  return 4.0 * jnp.arctan2(
-      jnp.linalg.norm(q1 - s * q2, axis=-1), jnp.linalg.norm(q1 + s * q2, axis=-1)
-  )
-
-
-def compute_yaw(quat: jnp.ndarray) -> jnp.ndarray:
-  """Heading angle (yaw about world z) of a (w, x, y, z) quaternion [..., 4], rad."""
-  w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-  return jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def compute_foot_features(
     foot_pos: jnp.ndarray, root_pos: jnp.ndarray, root_quat: jnp.ndarray
 ) -> jnp.ndarray:
@@ -151,14 +134,10 @@ def compute_foot_features(
     root_quat: [..., 4] root orientation (w, x, y, z).
 
   Returns:
-    [..., 4, 3]: (dx, dy) = R_z(−yaw)·(foot − root)_xy and z = the foot's world height, m.
+    [..., 4, 3]: (dx, dy) = R_z(−yaw)·(foot − root)_xy and z = the foot's world height, m
+    (vqloco.motion.world_to_heading_frame).
   """
-  yaw = compute_yaw(root_quat)[..., None]
-  c, s = jnp.cos(yaw), jnp.sin(yaw)
-  d = foot_pos - root_pos[..., None, :]
-  dx = c * d[..., 0] + s * d[..., 1]
-  dy = -s * d[..., 0] + c * d[..., 1]
-  return jnp.stack([dx, dy, foot_pos[..., 2]], axis=-1)
+  return kinematics.world_to_heading_frame(foot_pos, root_pos[..., None, :], root_quat[..., None, :])
 
 
 def compute_end_effector_error(
@@ -173,7 +152,9 @@ def compute_root_pose_error(
     pos: jnp.ndarray, pos_ref: jnp.ndarray, quat: jnp.ndarray, quat_ref: jnp.ndarray, angle_weight: float
 ) -> jnp.ndarray:
   """‖p̂ − p‖² + angle_weight·θ² for positions [..., 3] (m) and quaternions [..., 4] -> [...]."""
-  return compute_sum_sq(pos, pos_ref) + angle_weight * jnp.square(compute_quat_angle(quat, quat_ref))
+  return compute_sum_sq(pos, pos_ref) + angle_weight * jnp.square(
+      kinematics.quat_angle_between(quat, quat_ref)
+  )
 
 
 def compute_root_velocity_error(

@@ -1,0 +1,339 @@
+"""Training configuration: frozen dataclasses built from dicts or ``key=value`` overrides, validated on creation.
+
+    cfg = TrainConfig.from_dict({"ppo": {"num_envs": 64}, "seed": 3})
+    cfg = cfg.with_overrides(["num_envs=128", "vq.beta=0.5", "network.encoder_hidden=128,128"])
+
+A key is a dotted path (``ppo.num_envs``) or, when unambiguous, a bare field name (``num_envs``). Every
+error names the key and what was expected. Configs are never mutated: overrides return a new object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import types
+import typing
+from typing import Any, Iterable, Mapping
+
+from vqloco import robot as robot_lib
+from vqloco.learning import ppo as ppo_lib
+
+LR_SCHEDULES = ("constant", "linear", "adaptive_kl")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+  """PPO settings (one iteration = ``num_envs * unroll_length`` env steps, then the updates).
+
+  Attributes:
+    num_envs: parallel envs over all devices.
+    unroll_length: env steps per env per iteration.
+    num_minibatches: minibatches per epoch (the batch must divide evenly, per device).
+    update_epochs: passes over the batch per iteration.
+    num_iterations: iterations run by ``make_train(...)(key)`` (the linear schedule decays over them).
+    learning_rate: Adam step size (initial value for ``adaptive_kl``).
+    lr_schedule: ``constant``, ``linear`` (to 0 at the end) or ``adaptive_kl`` (rsl_rl's rule).
+    desired_kl: KL target of ``adaptive_kl``; the rate x/÷ 1.5 when KL > 2x or < x/2 of it.
+    min_learning_rate, max_learning_rate: bounds of ``adaptive_kl``.
+    gamma: discount per control step.
+    gae_lambda: GAE lambda.
+    clip_eps: PPO ratio clip.
+    value_clip_eps: PPO2 value clip; None disables it.
+    entropy_coef: entropy bonus weight.
+    value_coef: value loss weight (the value loss is 0.5 * MSE).
+    max_grad_norm: global gradient-norm clip.
+    normalize_advantage: standardize advantages per minibatch.
+    normalize_observations: brax running-statistics observation normalisation.
+    reward_scale: multiplies rewards before GAE.
+    num_devices: devices to split the envs over; 0 means all local devices.
+  """
+
+  num_envs: int = 256
+  unroll_length: int = 32
+  num_minibatches: int = 4
+  update_epochs: int = 4
+  num_iterations: int = 100
+  learning_rate: float = 3e-4
+  lr_schedule: str = "adaptive_kl"
+  desired_kl: float = 0.01
+  min_learning_rate: float = 1e-5
+  max_learning_rate: float = 1e-2
+  gamma: float = 0.95
+  gae_lambda: float = 0.95
+  clip_eps: float = 0.2
+  value_clip_eps: float | None = None
+  entropy_coef: float = 1e-3
+  value_coef: float = 0.5
+  max_grad_norm: float = 1.0
+  normalize_advantage: bool = True
+  normalize_observations: bool = True
+  reward_scale: float = 1.0
+  num_devices: int = 0
+
+  def __post_init__(self):
+    for name in ("num_envs", "unroll_length", "num_minibatches", "update_epochs", "num_iterations"):
+      _require(getattr(self, name) >= 1, f"ppo.{name}", "an integer >= 1", getattr(self, name))
+    _require(self.num_devices >= 0, "ppo.num_devices", "an integer >= 0 (0 = all)", self.num_devices)
+    for name in ("learning_rate", "desired_kl", "min_learning_rate", "max_learning_rate", "clip_eps",
+                 "max_grad_norm", "reward_scale"):
+      _require(getattr(self, name) > 0, f"ppo.{name}", "a number > 0", getattr(self, name))
+    for name in ("entropy_coef", "value_coef"):
+      _require(getattr(self, name) >= 0, f"ppo.{name}", "a number >= 0", getattr(self, name))
+    for name in ("gamma", "gae_lambda"):
+      _require(0 <= getattr(self, name) <= 1, f"ppo.{name}", "a number in [0, 1]", getattr(self, name))
+    _require(self.value_clip_eps is None or self.value_clip_eps > 0, "ppo.value_clip_eps",
+             "None or a number > 0", self.value_clip_eps)
+    _require(self.lr_schedule in LR_SCHEDULES, "ppo.lr_schedule", f"one of {LR_SCHEDULES}",
+             self.lr_schedule)
+    _require(self.min_learning_rate <= self.max_learning_rate, "ppo.min_learning_rate",
+             f"<= ppo.max_learning_rate ({self.max_learning_rate})", self.min_learning_rate)
+    batch = self.num_envs * self.unroll_length
+    _require(batch % self.num_minibatches == 0, "ppo.num_minibatches",
+             f"a divisor of the batch num_envs * unroll_length = {batch}", self.num_minibatches)
+    if self.num_devices:
+      validate_devices(self, self.num_devices)
+
+
+@dataclasses.dataclass(frozen=True)
+class VQConfig:
+  """The VQ term (paper: alpha = 1, beta = 0.25) and optional codebook maintenance (off by default).
+
+  Attributes:
+    alpha: weight of the VQ term in the loss.
+    beta: commitment weight.
+    ema: update the codebook by EMA of assigned encoder outputs instead of the codebook loss.
+    ema_decay: EMA decay in [0, 1).
+    ema_eps: Laplace smoothing of the EMA counts.
+    dead_code_reinit: once per iteration, move codes the rollout never chose onto encoder outputs.
+    dead_code_threshold: a code is dead when chosen fewer times than this in an iteration's rollout.
+    dead_code_noise: std of the noise added to re-initialised codes.
+  """
+
+  alpha: float = 1.0
+  beta: float = 0.25
+  ema: bool = False
+  ema_decay: float = 0.99
+  ema_eps: float = 1e-5
+  dead_code_reinit: bool = False
+  dead_code_threshold: float = 1.0
+  dead_code_noise: float = 0.01
+
+  def __post_init__(self):
+    for name in ("alpha", "beta", "dead_code_noise"):
+      _require(getattr(self, name) >= 0, f"vq.{name}", "a number >= 0", getattr(self, name))
+    _require(0 <= self.ema_decay < 1, "vq.ema_decay", "a number in [0, 1)", self.ema_decay)
+    _require(self.ema_eps > 0, "vq.ema_eps", "a number > 0", self.ema_eps)
+    _require(self.dead_code_threshold > 0, "vq.dead_code_threshold", "a number > 0",
+             self.dead_code_threshold)
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+  """Sizes of the stage-1 networks (paper appendix; the value MLP is ours). See make_vq_policy_networks."""
+
+  latent_size: int = 32
+  num_codes: int = 256
+  encoder_hidden: tuple[int, ...] = (256, 256)
+  decoder_hidden: tuple[int, ...] = (256, 256)
+  value_hidden: tuple[int, ...] = (256, 256)
+  activation: str = "relu"
+  init_std: float = 1.0
+  decoder_output_scale: float = 0.01
+  codebook_init_scale: float | None = None
+
+  def __post_init__(self):
+    for name in ("latent_size", "num_codes"):
+      _require(getattr(self, name) >= 1, f"network.{name}", "an integer >= 1", getattr(self, name))
+    for name in ("encoder_hidden", "decoder_hidden", "value_hidden"):
+      _require(all(w >= 1 for w in getattr(self, name)), f"network.{name}",
+               "widths >= 1", getattr(self, name))
+    for name in ("init_std", "decoder_output_scale"):
+      _require(getattr(self, name) > 0, f"network.{name}", "a number > 0", getattr(self, name))
+    _require(self.codebook_init_scale is None or self.codebook_init_scale > 0,
+             "network.codebook_init_scale", "None or a number > 0", self.codebook_init_scale)
+
+  def network_kwargs(self) -> dict[str, Any]:
+    """Keyword arguments for ``vqloco.networks.make_vq_policy_networks``."""
+    return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """Everything a stage-1 training run needs besides the env's own config.
+
+  Attributes:
+    seed: master PRNG seed.
+    action_space: one of vqloco.robot.ActionSpace values (the env consumes it).
+    checkpoint_every: iterations between checkpoints (0 disables them).
+    ppo, vq, network: sections.
+  """
+
+  seed: int = 0
+  action_space: str = robot_lib.ActionSpace.DELTA_QDOT.value
+  checkpoint_every: int = 50
+  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+  vq: VQConfig = dataclasses.field(default_factory=VQConfig)
+  network: NetworkConfig = dataclasses.field(default_factory=NetworkConfig)
+
+  def __post_init__(self):
+    spaces = tuple(s.value for s in robot_lib.ActionSpace)
+    _require(self.action_space in spaces, "action_space", f"one of {spaces}", self.action_space)
+    _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
+    _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
+
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
+    """Builds a config from nested sections and/or dotted or bare keys (see module docstring)."""
+    return cls().with_values(_flatten(values))
+
+  def with_values(self, values: Mapping[str, Any]) -> "TrainConfig":
+    """A copy with the given (dotted or bare) keys replaced; values are coerced to the field types."""
+    sections: dict[str, dict[str, Any]] = {}
+    top: dict[str, Any] = {}
+    for key, value in values.items():
+      path = _resolve_key(key)
+      hint = _field_types()[path]
+      coerced = _coerce(value, hint, path)
+      if "." in path:
+        section, name = path.split(".")
+        sections.setdefault(section, {})[name] = coerced
+      else:
+        top[path] = coerced
+    for section, changes in sections.items():
+      top[section] = dataclasses.replace(getattr(self, section), **changes)
+    return dataclasses.replace(self, **top)
+
+  def with_overrides(self, overrides: Iterable[str]) -> "TrainConfig":
+    """A copy with ``["key=value", ...]`` applied; values are parsed as JSON when possible."""
+    values = {}
+    for item in overrides:
+      if "=" not in item:
+        raise ValueError(f"override {item!r}: expected the form key=value")
+      key, text = item.split("=", 1)
+      values[key.strip()] = _parse_text(text.strip())
+    return self.with_values(values)
+
+  def to_dict(self) -> dict[str, Any]:
+    """Nested JSON-able dict (tuples become lists); ``from_dict(to_dict())`` round-trips."""
+    return json.loads(json.dumps(dataclasses.asdict(self)))
+
+  def loss_config(self) -> ppo_lib.LossConfig:
+    """The loss coefficients of this config."""
+    return ppo_lib.LossConfig(
+        clip_eps=self.ppo.clip_eps, value_coef=self.ppo.value_coef, entropy_coef=self.ppo.entropy_coef,
+        value_clip_eps=self.ppo.value_clip_eps, normalize_advantage=self.ppo.normalize_advantage,
+        vq_alpha=self.vq.alpha, vq_beta=self.vq.beta, vq_codebook_term=not self.vq.ema,
+    )
+
+
+def validate_devices(ppo: PPOConfig, num_devices: int) -> None:
+  """Checks that the batch splits evenly over ``num_devices``.
+
+  Raises:
+    ValueError: when num_envs or the per-device batch does not divide.
+  """
+  _require(ppo.num_envs % num_devices == 0, "ppo.num_envs",
+           f"a multiple of the number of devices ({num_devices})", ppo.num_envs)
+  local_batch = ppo.num_envs // num_devices * ppo.unroll_length
+  _require(local_batch % ppo.num_minibatches == 0, "ppo.num_minibatches",
+           f"a divisor of the per-device batch {local_batch} (num_envs / {num_devices} devices * "
+           "unroll_length)", ppo.num_minibatches)
+
+
+def _require(ok: bool, key: str, expected: str, got: Any) -> None:
+  if not ok:
+    raise ValueError(f"config {key}: expected {expected}, got {got!r}")
+
+
+_SECTIONS = {"ppo": PPOConfig, "vq": VQConfig, "network": NetworkConfig}
+
+
+def _field_types() -> dict[str, Any]:
+  """Dotted path -> resolved type hint of every leaf field."""
+  out = {}
+  for name, hint in typing.get_type_hints(TrainConfig).items():
+    if name in _SECTIONS:
+      for sub, sub_hint in typing.get_type_hints(_SECTIONS[name]).items():
+        out[f"{name}.{sub}"] = sub_hint
+    else:
+      out[name] = hint
+  return out
+
+
+def _resolve_key(key: str) -> str:
+  paths = _field_types()
+  if key in paths:
+    return key
+  matches = [p for p in paths if p.split(".")[-1] == key]
+  if len(matches) == 1:
+    return matches[0]
+  if len(matches) > 1:
+    raise ValueError(f"config key {key!r} is ambiguous: use one of {matches}")
+  close = difflib.get_close_matches(key, list(paths) + [p.split(".")[-1] for p in paths], n=3)
+  hint = f"; did you mean {close}?" if close else ""
+  raise ValueError(f"unknown config key {key!r}{hint} Valid keys: {sorted(paths)}")
+
+
+def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+  if not isinstance(values, Mapping):
+    raise ValueError(f"config {prefix or 'root'}: expected a mapping, got {type(values).__name__}")
+  out = {}
+  for key, value in values.items():
+    path = f"{prefix}{key}"
+    if key in _SECTIONS and not prefix and isinstance(value, Mapping):
+      out.update(_flatten(value, f"{key}."))
+    else:
+      out[path] = value
+  return out
+
+
+def _parse_text(text: str) -> Any:
+  """JSON when it parses (numbers, true/false, null, lists), else the raw string."""
+  try:
+    return json.loads(text)
+  except json.JSONDecodeError:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+      return lowered == "true"
+    if lowered in ("none", "null"):
+      return None
+    return text
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+  """Checks/converts ``value`` to the field type ``hint``; raises ValueError naming ``key``."""
+  origin, args = typing.get_origin(hint), typing.get_args(hint)
+  if origin in (typing.Union, types.UnionType):
+    if value is None and type(None) in args:
+      return None
+    inner = [a for a in args if a is not type(None)]
+    return _coerce(value, inner[0], key)
+  if origin is tuple:
+    if isinstance(value, str):
+      value = [v for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
+      value = [_parse_text(v.strip()) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool):
+      value = [value]
+    if not isinstance(value, (list, tuple)):
+      raise ValueError(f"config {key}: expected a list of integers, got {value!r}")
+    return tuple(_coerce(v, args[0], key) for v in value)
+  if hint is bool:
+    if isinstance(value, bool):
+      return value
+    raise ValueError(f"config {key}: expected true or false, got {value!r}")
+  if hint is int:
+    if isinstance(value, int) and not isinstance(value, bool):
+      return value
+    if isinstance(value, float) and value.is_integer():
+      return int(value)
+    raise ValueError(f"config {key}: expected an integer, got {value!r}")
+  if hint is float:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+      return float(value)
+    raise ValueError(f"config {key}: expected a number, got {value!r}")
+  if hint is str:
+    if isinstance(value, str):
+      return value
+    raise ValueError(f"config {key}: expected a string, got {value!r}")
+  raise ValueError(f"config {key}: unsupported field type {hint}")  # pragma: no cover
