@@ -260,3 +260,91 @@ def read_keypoints(path: str | os.PathLike, format: str | None = None) -> Keypoi
   if fmt == "npz":
     return load_keypoint_npz(path)
   raise ValueError(f"{path}: unknown keypoint format {fmt!r}; expected one of {FORMATS}")
+
+
+# ------------------------------------------------------------------------------------------- analysis
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactConfig:
+  """Toe contact detection on keypoint trajectories (source units: metres, m/s).
+
+  Attributes:
+    height: a toe is in contact when less than this above its resting height, m.
+    speed: ... and slower than this horizontally, m/s (galloping paws roll: stance toes reach ~1 m/s).
+    stationary_speed: frames slower than this locate each toe's resting height, m/s.
+    min_frames: contact or swing runs shorter than this are flipped (debounce), frames.
+  """
+
+  height: float = 0.02
+  speed: float = 1.0
+  stationary_speed: float = 0.2
+  min_frames: int = 2
+
+
+def compute_body_frames(clip: KeypointClip, neck_weight: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+  """The animal's trunk frame per frame, from its leg roots (shoulders, hips), pelvis and neck.
+
+  x (forward) is the hind-to-front leg-root axis, blended with the pelvis-to-neck axis by
+  ``neck_weight``; y (left) comes from the left-minus-right leg-root vectors (the shoulder-hip plane gives
+  roll), orthogonalised; z = x cross y. The origin is the centre of the four leg roots.
+
+  Returns:
+    (centre [T, 3] m, rotation [T, 3, 3] whose columns are the body x, y, z axes in world).
+  """
+  roots = clip.keypoints(LEG_ROOT_KEYPOINTS)  # FR, FL, HR, HL
+  fwd = _unit(roots[:, :2].mean(1) - roots[:, 2:].mean(1))
+  fwd = _unit(fwd + neck_weight * _unit(clip.keypoint("neck") - clip.keypoint("pelvis")))
+  left = (roots[:, 1] - roots[:, 0]) + (roots[:, 3] - roots[:, 2])
+  up = _unit(np.cross(fwd, left))
+  left = np.cross(up, fwd)
+  return roots.mean(1), np.stack([fwd, left, up], axis=-1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+  return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def finite_difference(x: np.ndarray, fps: float) -> np.ndarray:
+  """[T, ...] time derivative by central differences (one-sided at the ends), per second."""
+  if len(x) < 2:
+    return np.zeros_like(x)
+  return np.gradient(x, 1.0 / fps, axis=0)
+
+
+def toe_resting_heights(clip: KeypointClip, config: ContactConfig = ContactConfig()) -> np.ndarray:
+  """[4] height of each toe keypoint when planted (median over its slow, low frames), m."""
+  toes = clip.keypoints(TOE_KEYPOINTS)
+  speed = np.linalg.norm(finite_difference(toes[..., :2], clip.fps), axis=-1)
+  heights = np.empty(4)
+  for i in range(4):
+    z = toes[:, i, 2]
+    slow = (speed[:, i] < config.stationary_speed) & (z <= np.percentile(z, 50))
+    heights[i] = np.median(z[slow]) if slow.sum() >= 5 else np.percentile(z, 5)
+  return heights
+
+
+def detect_toe_contacts(clip: KeypointClip, config: ContactConfig = ContactConfig()) -> np.ndarray:
+  """[T, 4] bool toe contacts (legs FR, FL, HR, HL): low above the toe's resting height and slow."""
+  toes = clip.keypoints(TOE_KEYPOINTS)
+  speed = np.linalg.norm(finite_difference(toes[..., :2], clip.fps), axis=-1)
+  low = toes[..., 2] - toe_resting_heights(clip, config) < config.height
+  contact = low & (speed < config.speed)
+  return np.stack([debounce(contact[:, i], config.min_frames) for i in range(4)], axis=-1)
+
+
+def debounce(flags: np.ndarray, min_frames: int) -> np.ndarray:
+  """[T] bool with interior runs shorter than ``min_frames`` flipped: short gaps first, then short runs."""
+  out = np.asarray(flags, dtype=bool).copy()
+  for value in (False, True):
+    for start, stop in find_runs(out, value):
+      if stop - start < min_frames and start > 0 and stop < len(out):
+        out[start:stop] = not value
+  return out
+
+
+def find_runs(flags: np.ndarray, value: bool) -> list[tuple[int, int]]:
+  """[start, stop) index pairs of the maximal runs of ``value`` in [T] bool ``flags``."""
+  padded = np.concatenate([[False], flags == value, [False]]).astype(np.int8)
+  edges = np.flatnonzero(np.diff(padded))
+  return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
