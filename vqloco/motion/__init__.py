@@ -31,3 +31,20 @@ from vqloco.motion.kinematics import (
     world_to_heading_frame,
     yaw_of_quat,
 )
+from vqloco.motion.clip import (
+    GAITS,
+    MotionClip,
+    MotionLibrary,
+    compute_clip_velocities,
+    compute_cycle_transform,
+    load_clip,
+    read_clips_file,
+    save_clips,
+)
+from vqloco.motion.sampling import (
+    ReferenceState,
+    compute_frame_blend,
+    motion_ended,
+    sample_reference,
+    sample_references_ahead,
+)
