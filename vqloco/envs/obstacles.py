@@ -1,0 +1,209 @@
+"""Jump obstacles (paper Sec. II-B) and cheap geometric contact tests of the robot's geoms.
+
+Under every jump apex of a clip stands a box, 0.02 m along the path × 0.5 m across it × 0.2 m high (the
+paper's size), on the ground below the reference root at the apex and turned with the reference heading
+there. The obstacles are not physical contact pairs: :func:`robot_touches_obstacles` tests the robot's trunk,
+thigh and calf boxes (separating-axis test, exact for boxes) and foot spheres (closest point, exact) against
+them, from MJX's ``geom_xpos`` / ``geom_xmat``. :func:`boxes_touch_ground` is the fall test: the lowest
+corner of a box at or below ``eps`` above the flat ground (z = 0).
+
+Conventions: a box is (centre [3] m, rotation [3, 3] whose columns are the box axes in world, half-sizes
+[3] m), MuJoCo's box geom. Obstacle axes: x along the heading at the apex, y across, z up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+_NEXT = np.array([1, 2, 0])  # (i + 1) % 3
+_PREV = np.array([2, 0, 1])  # (i + 2) % 3
+
+
+@dataclasses.dataclass(frozen=True)
+class ObstacleConfig:
+  """Jump obstacle settings.
+
+  Attributes:
+    enabled: place obstacles (and end episodes that touch them).
+    size: full box size (along the path, across it, height), m; the paper's 0.02 × 0.5 × 0.2.
+  """
+
+  enabled: bool = True
+  size: tuple[float, float, float] = (0.02, 0.5, 0.2)
+
+  def __post_init__(self):
+    if len(self.size) != 3 or not all(s > 0 for s in self.size):
+      raise ValueError(f"ObstacleConfig.size must be 3 positive lengths (m), got {self.size!r}")
+
+  @property
+  def half_size(self) -> np.ndarray:
+    """[3] half-sizes, m."""
+    return 0.5 * np.asarray(self.size, dtype=np.float32)
+
+
+@struct.dataclass
+class Obstacles:
+  """A fixed number K of obstacle slots (unused slots are invalid).
+
+  Attributes:
+    center: [..., K, 3] box centres, world, m (z = half the height: the box stands on the ground).
+    yaw: [..., K] heading of each box about world z, rad.
+    valid: [..., K] bool, whether the slot holds an obstacle.
+    half_size: [..., 3] half-sizes (along, across, height), m.
+  """
+
+  center: jnp.ndarray
+  yaw: jnp.ndarray
+  valid: jnp.ndarray
+  half_size: jnp.ndarray
+
+  @property
+  def rotation(self) -> jnp.ndarray:
+    """[..., K, 3, 3] box rotations (yaw about z)."""
+    return yaw_matrix(self.yaw)
+
+
+def yaw_matrix(yaw: jnp.ndarray) -> jnp.ndarray:
+  """[..., 3, 3] rotation about +z by ``yaw`` [...] rad."""
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  zero, one = jnp.zeros_like(c), jnp.ones_like(c)
+  rows = [jnp.stack([c, -s, zero], -1), jnp.stack([s, c, zero], -1), jnp.stack([zero, zero, one], -1)]
+  return jnp.stack(rows, axis=-2)
+
+
+def make_obstacle_table(
+    apex_positions: Sequence[np.ndarray],
+    apex_yaws: Sequence[np.ndarray],
+    config: ObstacleConfig,
+    num_slots: int | None = None,
+) -> Obstacles:
+  """Obstacles of every clip, padded to the same number of slots.
+
+  Args:
+    apex_positions: per clip, [n_c, 3] (or [n_c, 2]) reference root positions at its jump apexes, m.
+    apex_yaws: per clip, [n_c] reference headings at the apexes, rad.
+    config: obstacle size (and whether obstacles are placed at all).
+    num_slots: slots per clip (default: the largest n_c, at least 1).
+
+  Returns:
+    Obstacles with a leading clip axis: center [C, K, 3], yaw [C, K], valid [C, K], half_size [C, 3].
+
+  Raises:
+    ValueError: mismatched lengths, or a clip with more apexes than ``num_slots``.
+  """
+  if len(apex_positions) != len(apex_yaws):
+    raise ValueError(f"{len(apex_positions)} apex position lists but {len(apex_yaws)} yaw lists")
+  counts = [len(np.asarray(y).reshape(-1)) for y in apex_yaws] if config.enabled else [0] * len(apex_yaws)
+  slots = max([1] + counts) if num_slots is None else num_slots
+  if max([0] + counts) > slots:
+    raise ValueError(f"a clip has {max(counts)} jump apexes but only {slots} obstacle slots")
+  half = config.half_size
+  center = np.zeros((len(counts), slots, 3), np.float32)
+  yaw = np.zeros((len(counts), slots), np.float32)
+  valid = np.zeros((len(counts), slots), bool)
+  for c, n in enumerate(counts):
+    if n == 0:
+      continue
+    pos = np.asarray(apex_positions[c], np.float32).reshape(n, -1)
+    center[c, :n, :2] = pos[:, :2]
+    center[c, :n, 2] = half[2]
+    yaw[c, :n] = np.asarray(apex_yaws[c], np.float32).reshape(n)
+    valid[c, :n] = True
+  return Obstacles(
+      center=jnp.asarray(center),
+      yaw=jnp.asarray(yaw),
+      valid=jnp.asarray(valid),
+      half_size=jnp.asarray(np.broadcast_to(half, (len(counts), 3)).copy()),
+  )
+
+
+def boxes_overlap(
+    c1: jnp.ndarray,
+    r1: jnp.ndarray,
+    h1: jnp.ndarray,
+    c2: jnp.ndarray,
+    r2: jnp.ndarray,
+    h2: jnp.ndarray,
+    eps: float = 1e-6,
+) -> jnp.ndarray:
+  """Whether two oriented boxes overlap (touching counts), by the separating-axis theorem (15 axes).
+
+  Args:
+    c1, c2: [..., 3] centres, m.
+    r1, r2: [..., 3, 3] rotations (columns = box axes in world).
+    h1, h2: [..., 3] half-sizes, m.
+    eps: added to |R| against round-off when edges are nearly parallel (Ericson, RTCD §4.4).
+
+  Returns:
+    bool [...].
+  """
+  rot = jnp.einsum("...ki,...kj->...ij", r1, r2)  # R_ij = a_i · b_j
+  t = jnp.einsum("...ki,...k->...i", r1, c2 - c1)  # c2 - c1 in box-1 coordinates
+  abs_rot = jnp.abs(rot) + eps
+  h1c, h2r = h1[..., :, None], h2[..., None, :]
+  sep_a = jnp.abs(t) > h1 + jnp.sum(abs_rot * h2r, axis=-1)
+  sep_b = jnp.abs(jnp.einsum("...i,...ij->...j", t, rot)) > jnp.sum(abs_rot * h1c, axis=-2) + h2
+  ra = h1[..., _NEXT, None] * abs_rot[..., _PREV, :] + h1[..., _PREV, None] * abs_rot[..., _NEXT, :]
+  rb = h2[..., None, _NEXT] * abs_rot[..., :, _PREV] + h2[..., None, _PREV] * abs_rot[..., :, _NEXT]
+  dist = jnp.abs(t[..., _PREV, None] * rot[..., _NEXT, :] - t[..., _NEXT, None] * rot[..., _PREV, :])
+  sep_edge = dist > ra + rb
+  separated = jnp.any(sep_a, -1) | jnp.any(sep_b, -1) | jnp.any(sep_edge, (-2, -1))
+  return ~separated
+
+
+def sphere_box_overlap(
+    p: jnp.ndarray, radius: jnp.ndarray, c: jnp.ndarray, r: jnp.ndarray, h: jnp.ndarray
+) -> jnp.ndarray:
+  """Whether a sphere (centre p [..., 3], radius [...]) touches an oriented box (c, r, h) -> bool [...]."""
+  local = jnp.einsum("...ki,...k->...i", r, p - c)
+  gap = local - jnp.clip(local, -h, h)
+  return jnp.sum(gap * gap, axis=-1) <= jnp.square(radius)
+
+
+def box_lowest_z(c: jnp.ndarray, r: jnp.ndarray, h: jnp.ndarray) -> jnp.ndarray:
+  """World z [...] of the lowest corner of oriented boxes (c [..., 3], r [..., 3, 3], h [..., 3]), m."""
+  return c[..., 2] - jnp.sum(jnp.abs(r[..., 2, :]) * h, axis=-1)
+
+
+def boxes_touch_ground(
+    c: jnp.ndarray, r: jnp.ndarray, h: jnp.ndarray, eps: float
+) -> jnp.ndarray:
+  """bool [...]: the lowest corner of each box is at or below ``eps`` m above the ground z = 0."""
+  return box_lowest_z(c, r, h) <= eps
+
+
+def robot_touches_obstacles(
+    box_center: jnp.ndarray,
+    box_rot: jnp.ndarray,
+    box_half: jnp.ndarray,
+    sphere_center: jnp.ndarray,
+    sphere_radius: jnp.ndarray,
+    obstacles: Obstacles,
+) -> jnp.ndarray:
+  """Whether any robot geom touches any valid obstacle (one env; vmap for a batch).
+
+  Args:
+    box_center: [N, 3] robot box geom centres (geom_xpos), m.
+    box_rot: [N, 3, 3] their rotations (geom_xmat).
+    box_half: [N, 3] their half-sizes (geom_size), m.
+    sphere_center: [M, 3] foot sphere centres, m.
+    sphere_radius: [M] foot radii, m.
+    obstacles: K slots, center [K, 3], yaw [K], valid [K], half_size [3].
+
+  Returns:
+    bool [].
+  """
+  oc, orot, valid = obstacles.center, obstacles.rotation, obstacles.valid
+  oh = jnp.broadcast_to(obstacles.half_size, oc.shape)
+  box_hit = boxes_overlap(
+      box_center[:, None], box_rot[:, None], box_half[:, None], oc[None], orot[None], oh[None]
+  )
+  sphere_hit = sphere_box_overlap(
+      sphere_center[:, None], sphere_radius[:, None], oc[None], orot[None], oh[None]
+  )
+  return jnp.any(box_hit & valid[None]) | jnp.any(sphere_hit & valid[None])
