@@ -1,0 +1,257 @@
+"""Per-episode, per-env domain randomization (paper Sec. II-D) and its effect on the MJX model.
+
+Paper (on by default): floor friction U(0.9, 2.0); per-actuator torque limit U(16, 20) N m; a push of
+magnitude U(0, 10) N, direction uniform on the sphere, on the trunk for 0.2 s, repeating every
+``push_period_s``. Beyond the paper (off by default): action latency of 0..``max_latency_steps`` control
+steps, trunk mass × U(1 − f, 1 + f), per-actuator Kp and Kd × U(1 − f, 1 + f). ``enabled=False`` turns
+everything off (nominal values, no push) for evaluation.
+
+Friction acts through MuJoCo's contact rule friction = max(geom1, geom2): the feet have 0.8, below the
+range, so the floor's value decides. The randomized model fields are written into the (vmapped) MJX model
+inside the env step (:func:`apply_to_model`), the way mujoco_playground batches models over envs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from vqloco import robot as robot_lib
+from vqloco._runtime import import_mjx
+from vqloco.envs.base import PDParams
+
+mjx = import_mjx()
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomizationConfig:
+  """Domain randomization ranges (see module docstring).
+
+  Attributes:
+    enabled: master switch; False gives nominal parameters and no pushes (evaluation).
+    friction_range: floor sliding friction range.
+    torque_limit_range: per-actuator torque limit range, N m.
+    push_force_range: push magnitude range, N (0 disables pushes).
+    push_duration_s: how long each push lasts, s.
+    push_period_s: time from one push start to the next, s.
+    max_latency_steps: action latency drawn from {0, ..., max} control steps (0: off; at most 2).
+    trunk_mass_fraction: trunk mass (and inertia) scaled by U(1 − f, 1 + f) (0: off).
+    pd_gain_fraction: per-actuator Kp and Kd scaled by U(1 − f, 1 + f) (0: off).
+  """
+
+  enabled: bool = True
+  friction_range: tuple[float, float] = (0.9, 2.0)
+  torque_limit_range: tuple[float, float] = robot_lib.TORQUE_LIMIT_RANGE
+  push_force_range: tuple[float, float] = (0.0, 10.0)
+  push_duration_s: float = 0.2
+  push_period_s: float = 2.0
+  max_latency_steps: int = 0
+  trunk_mass_fraction: float = 0.0
+  pd_gain_fraction: float = 0.0
+
+  def __post_init__(self):
+    for name in ("friction_range", "torque_limit_range", "push_force_range"):
+      lo, hi = getattr(self, name)
+      if not 0 <= lo <= hi:
+        raise ValueError(
+            f"RandomizationConfig.{name} must be (lo, hi) with 0 <= lo <= hi, got {(lo, hi)}"
+        )
+    if not 0 < self.push_duration_s <= self.push_period_s:
+      raise ValueError(
+          f"RandomizationConfig needs 0 < push_duration_s <= push_period_s, got "
+          f"{self.push_duration_s} and {self.push_period_s}"
+      )
+    if self.max_latency_steps not in (0, 1, 2):
+      raise ValueError(
+          f"RandomizationConfig.max_latency_steps must be 0, 1 or 2, got {self.max_latency_steps!r}"
+      )
+    for name in ("trunk_mass_fraction", "pd_gain_fraction"):
+      if not 0 <= getattr(self, name) < 1:
+        raise ValueError(f"RandomizationConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+
+  def disabled(self) -> "RandomizationConfig":
+    """The same ranges with the master switch off (evaluation)."""
+    return dataclasses.replace(self, enabled=False)
+
+
+@struct.dataclass
+class DomainParams:
+  """One env's randomized parameters for the current episode.
+
+  Attributes:
+    friction: [] floor sliding friction.
+    torque_limit: [12] per-actuator torque limit, N m.
+    kp: [12] proportional gains, N m/rad.
+    kd: [12] derivative gains, N m s/rad.
+    trunk_mass_scale: [] trunk mass (and inertia) multiplier.
+    latency_steps: [] int32 action latency, control steps.
+    push_phase: [] int32 offset of the push schedule, control steps (de-synchronises envs).
+    push_force: [3] force of the current push, world frame, N (zero between pushes).
+  """
+
+  friction: jnp.ndarray
+  torque_limit: jnp.ndarray
+  kp: jnp.ndarray
+  kd: jnp.ndarray
+  trunk_mass_scale: jnp.ndarray
+  latency_steps: jnp.ndarray
+  push_phase: jnp.ndarray
+  push_force: jnp.ndarray
+
+  @property
+  def pd_params(self) -> PDParams:
+    return PDParams(kp=self.kp, kd=self.kd, torque_limit=self.torque_limit)
+
+
+def push_schedule(config: RandomizationConfig, control_dt: float) -> tuple[int, int]:
+  """(period, duration) of the push schedule in control steps (duration >= 1)."""
+  period = max(1, int(round(config.push_period_s / control_dt)))
+  duration = min(period, max(1, int(round(config.push_duration_s / control_dt))))
+  return period, duration
+
+
+def nominal_params(pd: robot_lib.PDConfig, friction: float) -> DomainParams:
+  """Un-randomized parameters: the MJCF floor ``friction``, the nominal PD gains and torque limit."""
+  ones = jnp.ones(robot_lib.NUM_JOINTS)
+  return DomainParams(
+      friction=jnp.asarray(friction, jnp.float32),
+      torque_limit=pd.torque_limit * ones,
+      kp=pd.kp * ones,
+      kd=pd.kd * ones,
+      trunk_mass_scale=jnp.ones(()),
+      latency_steps=jnp.zeros((), jnp.int32),
+      push_phase=jnp.zeros((), jnp.int32),
+      push_force=jnp.zeros(3),
+  )
+
+
+def sample_params(
+    config: RandomizationConfig, pd: robot_lib.PDConfig, nominal_friction: float, key: jax.Array
+) -> DomainParams:
+  """Draws one env's parameters for a new episode (nominal ones when ``config.enabled`` is False)."""
+  nominal = nominal_params(pd, nominal_friction)
+  if not config.enabled:
+    return nominal
+  k_fric, k_tau, k_kp, k_kd, k_mass, k_lat, k_phase = jax.random.split(key, 7)
+  n = robot_lib.NUM_JOINTS
+
+  def scale(k, fraction, shape=()):
+    return jax.random.uniform(k, shape, minval=1.0 - fraction, maxval=1.0 + fraction)
+
+  period, _ = push_schedule(config, pd.control_dt)
+  fric_lo, fric_hi = config.friction_range
+  tau_lo, tau_hi = config.torque_limit_range
+  return DomainParams(
+      friction=jax.random.uniform(k_fric, (), minval=fric_lo, maxval=fric_hi),
+      torque_limit=jax.random.uniform(k_tau, (n,), minval=tau_lo, maxval=tau_hi),
+      kp=nominal.kp * scale(k_kp, config.pd_gain_fraction, (n,)),
+      kd=nominal.kd * scale(k_kd, config.pd_gain_fraction, (n,)),
+      trunk_mass_scale=scale(k_mass, config.trunk_mass_fraction),
+      latency_steps=jax.random.randint(k_lat, (), 0, config.max_latency_steps + 1),
+      push_phase=jax.random.randint(k_phase, (), 0, period),
+      push_force=jnp.zeros(3),
+  )
+
+
+def sample_push_force(config: RandomizationConfig, key: jax.Array) -> jnp.ndarray:
+  """[3] force of magnitude U(push_force_range), direction uniform on the unit sphere, N."""
+  k_dir, k_mag = jax.random.split(key)
+  direction = jax.random.normal(k_dir, (3,))
+  direction = direction / jnp.maximum(jnp.linalg.norm(direction), 1e-9)
+  lo, hi = config.push_force_range
+  return direction * jax.random.uniform(k_mag, (), minval=lo, maxval=hi)
+
+
+def update_push(
+    config: RandomizationConfig,
+    control_dt: float,
+    params: DomainParams,
+    step: jnp.ndarray,
+    key: jax.Array,
+) -> DomainParams:
+  """The push force for control step ``step`` of the episode.
+
+  A push starts whenever (step + push_phase) is a multiple of the period (with a fresh force) and lasts
+  ``duration`` control steps; the force is zero in between and always zero when disabled. Step 0 draws a
+  force too, for an episode that begins inside a push window.
+  """
+  if not config.enabled or config.push_force_range[1] <= 0:
+    return params.replace(push_force=jnp.zeros(3))
+  period, duration = push_schedule(config, control_dt)
+  phase = jnp.mod(step + params.push_phase, period)
+  start = (phase == 0) | (step == 0)
+  force = jnp.where(start, sample_push_force(config, key), params.push_force)
+  return params.replace(push_force=jnp.where(phase < duration, force, 0.0))
+
+
+def push_xfrc(params: DomainParams, nbody: int, trunk_body_id: int) -> jnp.ndarray:
+  """[nbody, 6] ``xfrc_applied`` carrying the push force on the trunk (at its centre of mass)."""
+  return jnp.zeros((nbody, 6)).at[trunk_body_id, :3].set(params.push_force)
+
+
+def delayed_action(
+    previous_actions: jnp.ndarray, action: jnp.ndarray, latency_steps: jnp.ndarray
+) -> jnp.ndarray:
+  """The action executed under a latency of ``latency_steps`` (0, 1 or 2) control steps.
+
+  Args:
+    previous_actions: [3, 12] policy actions at t−3, t−2, t−1.
+    action: [12] policy action at t.
+    latency_steps: [] int.
+
+  Returns:
+    [12] a_{t − latency}.
+  """
+  recent = jnp.concatenate([previous_actions[1:], action[None]], axis=0)  # t-2, t-1, t
+  return recent[2 - jnp.clip(latency_steps, 0, 2)]
+
+
+def apply_to_model(
+    model: "mjx.Model", params: DomainParams, robot: robot_lib.RobotModel
+) -> "mjx.Model":
+  """The MJX model with this env's floor friction and trunk mass (vmap over params for a batch).
+
+  Args:
+    model: the nominal MJX model.
+    params: one env's parameters (friction, trunk_mass_scale).
+    robot: ids (floor geom, trunk body).
+  """
+  if robot.floor_geom_id is None:
+    raise ValueError("cannot randomize floor friction: the MJCF has no 'floor' geom")
+  friction = model.geom_friction.at[robot.floor_geom_id, 0].set(params.friction)
+  trunk = robot.trunk_body_id
+  mass = model.body_mass.at[trunk].multiply(params.trunk_mass_scale)
+  inertia = model.body_inertia.at[trunk].multiply(params.trunk_mass_scale)
+  return model.replace(geom_friction=friction, body_mass=mass, body_inertia=inertia)
+
+
+def check_friction_range(config: RandomizationConfig, robot: robot_lib.RobotModel) -> None:
+  """Raises ValueError when the friction range starts below a foot's friction (the max rule would then
+  clip the randomized value at the foot's)."""
+  foot = float(np.max(robot.model.geom_friction[robot.foot_geom_ids, 0]))
+  if config.enabled and config.friction_range[0] < foot:
+    raise ValueError(
+        f"RandomizationConfig.friction_range {config.friction_range} starts below the foot friction "
+        f"{foot}: MuJoCo uses max(floor, foot), so the lower end would have no effect"
+    )
+
+
+def params_vector(params: DomainParams, pd: robot_lib.PDConfig) -> jnp.ndarray:
+  """[42] privileged critic features: friction, torque limit / nominal [12], Kp / nominal [12],
+  Kd / nominal [12], trunk mass scale, latency steps, push force / 10 N [3]."""
+  return jnp.concatenate([
+      params.friction[None],
+      params.torque_limit / pd.torque_limit,
+      params.kp / pd.kp,
+      params.kd / pd.kd,
+      params.trunk_mass_scale[None],
+      params.latency_steps.astype(jnp.float32)[None],
+      params.push_force / 10.0,
+  ])
+
+
+PARAMS_VECTOR_SIZE = 1 + 3 * robot_lib.NUM_JOINTS + 1 + 1 + 3
