@@ -104,7 +104,7 @@ class PolicyOutput(NamedTuple):
   quantized: vq.Quantized
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity (holds functions)
 class VQPolicyNetworks:
   """Pure functions of the stage-1 networks (the only interface losses and loops see).
 
