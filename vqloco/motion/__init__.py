@@ -48,3 +48,16 @@ from vqloco.motion.sampling import (
     sample_reference,
     sample_references_ahead,
 )
+from vqloco.motion.labels import (
+    GaitLabelConfig,
+    clip_stats,
+    compute_gait_labels,
+    compute_root_speed,
+    detect_jump_apexes,
+    find_height_peaks,
+    gait_minutes,
+    gait_names,
+    label_clip,
+    merge_short_segments,
+)
+from vqloco.motion.formats import load_clips, load_max_json, repair_joint_glitches

@@ -360,6 +360,7 @@ def body_poses(
 
 def foot_positions_in_trunk(fk: ForwardKinematics, joint_pos: jnp.ndarray) -> jnp.ndarray:
   """[..., 4, 3] foot sphere centres in the trunk frame, m, from joint angles [..., 12] rad."""
+  joint_pos = jnp.asarray(joint_pos)
   zero = jnp.zeros(joint_pos.shape[:-1] + (3,), dtype=joint_pos.dtype)
   identity = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0, 0.0], dtype=joint_pos.dtype), zero.shape[:-1] + (4,))
   pos, quat = body_poses(fk, zero, identity, joint_pos)
