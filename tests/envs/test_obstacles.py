@@ -105,18 +105,31 @@ def test_lowest_corner_of_a_tilted_box():
   assert not bool(obs_lib.boxes_touch_ground(c - jnp.array([0, 0, 0.345]), pitch, h, 0.005))
 
 
-def test_obstacle_table_pads_and_places_boxes_on_the_ground():
-  config = obs_lib.ObstacleConfig()
-  table = obs_lib.make_obstacle_table(
-      [np.array([[1.0, 2.0, 0.6], [3.0, 0.0, 0.7]]), np.zeros((0, 3))],
-      [np.array([0.5, -1.0]), np.zeros(0)],
-      config,
-  )
-  assert table.center.shape == (2, 2, 3) and table.valid.tolist() == [[True, True], [False, False]]
-  np.testing.assert_allclose(table.center[0], [[1.0, 2.0, 0.1], [3.0, 0.0, 0.1]])
-  np.testing.assert_allclose(table.half_size[0], [0.01, 0.25, 0.1])
+def _yaw_quat(yaw: float) -> np.ndarray:
+  return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def test_apex_table_pads_clips():
+  table = obs_lib.make_apex_table([np.array([60, 240]), np.zeros(0, int)], [120.0, 30.0])
+  assert table.num_slots == 2 and table.valid.tolist() == [[True, True], [False, False]]
+  np.testing.assert_allclose(table.time[0], [0.5, 2.0])  # 60 / 120, 240 / 120
   with pytest.raises(ValueError, match="slots"):
-    obs_lib.make_obstacle_table([np.zeros((3, 3))], [np.zeros(3)], config, num_slots=2)
+    obs_lib.make_apex_table([np.arange(3)], [30.0], num_slots=2)
+  with pytest.raises(ValueError, match="frame rates"):
+    obs_lib.make_apex_table([np.arange(3)], [30.0, 60.0])
+
+
+def test_obstacles_stand_on_the_ground_under_the_apex():
+  config = obs_lib.ObstacleConfig()
+  root = jnp.array([[1.0, 2.0, 0.6], [3.0, 0.0, 0.7]])
+  quat = jnp.asarray(np.stack([_yaw_quat(0.5), _yaw_quat(-1.0)]))
+  placed = obs_lib.place_obstacles(root, quat, jnp.array([True, False]), config)
+  np.testing.assert_allclose(placed.center, [[1.0, 2.0, 0.1], [3.0, 0.0, 0.1]])
+  np.testing.assert_allclose(placed.yaw, [0.5, -1.0], atol=1e-6)
+  np.testing.assert_allclose(placed.half_size, [0.01, 0.25, 0.1])
+  assert placed.valid.tolist() == [True, False]
+  off = obs_lib.place_obstacles(root, quat, jnp.array([True, True]), obs_lib.ObstacleConfig(enabled=False))
+  assert not bool(jnp.any(off.valid))
   with pytest.raises(ValueError, match="size"):
     obs_lib.ObstacleConfig(size=(0.02, 0.5))
 
@@ -138,11 +151,8 @@ def home_geoms(robot):
 
 
 def _one_obstacle(x: float, y: float, yaw: float) -> obs_lib.Obstacles:
-  table = obs_lib.make_obstacle_table(
-      [np.array([[x, y, 0.6]])], [np.array([yaw])], obs_lib.ObstacleConfig()
-  )
-  return obs_lib.Obstacles(
-      center=table.center[0], yaw=table.yaw[0], valid=table.valid[0], half_size=table.half_size[0]
+  return obs_lib.place_obstacles(
+      jnp.array([[x, y, 0.6]]), jnp.asarray(_yaw_quat(yaw)[None]), jnp.array([True]), obs_lib.ObstacleConfig()
   )
 
 

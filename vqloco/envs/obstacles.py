@@ -20,6 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from vqloco.motion import kinematics as kin
+
 _NEXT = np.array([1, 2, 0])  # (i + 1) % 3
 _PREV = np.array([2, 0, 1])  # (i + 2) % 3
 
@@ -76,49 +78,71 @@ def yaw_matrix(yaw: jnp.ndarray) -> jnp.ndarray:
   return jnp.stack(rows, axis=-2)
 
 
-def make_obstacle_table(
-    apex_positions: Sequence[np.ndarray],
-    apex_yaws: Sequence[np.ndarray],
-    config: ObstacleConfig,
-    num_slots: int | None = None,
-) -> Obstacles:
-  """Obstacles of every clip, padded to the same number of slots.
+@struct.dataclass
+class ApexTable:
+  """Jump apex times of every clip, padded to K slots.
+
+  Attributes:
+    time: [C, K] apex times since the clip start, s (0 in unused slots).
+    valid: [C, K] bool, whether the slot holds an apex.
+  """
+
+  time: jnp.ndarray
+  valid: jnp.ndarray
+
+  @property
+  def num_slots(self) -> int:
+    return int(self.time.shape[-1])
+
+
+def make_apex_table(
+    apex_frames: Sequence[np.ndarray], fps: Sequence[float], num_slots: int | None = None
+) -> ApexTable:
+  """Packs per-clip apex frame indices (vqloco.motion.labels.detect_jump_apexes) into an :class:`ApexTable`.
 
   Args:
-    apex_positions: per clip, [n_c, 3] (or [n_c, 2]) reference root positions at its jump apexes, m.
-    apex_yaws: per clip, [n_c] reference headings at the apexes, rad.
-    config: obstacle size (and whether obstacles are placed at all).
+    apex_frames: per clip, [n_c] frame indices of its jump apexes.
+    fps: per clip, frames per second.
     num_slots: slots per clip (default: the largest n_c, at least 1).
-
-  Returns:
-    Obstacles with a leading clip axis: center [C, K, 3], yaw [C, K], valid [C, K], half_size [C, 3].
 
   Raises:
     ValueError: mismatched lengths, or a clip with more apexes than ``num_slots``.
   """
-  if len(apex_positions) != len(apex_yaws):
-    raise ValueError(f"{len(apex_positions)} apex position lists but {len(apex_yaws)} yaw lists")
-  counts = [len(np.asarray(y).reshape(-1)) for y in apex_yaws] if config.enabled else [0] * len(apex_yaws)
+  if len(apex_frames) != len(fps):
+    raise ValueError(f"{len(apex_frames)} apex lists but {len(fps)} clip frame rates")
+  frames = [np.asarray(f, dtype=np.float64).reshape(-1) for f in apex_frames]
+  counts = [len(f) for f in frames]
   slots = max([1] + counts) if num_slots is None else num_slots
   if max([0] + counts) > slots:
     raise ValueError(f"a clip has {max(counts)} jump apexes but only {slots} obstacle slots")
-  half = config.half_size
-  center = np.zeros((len(counts), slots, 3), np.float32)
-  yaw = np.zeros((len(counts), slots), np.float32)
-  valid = np.zeros((len(counts), slots), bool)
-  for c, n in enumerate(counts):
-    if n == 0:
-      continue
-    pos = np.asarray(apex_positions[c], np.float32).reshape(n, -1)
-    center[c, :n, :2] = pos[:, :2]
-    center[c, :n, 2] = half[2]
-    yaw[c, :n] = np.asarray(apex_yaws[c], np.float32).reshape(n)
-    valid[c, :n] = True
+  time = np.zeros((len(frames), slots), np.float32)
+  valid = np.zeros((len(frames), slots), bool)
+  for c, f in enumerate(frames):
+    time[c, : len(f)] = f / float(fps[c])
+    valid[c, : len(f)] = True
+  return ApexTable(time=jnp.asarray(time), valid=jnp.asarray(valid))
+
+
+def place_obstacles(
+    apex_root_pos: jnp.ndarray, apex_root_quat: jnp.ndarray, valid: jnp.ndarray, config: ObstacleConfig
+) -> Obstacles:
+  """Boxes on the ground under reference apexes, turned with the reference heading there.
+
+  Args:
+    apex_root_pos: [..., K, 3] reference root positions at the apexes, m.
+    apex_root_quat: [..., K, 4] reference root orientations there.
+    valid: [..., K] bool.
+    config: box size; ``enabled=False`` marks every slot invalid.
+  """
+  half = jnp.asarray(config.half_size)
+  center = jnp.concatenate(
+      [apex_root_pos[..., :2], jnp.broadcast_to(half[2], apex_root_pos.shape[:-1] + (1,))], axis=-1
+  )
   return Obstacles(
-      center=jnp.asarray(center),
-      yaw=jnp.asarray(yaw),
-      valid=jnp.asarray(valid),
-      half_size=jnp.asarray(np.broadcast_to(half, (len(counts), 3)).copy()),
+      center=center,
+      yaw=kin.yaw_of_quat(apex_root_quat),
+      valid=jnp.logical_and(valid, config.enabled),
+      half_size=jnp.broadcast_to(half, apex_root_pos.shape[:-2] + (3,)),
   )
 
 
