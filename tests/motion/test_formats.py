@@ -159,3 +159,22 @@ def test_laikago_file_is_rejected_clearly(shared_data):
   path = shared_data / "laikago_motions" / "dog_pace.txt"
   with pytest.raises(ValueError, match="laikago_motions files are for another robot"):
     formats.load_max_json(path)
+
+
+@pytest.mark.data
+def test_mapping_minimises_stance_foot_slip(shared_data, fk):
+  # The right convention keeps stance feet still: on dog_back_001_ret (walking backwards) the median
+  # horizontal speed of the two lowest feet is 0.037 m/s with our mapping, 0.275 m/s with the hip sign
+  # flipped and 0.285 m/s with the quaternion conjugated (measured).
+  clip = formats.load_max_json(shared_data / "lifelike_max_motions" / "dog_back_001_ret.txt")
+
+  def stance_slip(quat, joints):
+    feet = np.asarray(kin.foot_positions(fk, clip.root_pos, quat, joints))
+    speed = np.linalg.norm(np.diff(feet[..., :2], axis=0), axis=-1) * clip.fps
+    z = feet[:-1, :, 2]
+    return float(np.median(speed[z <= np.sort(z, axis=1)[:, [1]]]))
+
+  ours = stance_slip(clip.root_quat, clip.joint_pos)
+  assert ours < 0.06
+  assert ours < 0.3 * stance_slip(clip.root_quat, clip.joint_pos * np.array([-1.0, 1, 1] * 4))
+  assert ours < 0.3 * stance_slip(clip.root_quat * np.array([1.0, -1, -1, -1]), clip.joint_pos)

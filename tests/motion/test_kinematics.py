@@ -126,6 +126,16 @@ def test_heading_frame():
   )
 
 
+def test_numpy_twins_match_jnp():
+  a, b = random_quats(16), random_quats(16)
+  np.testing.assert_allclose(kin.np_quat_multiply(a, b), kin.quat_multiply(a, b), atol=1e-6)
+  np.testing.assert_allclose(kin.np_quat_to_rotvec(a), kin.quat_to_rotvec(a), atol=1e-5)
+  np.testing.assert_allclose(kin.np_quat_to_rotvec(np.array([1.0, 0, 0, 0])), 0.0)
+  yaw = RNG.uniform(-3, 3, size=16)
+  np.testing.assert_allclose(kin.np_quat_from_yaw(yaw), kin.quat_from_yaw(yaw), atol=1e-6)
+  np.testing.assert_allclose(kin.np_yaw_of_quat(a), kin.yaw_of_quat(a), atol=1e-5)
+
+
 # ------------------------------------------------------------------------------------------- kinematics
 
 

@@ -143,3 +143,20 @@ def test_vmap_and_future_offsets(lib):
   assert ahead.root_pos.shape == (4, 4, 3) and ahead.gait.shape == (4, 4)
   direct = sampling.sample_reference(lib, ids[2], times[2] + offsets[3])
   np.testing.assert_allclose(ahead.root_pos[2, 3], direct.root_pos, atol=1e-5)
+
+
+@pytest.mark.data
+def test_real_library_sampling(shared_data, robot):
+  from vqloco.motion.formats import load_clips
+
+  names = ("dog_jump_002_ret.txt", "dog_quad_walkrun_007_ret.txt")
+  real = MotionLibrary.from_clips(load_clips([shared_data / "lifelike_max_motions" / n for n in names]), robot)
+  ids = jnp.array([0, 0, 1, 1])
+  times = jnp.array([0.0, 176 / 120, 3.3, 100.0])  # frame 0, the first jump apex, mid-clip, past the end
+  ref = jax.jit(sampling.sample_reference)(real, ids, times)
+  np.testing.assert_allclose(ref.root_pos[1, 2], 0.589, atol=1e-3)  # apex height of the first jump
+  assert int(ref.gait[1]) == GAITS.index("jump")
+  np.testing.assert_allclose(ref.root_pos[3], real.root_pos[real.start_idx[1] + real.num_frames[1] - 1], atol=1e-6)
+  speed = np.linalg.norm(np.asarray(ref.root_lin_vel)[:, :2], axis=1)
+  assert np.all(speed < 6.0)
+  assert np.all(np.isfinite(np.asarray(ref.foot_pos)))

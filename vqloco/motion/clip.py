@@ -23,6 +23,7 @@ import json
 from pathlib import Path
 from typing import Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -34,6 +35,7 @@ GAITS: tuple[str, ...] = ("stand", "walk", "run", "jump", "sit")
 FILE_FORMAT = "vqloco.motion_clips"
 FILE_VERSION = 1
 _QUAT_NORM_TOL = 1e-3
+_foot_positions_fn = jax.jit(kin.foot_positions)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,7 +125,7 @@ def compute_cycle_transform(clip: MotionClip) -> tuple[np.ndarray, np.ndarray, f
     return np.zeros(3), np.zeros(3), 0.0
   start = clip.root_pos[0] * np.array([1.0, 1.0, 0.0])
   delta = (clip.root_pos[-1] - clip.root_pos[0]) * np.array([1.0, 1.0, 0.0])
-  yaws = np.asarray(kin.yaw_of_quat(clip.root_quat[[0, -1]]), dtype=np.float64)
+  yaws = kin.np_yaw_of_quat(clip.root_quat[[0, -1]])
   return start, delta, float(np.angle(np.exp(1j * (yaws[1] - yaws[0]))))
 
 
@@ -147,8 +149,8 @@ def _neighbours(clip: MotionClip):
     # Frame 0's predecessor is T^-1(frame T-2); frame T-1's successor is T(frame 1).
     pos_p[0] = start + back @ (clip.root_pos[-2] - start - delta)
     pos_n[-1] = start + delta + fwd @ (clip.root_pos[1] - start)
-    quat_p[0] = np.asarray(kin.quat_multiply(kin.quat_from_yaw(-yaw), clip.root_quat[-2]))
-    quat_n[-1] = np.asarray(kin.quat_multiply(kin.quat_from_yaw(yaw), clip.root_quat[1]))
+    quat_p[0] = kin.np_quat_multiply(kin.np_quat_from_yaw(-yaw), clip.root_quat[-2])
+    quat_n[-1] = kin.np_quat_multiply(kin.np_quat_from_yaw(yaw), clip.root_quat[1])
     joint_p[0], joint_n[-1] = clip.joint_pos[-2], clip.joint_pos[1]
     span[0] = span[-1] = 2 * dt
   return (pos_p, pos_n), (quat_p, quat_n), (joint_p, joint_n), span
@@ -164,8 +166,8 @@ def compute_clip_velocities(clip: MotionClip) -> tuple[np.ndarray, np.ndarray, n
   (pos_p, pos_n), (quat_p, quat_n), (joint_p, joint_n), span = _neighbours(clip)
   joint_vel = (joint_n - joint_p) / span[:, None]
   lin_vel = (pos_n - pos_p) / span[:, None]
-  rel = kin.quat_multiply(quat_n, kin.quat_conjugate(quat_p))  # world-frame rotation prev -> next
-  ang_vel = np.asarray(kin.quat_to_rotvec(rel), dtype=np.float64) / span[:, None]
+  rel = kin.np_quat_multiply(quat_n, quat_p * np.array([1.0, -1.0, -1.0, -1.0]))  # world: prev -> next
+  ang_vel = kin.np_quat_to_rotvec(rel) / span[:, None]
   return joint_vel, lin_vel, ang_vel
 
 
@@ -280,7 +282,7 @@ class MotionLibrary:
         joint_vel=f32(np.concatenate([v[0] for v in vel])),
         root_lin_vel=f32(np.concatenate([v[1] for v in vel])),
         root_ang_vel=f32(np.concatenate([v[2] for v in vel])),
-        foot_pos=kin.foot_positions(fk, f32(root_pos), f32(root_quat), f32(joint_pos)),
+        foot_pos=_foot_positions_fn(fk, f32(root_pos), f32(root_quat), f32(joint_pos)),
         frame_clip=jnp.asarray(np.repeat(np.arange(len(clips)), num_frames), dtype=jnp.int32),
         start_idx=jnp.asarray(np.cumsum(num_frames) - num_frames, dtype=jnp.int32),
         num_frames=jnp.asarray(num_frames, dtype=jnp.int32),

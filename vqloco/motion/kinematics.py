@@ -241,6 +241,48 @@ def vector_from_heading_frame(vec: jnp.ndarray, root_quat: jnp.ndarray) -> jnp.n
   return quat_rotate(heading_quat(root_quat), vec)
 
 
+# ------------------------------------------------------------------------------------------- NumPy twins
+# Host-side data processing (clip loading, library building) in float64 without per-shape XLA compiles.
+
+
+def np_quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+  """NumPy float64 :func:`quat_multiply` of [..., 4] quaternions."""
+  aw, ax, ay, az = np.moveaxis(np.asarray(a, np.float64), -1, 0)
+  bw, bx, by, bz = np.moveaxis(np.asarray(b, np.float64), -1, 0)
+  return np.stack(
+      [
+          aw * bw - ax * bx - ay * by - az * bz,
+          aw * bx + ax * bw + ay * bz - az * by,
+          aw * by - ax * bz + ay * bw + az * bx,
+          aw * bz + ax * by - ay * bx + az * bw,
+      ],
+      axis=-1,
+  )
+
+
+def np_quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+  """NumPy float64 :func:`quat_to_rotvec`: [..., 4] unit quaternions to [..., 3] axis · angle, rad."""
+  q = np.asarray(q, np.float64)
+  q = np.where(q[..., :1] < 0, -q, q)
+  s = np.linalg.norm(q[..., 1:], axis=-1)
+  safe = np.where(s > _EPS, s, 1.0)
+  scale = np.where(s > _EPS, 2.0 * np.arctan2(s, q[..., 0]) / safe, 2.0 / q[..., 0])
+  return q[..., 1:] * scale[..., None]
+
+
+def np_quat_from_yaw(yaw: np.ndarray) -> np.ndarray:
+  """NumPy float64 :func:`quat_from_yaw`: [...] rad to [..., 4]."""
+  half = 0.5 * np.asarray(yaw, np.float64)
+  zero = np.zeros_like(half)
+  return np.stack([np.cos(half), zero, zero, np.sin(half)], axis=-1)
+
+
+def np_yaw_of_quat(q: np.ndarray) -> np.ndarray:
+  """NumPy float64 :func:`yaw_of_quat`: [..., 4] to heading [...] rad."""
+  w, x, y, z = np.moveaxis(np.asarray(q, np.float64), -1, 0)
+  return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+
+
 # ------------------------------------------------------------------------------------------- kinematics
 
 

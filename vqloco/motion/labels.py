@@ -79,7 +79,7 @@ def _smooth(x: np.ndarray, width: int, loop: bool) -> np.ndarray:
 def compute_root_speed(clip: MotionClip) -> tuple[np.ndarray, np.ndarray]:
   """(horizontal root speed [T] m/s, yaw rate [T] rad/s) by central differences (one-sided at the ends)."""
   xy = clip.root_pos[:, :2]
-  yaw = np.unwrap(np.asarray(kin.yaw_of_quat(clip.root_quat), np.float64))
+  yaw = np.unwrap(kin.np_yaw_of_quat(clip.root_quat))
   vel = np.gradient(xy, axis=0) * clip.fps
   return np.linalg.norm(vel, axis=1), np.gradient(yaw) * clip.fps
 
@@ -197,7 +197,7 @@ def gait_minutes(clips: Sequence[MotionClip]) -> dict[str, float]:
 def clip_stats(clip: MotionClip) -> dict[str, object]:
   """Summary of one clip for ``vqloco motions info`` (plain JSON-able values; m, s, m/s, rad)."""
   speed, yaw_rate = compute_root_speed(clip)
-  yaw = np.unwrap(np.asarray(kin.yaw_of_quat(clip.root_quat), np.float64))
+  yaw = np.unwrap(kin.np_yaw_of_quat(clip.root_quat))
   z = clip.root_pos[:, 2]
   return {
       "name": clip.name,
