@@ -158,7 +158,7 @@ def test_looping_clip_velocities_wrap():
 
 
 def test_cycle_transform_of_turning_loop():
-  # Quarter circle of radius 1 m, heading turning 90°: T moves (1, 0) -> (0, 1)... here start (0, 0).
+  # Quarter circle of radius 1 m from (0, 0) to (1, 1), heading turning 0 -> 90°.
   num = 11
   phi = np.linspace(0, np.pi / 2, num)
   root_pos = np.stack([np.sin(phi), 1 - np.cos(phi), np.full(num, 0.3)], axis=1)

@@ -1,4 +1,4 @@
-"""Max-robot JSON reader: convention mapping, error messages, glitch repair, real clips (FK feet on the ground)."""
+"""Max-robot JSON reader: convention mapping, error messages, glitch repair, real clips (feet on the ground)."""
 
 from __future__ import annotations
 

@@ -106,8 +106,8 @@ def test_heading_of_tilted_body():
   np.testing.assert_allclose(kin.yaw_of_quat(q), 0.7, atol=1e-6)
   np.testing.assert_allclose(kin.heading_quat(q), kin.quat_from_yaw(0.7), atol=1e-6)
   np.testing.assert_allclose(kin.yaw_of_quat(kin.remove_heading(q)), 0.0, atol=1e-6)
-  # Pitched nose-down 0.4 rad: gravity in the body frame is (sin 0.4, 0, -cos 0.4) ... with +y pitch the
-  # body x axis points down, so gravity has a +x component: g_b = R^T (0,0,-1) = (sin 0.4, 0, -cos 0.4).
+  # +0.4 rad about body y tips the nose down; gravity in the body frame is
+  # R^T (0, 0, -1) = (sin 0.4, 0, -cos 0.4).
   np.testing.assert_allclose(kin.gravity_in_body(q), [np.sin(0.4), 0, -np.cos(0.4)], atol=1e-6)
 
 
@@ -120,7 +120,8 @@ def test_heading_frame():
   np.testing.assert_allclose(local, [1, 0, 0], atol=1e-6)
   np.testing.assert_allclose(kin.heading_frame_to_world(local, root_pos, root_quat), point, atol=1e-6)
   # World velocity +x is to the robot's right: (0, -1, 0).
-  np.testing.assert_allclose(kin.vector_to_heading_frame(jnp.array([1.0, 0, 0]), root_quat), [0, -1, 0], atol=1e-6)
+  east = jnp.array([1.0, 0, 0])
+  np.testing.assert_allclose(kin.vector_to_heading_frame(east, root_quat), [0, -1, 0], atol=1e-6)
   np.testing.assert_allclose(
       kin.vector_from_heading_frame(jnp.array([0.0, -1, 0]), root_quat), [1, 0, 0], atol=1e-6
   )

@@ -76,9 +76,10 @@ def test_matches_numpy_interpolation(lib, sample_fn):
 
 
 def test_velocities_match_analytic(lib, sample_fn):
-  # Off-frame times, away from the open clip's first and last interval (one-sided differences there, error
-  # A ω² h / 2 = 0.26 rad/s). Errors (h = 1/60 s): central difference A ω (ω h)²/6 = 0.013 rad/s for the joints,
-  # v (ω_yaw h)²/6 = 4e-5 m/s for the root; lerp between frames adds A ω³ h²/8 = 0.0095 rad/s.
+  # Off-frame times, away from the open clip's first and last interval (one-sided differences there,
+  # error A ω² h / 2 = 0.26 rad/s). Errors (h = 1/60 s): central difference A ω (ω h)²/6 = 0.013 rad/s
+  # for the joints, v (ω_yaw h)²/6 = 4e-5 m/s for the root; lerp adds A ω³ h²/8 = 0.0095 rad/s.
+  # Measured: 0.0196 rad/s, 6.6e-5 m/s, 2.7e-6 rad/s.
   t = np.linspace(0.037, 1.963, 25)
   ref = sample_fn(lib, jnp.zeros(25, jnp.int32), t)
   truth = circle_state(t)
@@ -150,13 +151,15 @@ def test_real_library_sampling(shared_data, robot):
   from vqloco.motion.formats import load_clips
 
   names = ("dog_jump_002_ret.txt", "dog_quad_walkrun_007_ret.txt")
-  real = MotionLibrary.from_clips(load_clips([shared_data / "lifelike_max_motions" / n for n in names]), robot)
+  paths = [shared_data / "lifelike_max_motions" / n for n in names]
+  real = MotionLibrary.from_clips(load_clips(paths), robot)
   ids = jnp.array([0, 0, 1, 1])
   times = jnp.array([0.0, 176 / 120, 3.3, 100.0])  # frame 0, the first jump apex, mid-clip, past the end
   ref = jax.jit(sampling.sample_reference)(real, ids, times)
   np.testing.assert_allclose(ref.root_pos[1, 2], 0.589, atol=1e-3)  # apex height of the first jump
   assert int(ref.gait[1]) == GAITS.index("jump")
-  np.testing.assert_allclose(ref.root_pos[3], real.root_pos[real.start_idx[1] + real.num_frames[1] - 1], atol=1e-6)
+  last = int(real.start_idx[1] + real.num_frames[1] - 1)
+  np.testing.assert_allclose(ref.root_pos[3], real.root_pos[last], atol=1e-6)
   speed = np.linalg.norm(np.asarray(ref.root_lin_vel)[:, :2], axis=1)
   assert np.all(speed < 6.0)
   assert np.all(np.isfinite(np.asarray(ref.foot_pos)))

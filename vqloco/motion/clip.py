@@ -93,7 +93,9 @@ class MotionClip:
     object.__setattr__(self, "root_quat", self.root_quat / norm[:, None])
     gait = np.asarray(self.gait)
     if gait.shape != (num,) or not np.issubdtype(gait.dtype, np.integer):
-      raise ValueError(f"{where}: gait must be an integer array of shape [T] = ({num},), got {gait.dtype} {gait.shape}")
+      raise ValueError(
+          f"{where}: gait must be an integer array of shape [T] = ({num},), got {gait.dtype} {gait.shape}"
+      )
     bad = np.flatnonzero((gait < 0) | (gait >= len(GAITS)))
     if bad.size:
       raise ValueError(f"{where}: gait must index GAITS {GAITS}; frame {bad[0]} has {gait[bad[0]]}")
@@ -376,7 +378,9 @@ def read_clips_file(path: str | Path) -> tuple[list[MotionClip], np.ndarray | No
   if not isinstance(entries, list) or len(entries) != len(counts):
     raise ValueError(f"{path}: metadata lists {len(entries or [])} clips but num_frames has {len(counts)}")
   if int(counts.sum()) != len(arrays["root_pos"]):
-    raise ValueError(f"{path}: num_frames sums to {int(counts.sum())} but root_pos has {len(arrays['root_pos'])} rows")
+    raise ValueError(
+        f"{path}: num_frames sums to {int(counts.sum())} but root_pos has {len(arrays['root_pos'])} rows"
+    )
   clips, stops = [], np.cumsum(counts)
   for entry, stop, count in zip(entries, stops, counts):
     s = slice(int(stop - count), int(stop))

@@ -197,7 +197,7 @@ def heading_quat(q: jnp.ndarray) -> jnp.ndarray:
 
 
 def remove_heading(q: jnp.ndarray) -> jnp.ndarray:
-  """[..., 4] orientation relative to its own heading frame: heading_quat(q)^-1 ⊗ q (roll and pitch only)."""
+  """[..., 4] orientation in its own heading frame, heading_quat(q)^-1 ⊗ q: roll and pitch only."""
   return quat_multiply(quat_conjugate(heading_quat(q)), q)
 
 
