@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -113,12 +115,13 @@ def test_ppo_loss_adds_up_its_terms_and_trains_the_encoder():
                             std=sample.std, value=jnp.zeros(6), advantage=jnp.arange(6.0) - 2.5,
                             target=jnp.ones(6))
   coefs = learning.LossConfig(entropy_coef=0.01, value_coef=0.5)
-  loss, m = learning.compute_ppo_loss(params, None, batch, nets=nets, coefs=coefs)
+  loss_fn = functools.partial(learning.compute_ppo_loss, nets=nets, coefs=coefs)
+  loss, m = jax.jit(loss_fn)(params, None, batch)
   parts = m["train/policy_loss"] + 0.5 * m["train/value_loss"] - 0.01 * m["train/entropy"] + m["vq/loss"]
   np.testing.assert_allclose(float(loss), float(parts), rtol=1e-6)
   assert float(m["train/kl"]) == pytest.approx(0.0, abs=1e-6)  # evaluated at the behaviour params
   assert float(m["train/clip_fraction"]) == 0.0
-  grads, _ = jax.grad(learning.compute_ppo_loss, has_aux=True)(params, None, batch, nets=nets, coefs=coefs)
+  grads, _ = jax.jit(jax.grad(loss_fn, has_aux=True))(params, None, batch)
   assert all(float(jnp.sum(jnp.abs(g))) > 0 for g in jax.tree.leaves(grads["encoder"]))
   assert float(jnp.sum(jnp.abs(grads["codebook"]))) > 0  # from the VQ codebook term
   assert float(jnp.sum(jnp.abs(grads["log_std"]))) > 0
