@@ -38,7 +38,7 @@ _QUAT_NORM_TOL = 1e-3
 _foot_positions_fn = jax.jit(kin.foot_positions)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # eq on arrays is ambiguous: identity semantics
 class MotionClip:
   """One motion take in vqloco conventions (NumPy arrays, validated on construction).
 
