@@ -1,0 +1,786 @@
+"""Retargeting animal keypoints to the robot: scaled root motion, pinned foot targets, batched IK, report.
+
+Pipeline (one :class:`~vqloco.motion.keypoints.KeypointClip` -> one robot ``MotionClip``):
+
+1. **Root.** The animal's trunk frame comes from its leg roots, pelvis and neck
+   (:func:`~vqloco.motion.keypoints.compute_body_frames`: heading from the body axis, roll and pitch from
+   the shoulder-hip plane); its neutral pitch (median while standing) is removed. The root is the
+   leg-root centre, scaled by the leg ratio about the floor (strides and speeds shrink with the legs) and
+   started at x = y = 0.
+2. **Morphology scaling** (:class:`Scaling`, :func:`estimate_scaling`, overridable): ``leg_ratio`` =
+   robot hip height above the floor in the home pose / animal leg-root height above the floor while
+   standing; ``body_length_ratio`` = robot hip span / animal leg-root span (reported: each foot is
+   anchored to its own hip, which absorbs a different body length).
+3. **Flight** (no toe in contact for ``min_flight_frames``): the root is refitted to a ballistic arc with
+   the true g between take-off and touch-down; scaling lengths but not time would otherwise give r g.
+4. **Foot targets.** Each toe's offset from its leg root (heading frame) minus its standing offset is
+   scaled by the leg ratio and added to the robot's standing foot offset from its hip. Stance toes
+   (:func:`~vqloco.motion.keypoints.detect_toe_contacts`) are pinned on the ground (z = foot radius) at the
+   run's mean position: no skating, no penetration. Swing targets blend continuously into the pins and
+   stay above the ground.
+5. **IK** (:func:`make_ik_solver`): projected damped Gauss-Newton on our MJCF's FK over all frames at
+   once, minimising the named :class:`IKWeights` costs (foot position, joint-limit margin, frame-to-frame
+   smoothness as a Jacobi sweep, closeness to the home pose) inside the MJCF joint ranges.
+6. **Report** (:func:`compute_report`): foot error, limit violations, skating, penetration, footfall
+   agreement between source toes and robot feet, root height and speed ranges, solve time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from vqloco import robot as robot_lib
+from vqloco.motion import clip as clip_lib
+from vqloco.motion import keypoints as kp_lib
+from vqloco.motion import kinematics as kin
+from vqloco.motion import labels as labels_lib
+
+# ------------------------------------------------------------------------------------------- configs
+
+
+@dataclasses.dataclass(frozen=True)
+class IKWeights:
+  """Weights of the IK least-squares costs (each cost is 0.5 * weight * residual^2, summed).
+
+  Attributes:
+    foot: per m^2 of foot-centre position error (all four feet).
+    joint_limit: per rad^2 of a joint beyond its range shrunk by ``IKConfig.limit_margin``.
+    smoothness: per rad^2 of joint change between consecutive frames.
+    default_pose: per rad^2 away from the home pose (picks a natural solution when feet leave reach).
+    ground: per m^2 of a foot sphere below the floor (wins over the foot cost when a target is out of
+      reach, so unreachable feet stay out of the floor).
+  """
+
+  foot: float = 1.0
+  joint_limit: float = 1.0
+  smoothness: float = 1e-4
+  default_pose: float = 1e-5
+  ground: float = 100.0
+
+
+@dataclasses.dataclass(frozen=True)
+class IKConfig:
+  """IK solver settings.
+
+  Attributes:
+    iterations: Gauss-Newton iterations (all frames in parallel).
+    damping: Levenberg-Marquardt damping added to the normal matrix.
+    max_step: per-iteration joint step clip, rad.
+    limit_margin: soft joint-limit margin inside the MJCF range, rad.
+    knee_upper: upper knee bound for the solver, rad (keeps the home branch, knee bent backwards); None
+      uses the MJCF range.
+    chunk_frames: frames per jitted solve (longer clips are solved chunk by chunk; one compile).
+  """
+
+  iterations: int = 24
+  damping: float = 1e-6
+  max_step: float = 0.3
+  limit_margin: float = 0.02
+  knee_upper: float | None = -0.05
+  chunk_frames: int = 1024
+
+
+@dataclasses.dataclass(frozen=True)
+class RetargetConfig:
+  """How keypoints become robot motion.
+
+  Attributes:
+    weights: IK cost weights.
+    ik: IK solver settings.
+    contact: toe contact detection on the source keypoints (source units).
+    neck_weight: weight of the pelvis-to-neck axis in the body forward axis (0: leg roots only).
+    leg_ratio: override of the estimated animal-to-robot leg length ratio (None: estimate it).
+    height_offset: added to the robot root height, m.
+    ballistic_flight: refit the root to a ballistic arc (true g) in flight phases.
+    min_flight_frames: shortest all-feet-off run treated as flight, frames.
+    gravity: m/s^2.
+  """
+
+  weights: IKWeights = dataclasses.field(default_factory=IKWeights)
+  ik: IKConfig = dataclasses.field(default_factory=IKConfig)
+  contact: kp_lib.ContactConfig = dataclasses.field(default_factory=kp_lib.ContactConfig)
+  neck_weight: float = 0.2
+  leg_ratio: float | None = None
+  height_offset: float = 0.0
+  ballistic_flight: bool = True
+  min_flight_frames: int = 3
+  gravity: float = 9.81
+
+
+@dataclasses.dataclass(frozen=True)
+class Scaling:
+  """Animal-to-robot morphology mapping of one clip (source lengths in m).
+
+  Attributes:
+    leg_ratio: robot / animal leg (hip height) ratio; scales root motion and toe offsets.
+    body_length_ratio: robot hip span / animal leg-root span (reported).
+    height_offset: added to the robot root height, m.
+    pitch_offset: the animal's neutral trunk pitch (nose up > 0), removed from the root, rad.
+    neutral_toe: [4, 3] the animal's standing toe offset from its leg root, heading frame, m.
+  """
+
+  leg_ratio: float
+  body_length_ratio: float
+  height_offset: float
+  pitch_offset: float
+  neutral_toe: np.ndarray
+
+  def to_dict(self) -> dict:
+    return {k: np.round(np.asarray(v), 5).tolist() for k, v in dataclasses.asdict(self).items()}
+
+
+# ------------------------------------------------------------------------------------------- robot side
+
+
+class RobotLegs(NamedTuple):
+  """Leg geometry read from the MJCF through FK (trunk frame, home pose).
+
+  hips [4, 3] leg-root body origins, m; neutral_feet [4, 3] home foot centre minus hip, m; foot_radius m;
+  hip_height: hip height above the floor at home, m; hip_span: front-to-hind hip distance, m;
+  home_q [12] rad; lower, upper [12] MJCF joint range, rad.
+  """
+
+  hips: np.ndarray
+  neutral_feet: np.ndarray
+  foot_radius: float
+  hip_height: float
+  hip_span: float
+  home_q: np.ndarray
+  lower: np.ndarray
+  upper: np.ndarray
+
+
+def leg_chain_bodies(fk: kin.ForwardKinematics) -> np.ndarray:
+  """[4, 3] local FK body indices of each leg's chain below the trunk (hip, thigh, calf).
+
+  Raises:
+    ValueError: when a leg is not 3 hinged bodies driven by joints 3 leg .. 3 leg + 2 (the IK relies on
+      each foot depending on its own leg's joints only).
+  """
+  chains = []
+  for leg, body in enumerate(fk.foot_bodies):
+    chain = [body]
+    while fk.parents[chain[-1]] != 0:
+      chain.append(fk.parents[chain[-1]])
+    chain = chain[::-1]
+    if [fk.joint_index[b] for b in chain] != [3 * leg, 3 * leg + 1, 3 * leg + 2]:
+      raise ValueError(
+          f"MJCF leg {kp_lib.LEGS[leg]}: IK needs 3 hinged bodies driven by joints {3 * leg}..{3 * leg + 2}"
+      )
+    chains.append(chain)
+  return np.array(chains)
+
+
+def make_robot_legs(robot: robot_lib.RobotModel, fk: kin.ForwardKinematics) -> RobotLegs:
+  """Reads hip positions, standing foot offsets and foot radius from the MJCF (no hard-coded lengths)."""
+  home_q = jnp.asarray(robot.home_joint_angles, jnp.float32)
+  pos, _ = kin.body_poses(fk, jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), home_q)
+  hips = np.asarray(pos, np.float64)[leg_chain_bodies(fk)[:, 0]]
+  feet = np.asarray(kin.foot_positions_in_trunk(fk, home_q), np.float64)
+  radius = robot.model.geom_size[robot.foot_geom_ids, 0]
+  return RobotLegs(
+      hips=hips,
+      neutral_feet=feet - hips,
+      foot_radius=float(radius.mean()),
+      hip_height=float(robot.home_height + hips[:, 2].mean()),
+      hip_span=float(np.linalg.norm(hips[:2].mean(0) - hips[2:].mean(0))),
+      home_q=np.asarray(robot.home_joint_angles, np.float64),
+      lower=robot.joint_range[:, 0].copy(),
+      upper=robot.joint_range[:, 1].copy(),
+  )
+
+
+# ------------------------------------------------------------------------------------------- IK
+
+
+class LegChains(NamedTuple):
+  """The four leg chains of the FK tree stacked for vectorised IK (trunk frame; legs FR, FL, HR, HL).
+
+  body_pos [4, 3, 3] and body_rot [4, 3, 3, 3] place each of a leg's three bodies in its parent;
+  axis [4, 3, 3] and anchor [4, 3, 3] are its hinges in body frames; foot [4, 3] the foot centre in the
+  last body, m.
+  """
+
+  body_pos: jnp.ndarray
+  body_rot: jnp.ndarray
+  axis: jnp.ndarray
+  anchor: jnp.ndarray
+  foot: jnp.ndarray
+
+
+def make_leg_chains(fk: kin.ForwardKinematics) -> LegChains:
+  """Stacks the legs of ``fk`` for :func:`leg_fk_and_jacobian` (see :func:`leg_chain_bodies`)."""
+  idx = leg_chain_bodies(fk)
+  return LegChains(
+      body_pos=fk.body_pos[idx],
+      body_rot=kin.quat_to_matrix(fk.body_quat[idx]),
+      axis=fk.joint_axis[idx],
+      anchor=fk.joint_anchor[idx],
+      foot=fk.foot_offsets,
+  )
+
+
+def _axis_angle_matrix(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
+  """Rodrigues: [..., 3] unit axes and [...] angles (rad) to [..., 3, 3] rotation matrices."""
+  k = jnp.stack(
+      [
+          jnp.stack([jnp.zeros_like(axis[..., 0]), -axis[..., 2], axis[..., 1]], -1),
+          jnp.stack([axis[..., 2], jnp.zeros_like(axis[..., 0]), -axis[..., 0]], -1),
+          jnp.stack([-axis[..., 1], axis[..., 0], jnp.zeros_like(axis[..., 0])], -1),
+      ],
+      -2,
+  )
+  s, c = jnp.sin(angle)[..., None, None], jnp.cos(angle)[..., None, None]
+  return jnp.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def leg_fk_and_jacobian(chains: LegChains, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+  """Foot centres and their joint Jacobians in the trunk frame.
+
+  Args:
+    chains: stacked leg chains.
+    q: [..., 12] joint angles, rad.
+
+  Returns:
+    (feet [..., 4, 3] m, jac [..., 4, 3 xyz, 3 joints] m/rad): column j is axis_j x (foot - anchor_j).
+  """
+  ql = q.reshape(q.shape[:-1] + (4, 3))
+  rot = jnp.broadcast_to(jnp.eye(3), ql.shape[:-1] + (3, 3))
+  pos = jnp.zeros(ql.shape[:-1] + (3,))
+  anchors, axes = [], []
+  for k in range(3):
+    pos = pos + jnp.einsum("...ij,...j->...i", rot, chains.body_pos[:, k])
+    rot = rot @ chains.body_rot[:, k]
+    anchor = pos + jnp.einsum("...ij,...j->...i", rot, chains.anchor[:, k])
+    axes.append(jnp.einsum("...ij,...j->...i", rot, chains.axis[:, k]))
+    rot = rot @ _axis_angle_matrix(chains.axis[:, k], ql[..., k])
+    pos = anchor - jnp.einsum("...ij,...j->...i", rot, chains.anchor[:, k])
+    anchors.append(anchor)
+  feet = pos + jnp.einsum("...ij,...j->...i", rot, chains.foot)
+  jac = jnp.stack([jnp.cross(a, feet - p) for a, p in zip(axes, anchors)], axis=-1)
+  return feet, jac
+
+
+def _solve3(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """Solves [..., 3, 3] a x = [..., 3] b by the adjugate (cheap and vectorised; a is SPD here)."""
+  r0, r1, r2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+  c0, c1, c2 = jnp.cross(r1, r2), jnp.cross(r2, r0), jnp.cross(r0, r1)
+  det = jnp.sum(r0 * c0, axis=-1, keepdims=True)
+  return (c0 * b[..., :1] + c1 * b[..., 1:2] + c2 * b[..., 2:]) / det
+
+
+class IKFrames(NamedTuple):
+  """Per-frame IK inputs, trunk frame ([N, ...]).
+
+  targets [N, 4, 3] foot-centre targets, m; foot_w [N, 4] foot cost scale; up [N, 3] world +z in the
+  trunk frame and lift [N] root height minus foot radius, m (a foot at p clears the floor by
+  up . p + lift); link [N, 1, 1] 1 where frame t is joined to t + 1 by the smoothness cost.
+  """
+
+  targets: jnp.ndarray
+  foot_w: jnp.ndarray
+  up: jnp.ndarray
+  lift: jnp.ndarray
+  link: jnp.ndarray
+
+
+def _gauss_newton_step(chains, weights, cfg, bounds, q, frames: IKFrames):
+  """One projected damped Gauss-Newton step of all frames at once; q [N, 12] rad -> [N, 12] rad.
+
+  Floor: a leg whose foot is below the floor, or whose unconstrained step would take it there, gets the
+  linearised floor residual (clearance after the step) in its least squares, so feet pulled by an
+  unreachable target slide along the floor instead of through it. Joint bounds: joints at a bound that
+  the step pushes outwards are frozen and the other joints re-solved (projected Newton).
+  """
+  lower, upper, soft_lo, soft_hi, home = bounds
+  feet, jac = leg_fk_and_jacobian(chains, q)
+  ql = q.reshape(-1, 4, 3)
+  q_prev = jnp.concatenate([ql[:1], ql[:-1]])  # Jacobi sweep: neighbours from the last iterate
+  q_next = jnp.concatenate([ql[1:], ql[-1:]])
+  link_next = frames.link
+  link_prev = jnp.concatenate([jnp.zeros_like(link_next[:1]), link_next[:-1]])
+  over = jnp.maximum(ql - soft_hi, 0.0) - jnp.maximum(soft_lo - ql, 0.0)
+  wf = weights.foot * frames.foot_w[..., None]
+  grad = (
+      wf * jnp.einsum("...xa,...x->...a", jac, feet - frames.targets)
+      + weights.default_pose * (ql - home)
+      + weights.smoothness * (link_prev * (ql - q_prev) + link_next * (ql - q_next))
+      + weights.joint_limit * over
+  )
+  diag = (
+      weights.default_pose
+      + weights.smoothness * (link_prev + link_next)
+      + weights.joint_limit * (over != 0)
+      + cfg.damping
+  )
+  hess = wf[..., None] * jnp.einsum("...xa,...xb->...ab", jac, jac) + diag[..., None] * jnp.eye(3)
+  clearance = (jnp.einsum("nlx,nx->nl", feet, frames.up) + frames.lift[:, None])[..., None]  # [N, 4, 1]
+  j_up = jnp.einsum("nlxa,nx->nla", jac, frames.up)  # d clearance / d q, [N, 4, 3]
+  predicted = clearance - jnp.sum(j_up * _solve3(hess, grad), axis=-1, keepdims=True)
+  floor = weights.ground * ((clearance < 0) | (predicted < 0))
+  grad = grad + floor * clearance * j_up
+  hess = hess + floor[..., None] * j_up[..., :, None] * j_up[..., None, :]
+  step = -_solve3(hess, grad)
+  blocked = ((ql <= lower + 1e-6) & (step < 0)) | ((ql >= upper - 1e-6) & (step > 0))
+  free = (~blocked).astype(q.dtype)
+  hess = hess * free[..., :, None] * free[..., None, :] + (1 - free)[..., None] * jnp.eye(3)
+  step = jnp.clip(-_solve3(hess, grad * free), -cfg.max_step, cfg.max_step)
+  return jnp.clip(ql + step, lower, upper).reshape(q.shape)
+
+
+def make_ik_solver(
+    robot: robot_lib.RobotModel,
+    weights: IKWeights = IKWeights(),
+    config: IKConfig = IKConfig(),
+) -> Callable[..., np.ndarray]:
+  """Builds ``solve(targets, up=None, lift=None, foot_weight=None, link=None, q_init=None) -> q [T, 12]``.
+
+  Args of ``solve`` (trunk frame, T frames): targets [T, 4, 3] foot-centre targets, m; up [T, 3] world +z
+  and lift [T] root height minus foot radius, m, for the floor cost (default: no floor); foot_weight
+  [T, 4] foot cost scale (default 1); link [T - 1] whether consecutive frames are joined by the smoothness
+  cost (default all); q_init [T, 12] start, rad (default home). Frames are solved
+  ``config.chunk_frames`` at a time by one jitted program (the smoothness link at a chunk edge is dropped).
+  """
+  fk = kin.make_forward_kinematics(robot)
+  legs = make_robot_legs(robot, fk)
+  lower, upper = legs.lower.copy(), legs.upper.copy()
+  if config.knee_upper is not None:
+    upper[2::3] = np.minimum(upper[2::3], config.knee_upper)
+  shape = lambda x: jnp.asarray(np.asarray(x).reshape(4, 3), jnp.float32)  # noqa: E731
+  margin = config.limit_margin
+  bounds = tuple(shape(b) for b in (lower, upper, lower + margin, upper - margin, legs.home_q))
+  chains = make_leg_chains(fk)
+
+  @jax.jit
+  def solve_chunk(q, frames):
+    body = lambda _, q: _gauss_newton_step(chains, weights, config, bounds, q, frames)  # noqa: E731
+    return jax.lax.fori_loop(0, config.iterations, body, q)
+
+  home_feet = np.asarray(legs.hips + legs.neutral_feet, np.float32)
+
+  def solve(targets, up=None, lift=None, foot_weight=None, link=None, q_init=None) -> np.ndarray:
+    num, chunk = len(targets), config.chunk_frames
+    padded = -(-num // chunk) * chunk
+
+    def pad(x, default, fill):
+      x = np.broadcast_to(default, (num,) + np.shape(fill)) if x is None else x
+      x = np.asarray(x, np.float32)
+      return np.concatenate([x, np.broadcast_to(fill, (padded - num,) + x.shape[1:])]).astype(np.float32)
+
+    link = None if link is None else np.append(np.asarray(link, np.float32), 0.0)
+    frames = IKFrames(
+        targets=pad(targets, None, home_feet),
+        foot_w=pad(foot_weight, 1.0, np.zeros(4)),
+        up=pad(up, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0])),
+        lift=pad(lift, 1e3, 1e3),  # far above the feet: no floor cost
+        link=pad(link, 1.0, 0.0)[:, None, None],
+    )
+    frames.link[num - 1] = 0.0  # not joined to the padding,
+    frames.link[chunk - 1 :: chunk] = 0.0  # nor across chunk edges
+    q0 = np.clip(pad(q_init, legs.home_q, legs.home_q), lower, upper).astype(np.float32)
+    out = [
+        solve_chunk(q0[s : s + chunk], IKFrames(*(f[s : s + chunk] for f in frames)))
+        for s in range(0, padded, chunk)
+    ]
+    return np.asarray(jnp.concatenate(out), np.float64)[:num]
+
+  return solve
+
+
+# ------------------------------------------------------------------------------------------- root and targets
+
+
+class FootTargets(NamedTuple):
+  """Everything the IK needs for one clip, in the robot's world (m).
+
+  root_pos [T, 3], root_rot [T, 3, 3] (columns: trunk axes), root_quat [T, 4] (w, x, y, z); scaled
+  [T, 4, 3] the source toes mapped onto the robot (before pinning); targets [T, 4, 3] the IK foot-centre
+  targets (stance pinned, swing blended); contact [T, 4] source toe contacts; flight [T] frames refitted
+  as ballistic; floor_height the source floor z, m; scaling the mapping used.
+  """
+
+  root_pos: np.ndarray
+  root_rot: np.ndarray
+  root_quat: np.ndarray
+  scaled: np.ndarray
+  targets: np.ndarray
+  contact: np.ndarray
+  flight: np.ndarray
+  floor_height: float
+  scaling: Scaling
+
+
+def _heading_rotation(rot: np.ndarray) -> np.ndarray:
+  """[T, 3, 3] yaw-only rotations with the heading of [T, 3, 3] body rotations (x axis on the ground)."""
+  yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+  c, s, z, o = np.cos(yaw), np.sin(yaw), np.zeros_like(yaw), np.ones_like(yaw)
+  return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def _pitch_matrix(angle: float) -> np.ndarray:
+  c, s = np.cos(angle), np.sin(angle)
+  return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _matrix_to_quat(rot: np.ndarray) -> np.ndarray:
+  """[T, 3, 3] rotation matrices to [T, 4] (w, x, y, z) unit quaternions with w >= 0 (MuJoCo C)."""
+  quat = np.empty((len(rot), 4))
+  for t, m in enumerate(rot):
+    mujoco.mju_mat2Quat(quat[t], m.reshape(9))
+  return np.where(quat[:, :1] < 0, -quat, quat)
+
+
+class _Standing(NamedTuple):
+  """Per-clip samples of the standing frames that :func:`estimate_scaling` pools."""
+
+  rel: list  # per leg [n_i, 3] toe - leg root, heading frame, m
+  height: list  # per leg [n_i] leg-root height above the floor, m
+  pitch: np.ndarray  # [n] trunk pitch of frames with all feet down, rad
+  span: np.ndarray  # [T] leg-root span, m
+
+
+def _standing_samples(kp: kp_lib.KeypointClip, config: RetargetConfig) -> _Standing:
+  contact = kp_lib.detect_toe_contacts(kp, config.contact)
+  centre, rot = kp_lib.compute_body_frames(kp, config.neck_weight)
+  roots, toes = kp.keypoints(kp_lib.LEG_ROOT_KEYPOINTS), kp.keypoints(kp_lib.TOE_KEYPOINTS)
+  floor = float(kp_lib.toe_resting_heights(kp, config.contact).min())
+  height = centre[:, 2] - floor
+  upright = height > 0.75 * np.percentile(height, 95)
+  rel = np.einsum("tji,tkj->tki", _heading_rotation(rot), toes - roots)
+  refs = [(contact[:, i] & upright) if (contact[:, i] & upright).sum() >= 3 else upright for i in range(4)]
+  still = contact.all(axis=1) & upright
+  pitch = np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0))
+  return _Standing(
+      rel=[rel[ref, i] for i, ref in enumerate(refs)],
+      height=[roots[ref, i, 2] - floor for i, ref in enumerate(refs)],
+      pitch=pitch[still] if still.sum() >= 3 else pitch[upright],
+      span=np.linalg.norm(roots[:, :2].mean(1) - roots[:, 2:].mean(1), axis=-1),
+  )
+
+
+def estimate_scaling(
+    clips: Sequence[kp_lib.KeypointClip], legs: RobotLegs, config: RetargetConfig = RetargetConfig()
+) -> Scaling:
+  """Estimates one :class:`Scaling` from the standing frames of ``clips`` (one animal: samples pooled).
+
+  Standing frames of a toe: in contact, with the leg-root centre above 75 % of its 95th-percentile height
+  in that clip (this drops lying and sitting); all upright frames when the toe never touches down there.
+  ``config.leg_ratio`` and ``config.height_offset`` override the estimate.
+  """
+  samples = [_standing_samples(kp, config) for kp in clips]
+  rel = [np.concatenate([s.rel[i] for s in samples]) for i in range(4)]
+  heights = [np.median(np.concatenate([s.height[i] for s in samples])) for i in range(4)]
+  return Scaling(
+      leg_ratio=float(config.leg_ratio or legs.hip_height / np.mean(heights)),
+      body_length_ratio=float(legs.hip_span / np.median(np.concatenate([s.span for s in samples]))),
+      height_offset=float(config.height_offset),
+      pitch_offset=float(np.median(np.concatenate([s.pitch for s in samples]))),
+      neutral_toe=np.stack([np.median(r, axis=0) for r in rel]),
+  )
+
+
+def _ballistic_root(root_pos: np.ndarray, contact: np.ndarray, fps: float, config: RetargetConfig):
+  """Refits the root in flight runs (no contact, >= min_flight_frames, inside the clip) to a ballistic
+  arc through the last stance frame before and the first after. Returns (root_pos [T, 3], flight [T])."""
+  root_pos, flight = root_pos.copy(), np.zeros(len(root_pos), bool)
+  if not config.ballistic_flight:
+    return root_pos, flight
+  for start, stop in kp_lib.find_runs(~contact.any(axis=1), True):
+    if stop - start < config.min_flight_frames or start == 0 or stop == len(root_pos):
+      continue
+    k0, k1 = start - 1, stop
+    dur, tau = (k1 - k0) / fps, (np.arange(start, stop) - k0) / fps
+    p0, p1 = root_pos[k0], root_pos[k1]
+    root_pos[start:stop] = p0 + (p1 - p0) * (tau / dur)[:, None]
+    root_pos[start:stop, 2] += 0.5 * config.gravity * tau * (dur - tau)
+    flight[start:stop] = True
+  return root_pos, flight
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+  x = np.clip(x, 0.0, 1.0)
+  return x * x * (3 - 2 * x)
+
+
+def _pin_and_blend(raw: np.ndarray, contact: np.ndarray, foot_radius: float, z_frames: int = 3) -> np.ndarray:
+  """[T, 4, 3] targets: stance runs pinned at their mean xy on the ground; swing runs offset by the pin
+  corrections at their two ends, blended by a smoothstep across the swing in xy and over ``z_frames``
+  frames at each end in z (so lifted feet clear the ground as soon as the source toe does); all targets
+  kept at or above the ground."""
+  out, num = raw.copy(), len(raw)
+  for i in range(4):
+    fix = np.zeros((num, 3))
+    for start, stop in kp_lib.find_runs(contact[:, i], True):
+      fix[start:stop] = np.append(raw[start:stop, i, :2].mean(0), foot_radius) - raw[start:stop, i]
+    for start, stop in kp_lib.find_runs(contact[:, i], False):
+      before = fix[start - 1] if start > 0 else np.zeros(3)
+      after = fix[stop] if stop < num else np.zeros(3)
+      u = np.arange(start, stop)
+      s = _smoothstep((u - start + 1) / (stop - start + 1))[:, None]
+      if start == 0 or stop == num:  # open end: hold the one correction there is
+        s = np.full_like(s, 1.0 if start == 0 else 0.0)
+      fix[start:stop, :2] = (1 - s) * before[:2] + s * after[:2]
+      w_before = 0.0 if start == 0 else 1 - _smoothstep((u - start + 1) / (z_frames + 1))
+      w_after = 0.0 if stop == num else 1 - _smoothstep((stop - u) / (z_frames + 1))
+      fix[start:stop, 2] = w_before * before[2] + w_after * after[2]
+    out[:, i] = raw[:, i] + fix
+  out[..., 2] = np.maximum(out[..., 2], foot_radius)
+  return out
+
+
+def compute_foot_targets(
+    kp: kp_lib.KeypointClip, legs: RobotLegs, scaling: Scaling, config: RetargetConfig = RetargetConfig()
+) -> FootTargets:
+  """Maps a keypoint clip onto the robot: root pose, scaled toes and the pinned IK foot targets."""
+  contact = kp_lib.detect_toe_contacts(kp, config.contact)
+  floor = float(kp_lib.toe_resting_heights(kp, config.contact).min())
+  r = scaling.leg_ratio
+  centre, rot = kp_lib.compute_body_frames(kp, config.neck_weight)
+  rot = rot @ _pitch_matrix(scaling.pitch_offset)
+  root = r * (centre - np.array([0.0, 0.0, floor]))
+  root[:, :2] -= root[0, :2]
+  root[:, 2] += scaling.height_offset
+  root, flight = _ballistic_root(root, contact, kp.fps, config)
+  heading = _heading_rotation(rot)
+  toes, roots = kp.keypoints(kp_lib.TOE_KEYPOINTS), kp.keypoints(kp_lib.LEG_ROOT_KEYPOINTS)
+  offset = legs.neutral_feet + r * (np.einsum("tji,tkj->tki", heading, toes - roots) - scaling.neutral_toe)
+  hips = root[:, None] + np.einsum("tij,kj->tki", rot, legs.hips)
+  scaled = hips + np.einsum("tij,tkj->tki", heading, offset)
+  return FootTargets(
+      root_pos=root,
+      root_rot=rot,
+      root_quat=_matrix_to_quat(rot),
+      scaled=scaled,
+      targets=_pin_and_blend(scaled, contact, legs.foot_radius),
+      contact=contact,
+      flight=flight,
+      floor_height=floor,
+      scaling=scaling,
+  )
+
+
+# ------------------------------------------------------------------------------------------- report
+
+
+def robot_foot_contacts(feet: np.ndarray, fps: float, foot_radius: float, scale: float, config: kp_lib.ContactConfig) -> np.ndarray:
+  """[T, 4] robot foot contacts from world foot centres [T, 4, 3]: the source rule with lengths scaled."""
+  speed = np.linalg.norm(kp_lib.finite_difference(feet[..., :2], fps), axis=-1)
+  contact = (feet[..., 2] - foot_radius < scale * config.height) & (speed < scale * config.speed)
+  return np.stack([kp_lib.debounce(contact[:, i], config.min_frames) for i in range(4)], axis=-1)
+
+
+def compute_report(
+    feet: np.ndarray,
+    q: np.ndarray,
+    ft: FootTargets,
+    legs: RobotLegs,
+    fps: float,
+    solve_s: float,
+    contact_config: kp_lib.ContactConfig = kp_lib.ContactConfig(),
+) -> dict:
+  """Quality numbers of one retargeted clip.
+
+  Args:
+    feet: [T, 4, 3] robot foot centres by FK, world, m.
+    q: [T, 12] joint angles, rad.
+    ft: the clip's targets (root, source contacts, scaling).
+    legs: robot leg geometry (foot radius, joint ranges).
+    fps: frame rate.
+    solve_s: IK wall time, s.
+    contact_config: source contact rule (robot contacts use it with lengths scaled by the leg ratio).
+
+  Returns:
+    JSON-ready dict: frames, fps, foot_error_mm_mean/max (robot feet vs IK targets),
+    source_toe_error_mm_mean (vs the scaled source toes before pinning), joint_limit_violations
+    (frame-joint pairs outside the MJCF range), skate_mm_per_s (mean horizontal robot foot speed while the
+    source toe is planted), penetration_mm (deepest foot sphere below the floor), footfall_agreement
+    (fraction of frame-foot pairs whose robot contact equals the source contact), footfall_agreement_frames
+    (fraction of frames with all four equal), stance_fraction, flight_frames, root_height_m [min, max],
+    root_speed_mps [min, max] (horizontal), solve_s, scaling.
+  """
+  err = np.linalg.norm(feet - ft.targets, axis=-1) * 1e3
+  robot_contact = robot_foot_contacts(feet, fps, legs.foot_radius, ft.scaling.leg_ratio, contact_config)
+  planted = ft.contact[1:] & ft.contact[:-1]
+  slide = np.linalg.norm(np.diff(feet[..., :2], axis=0), axis=-1) * fps * 1e3
+  speed = np.linalg.norm(kp_lib.finite_difference(ft.root_pos[:, :2], fps), axis=-1)
+  same = robot_contact == ft.contact
+  return {
+      "frames": int(len(q)),
+      "fps": float(fps),
+      "foot_error_mm_mean": float(err.mean()),
+      "foot_error_mm_max": float(err.max()),
+      "source_toe_error_mm_mean": float((np.linalg.norm(feet - ft.scaled, axis=-1) * 1e3).mean()),
+      "joint_limit_violations": int(((q < legs.lower - 1e-6) | (q > legs.upper + 1e-6)).sum()),
+      "skate_mm_per_s": float(slide[planted].mean()) if planted.any() else 0.0,
+      "penetration_mm": float(max(0.0, (legs.foot_radius - feet[..., 2]).max()) * 1e3),
+      "footfall_agreement": float(same.mean()),
+      "footfall_agreement_frames": float(same.all(axis=1).mean()),
+      "stance_fraction": float(ft.contact.mean()),
+      "flight_frames": int(ft.flight.sum()),
+      "root_height_m": [float(ft.root_pos[:, 2].min()), float(ft.root_pos[:, 2].max())],
+      "root_speed_mps": [float(speed.min()), float(speed.max())],
+      "solve_s": float(solve_s),
+      "floor_height_m": float(ft.floor_height),
+      "scaling": ft.scaling.to_dict(),
+  }
+
+
+# ------------------------------------------------------------------------------------------- API
+
+
+@dataclasses.dataclass(frozen=True)
+class Retargeter:
+  """A robot, its FK and leg geometry, a config, the compiled IK solver and a compiled world-FK of the
+  feet (kinematics.foot_positions, chunked like the IK) for the report (build with make_retargeter)."""
+
+  robot: robot_lib.RobotModel
+  fk: kin.ForwardKinematics
+  legs: RobotLegs
+  config: RetargetConfig
+  solve: Callable[..., np.ndarray]
+  feet_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _make_feet_fn(fk: kin.ForwardKinematics, chunk: int) -> Callable:
+  """``feet(root_pos [T, 3], root_quat [T, 4], q [T, 12]) -> [T, 4, 3]`` world feet, padded to chunks."""
+  fn = jax.jit(lambda p, r, q: kin.foot_positions(fk, p, r, q))
+
+  def feet(root_pos, root_quat, q):
+    num = len(q)
+    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], -num % chunk, 0)]).astype(np.float32)  # noqa: E731
+    p, r, j = pad(root_pos), pad(root_quat), pad(q)
+    out = [fn(p[s : s + chunk], r[s : s + chunk], j[s : s + chunk]) for s in range(0, len(p), chunk)]
+    return np.asarray(jnp.concatenate(out), np.float64)[:num]
+
+  return feet
+
+
+def make_retargeter(
+    robot: robot_lib.RobotModel | None = None, config: RetargetConfig | None = None
+) -> Retargeter:
+  """Builds a :class:`Retargeter` for ``robot`` (default: vqloco.robot.make_robot())."""
+  robot = robot or robot_lib.make_robot()
+  config = config or RetargetConfig()
+  fk = kin.make_forward_kinematics(robot)
+  return Retargeter(
+      robot=robot,
+      fk=fk,
+      legs=make_robot_legs(robot, fk),
+      config=config,
+      solve=make_ik_solver(robot, config.weights, config.ik),
+      feet_fn=_make_feet_fn(fk, config.ik.chunk_frames),
+  )
+
+
+class RetargetResult(NamedTuple):
+  """clip: the robot MotionClip; report: its quality dict; targets: the FootTargets; feet [T, 4, 3] m."""
+
+  clip: clip_lib.MotionClip
+  report: dict
+  targets: FootTargets
+  feet: np.ndarray
+
+
+def solve_targets(retargeter: Retargeter, ft: FootTargets) -> tuple[np.ndarray, float]:
+  """IK of one clip's targets: (q [T, 12] rad, solve wall time s)."""
+  rot = ft.root_rot
+  local = np.einsum("tji,tkj->tki", rot, ft.targets - ft.root_pos[:, None])
+  start = time.perf_counter()
+  q = retargeter.solve(local, up=rot[:, 2], lift=ft.root_pos[:, 2] - retargeter.legs.foot_radius)
+  return q, time.perf_counter() - start
+
+
+def retarget_clip(
+    retargeter: Retargeter,
+    kp: kp_lib.KeypointClip,
+    scaling: Scaling | None = None,
+    name: str | None = None,
+) -> RetargetResult:
+  """Retargets one keypoint clip.
+
+  Args:
+    retargeter: from :func:`make_retargeter`.
+    kp: the source keypoints.
+    scaling: the morphology mapping (default: :func:`estimate_scaling` of this clip alone).
+    name: clip name (default ``kp.name``).
+
+  Returns:
+    The robot clip (gait labels: the source's own, else vqloco.motion.labels), its report, targets, feet.
+  """
+  scaling = scaling or estimate_scaling([kp], retargeter.legs, retargeter.config)
+  ft = compute_foot_targets(kp, retargeter.legs, scaling, retargeter.config)
+  q, solve_s = solve_targets(retargeter, ft)
+  feet = retargeter.feet_fn(ft.root_pos, ft.root_quat, q)
+  clip = clip_lib.MotionClip(
+      name=name or kp.name,
+      source=kp.source,
+      fps=kp.fps,
+      root_pos=ft.root_pos,
+      root_quat=ft.root_quat,
+      joint_pos=q,
+      gait=np.zeros(kp.num_frames, np.int8) if kp.gait is None else kp.gait,
+      loop=kp.loop,
+  )
+  if kp.gait is None:
+    clip = labels_lib.label_clip(clip)
+  report = compute_report(feet, q, ft, retargeter.legs, kp.fps, solve_s, retargeter.config.contact)
+  return RetargetResult(clip=clip, report=report, targets=ft, feet=feet)
+
+
+def _unique_names(clips: Sequence[kp_lib.KeypointClip]) -> list[str]:
+  names, seen = [], {}
+  for c in clips:
+    seen[c.name] = seen.get(c.name, 0) + 1
+    names.append(c.name if seen[c.name] == 1 else f"{c.name}_{seen[c.name]}")
+  return names
+
+
+def retarget_files(
+    inputs: Sequence[str | os.PathLike],
+    format: str | None = None,  # noqa: A002
+    config: RetargetConfig | None = None,
+    robot: robot_lib.RobotModel | None = None,
+    shared_scaling: bool = True,
+) -> tuple[list[clip_lib.MotionClip], dict]:
+  """Reads keypoint files and retargets them.
+
+  Args:
+    inputs: keypoint files (see vqloco.motion.keypoints.read_keypoints).
+    format: one of keypoints.FORMATS, or None to tell each file's format from its name.
+    config: retargeting settings (default RetargetConfig()).
+    robot: the target robot (default vqloco.robot.make_robot()).
+    shared_scaling: estimate one Scaling from all inputs pooled (one animal; keeps speeds and heights
+      consistent across clips) instead of one per clip.
+
+  Returns:
+    (clips, report): report maps each clip name to its :func:`compute_report` dict.
+  """
+  if not inputs:
+    raise ValueError("retarget_files: no input files given")
+  sources = [kp_lib.read_keypoints(p, format) for p in inputs]
+  retargeter = make_retargeter(robot, config)
+  shared = estimate_scaling(sources, retargeter.legs, retargeter.config) if shared_scaling else None
+  clips, report = [], {}
+  for kp, name in zip(sources, _unique_names(sources)):
+    result = retarget_clip(retargeter, kp, scaling=shared, name=name)
+    clips.append(result.clip)
+    report[name] = result.report
+  return clips, report
+
+
+def write_report(report: dict, path: str | os.PathLike) -> Path:
+  """Writes a retargeting report (clip name -> metrics) as indented JSON; returns the path."""
+  path = Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  path.write_text(json.dumps(report, indent=2) + "\n")
+  return path
