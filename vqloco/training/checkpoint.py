@@ -1,0 +1,540 @@
+"""Atomic orbax checkpoints of any training-state pytree, with the run config as JSON, and resume.
+
+Run directory layout (self-describing)::
+
+    run_dir/
+      config.json                      the run's config (write_run_config / read_run_config)
+      checkpoints/
+        000000000040/                  one step, committed atomically by orbax
+          commit_success.txt           written just before the commit rename
+          state/                       the pytree (orbax StandardCheckpointHandler: OCDBT + array metadata)
+          config/config.json           the full config at save time (incl. network-factory kwargs)
+          extra/extra.json             optional caller JSON (walltime, env steps, ...)
+        000000000040.orbax-checkpoint-tmp-<ns>/   a write in progress or a crashed one: never listed
+
+Writes go through ``orbax.checkpoint.CheckpointManager``: every item of a step is written into a temporary
+folder that is renamed to ``{step:012d}`` only once complete, so a crash mid-write never leaves a folder
+that :func:`latest_step` would pick. Listing is stricter still: a step counts only when its folder holds
+``commit_success.txt``, ``state/`` and ``config/config.json`` (a folder without them, as a non-atomic
+file system could leave behind, is skipped). JAX PRNG keys, typed (``jax.random.key``) or raw uint32,
+round-trip. Reading never deletes or modifies anything. Paths are local file-system paths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+CHECKPOINTS_DIR = "checkpoints"
+RUN_CONFIG_FILE = "config.json"
+STATE_ITEM, CONFIG_ITEM, EXTRA_ITEM = "state", "config", "extra"
+CONFIG_FILE, EXTRA_FILE = "config.json", "extra.json"
+COMMIT_MARKER = "commit_success.txt"  # orbax writes it into the temporary folder just before the rename
+STEP_DIGITS = 12
+DEFAULT_KEEP = 3
+_STEP_NAME = re.compile(rf"^\d{{{STEP_DIGITS}}}$")
+_MAX_LISTED = 8  # differences named in one error message
+
+PathLike = str | os.PathLike
+
+
+# --------------------------------------------------------------------------------------------- JSON config
+
+
+def to_json_dict(config: Any, *, name: str = "config") -> dict[str, Any]:
+  """Converts a config (a mapping or a dataclass, nested) to a dict that ``json`` writes and reads back.
+
+  Tuples become lists, numpy scalars and arrays become Python numbers and lists, nested dataclasses
+  become dicts. The caller's object is not modified.
+
+  Args:
+    config: a Mapping with string keys or a dataclass instance.
+    name: what to call the value in error messages.
+
+  Returns:
+    A new JSON-serialisable dict.
+
+  Raises:
+    ValueError: a key is not a string or a value has no JSON form; the message names the dotted field.
+  """
+  if dataclasses.is_dataclass(config) and not isinstance(config, type):
+    config = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+  if not isinstance(config, Mapping):
+    raise ValueError(f"{name}: expected a dict or a dataclass instance, got {type(config).__name__}")
+  return _jsonable(config, name)
+
+
+def _jsonable(value: Any, where: str) -> Any:
+  if value is None or isinstance(value, (bool, int, float, str)):
+    return value
+  if isinstance(value, np.generic):
+    return value.item()
+  if isinstance(value, np.ndarray):
+    return value.tolist()
+  if dataclasses.is_dataclass(value) and not isinstance(value, type):
+    return to_json_dict(value, name=where)
+  if isinstance(value, Mapping):
+    out = {}
+    for key, item in value.items():
+      if not isinstance(key, str):
+        raise ValueError(f"{where}: keys must be strings for JSON, got {key!r}")
+      out[key] = _jsonable(item, f"{where}.{key}")
+    return out
+  if isinstance(value, (list, tuple)):
+    return [_jsonable(item, f"{where}[{i}]") for i, item in enumerate(value)]
+  raise ValueError(f"{where}: {type(value).__name__} value {value!r} has no JSON form")
+
+
+def _write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+  """Writes JSON to a temporary file beside ``path`` and renames it over ``path`` (atomic on POSIX)."""
+  text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
+  fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+  try:
+    with os.fdopen(fd, "w") as f:
+      f.write(text)
+      f.flush()
+      os.fsync(f.fileno())
+    os.replace(tmp, path)
+  except BaseException:
+    Path(tmp).unlink(missing_ok=True)
+    raise
+
+
+def _read_json(path: Path, what: str) -> dict[str, Any]:
+  if not path.is_file():
+    raise FileNotFoundError(f"{what} not found: {path}")
+  try:
+    payload = json.loads(path.read_text())
+  except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    raise ValueError(f"{what} {path} is not valid JSON: {e}") from e
+  if not isinstance(payload, dict):
+    raise ValueError(f"{what} {path}: expected a JSON object, got {type(payload).__name__}")
+  return payload
+
+
+def write_run_config(run_dir: PathLike, config: Any) -> Path:
+  """Writes ``run_dir/config.json`` atomically (creating ``run_dir``); returns its path.
+
+  Args:
+    run_dir: the run directory.
+    config: a mapping or dataclass, see :func:`to_json_dict`.
+  """
+  payload = to_json_dict(config)
+  run_dir = Path(run_dir)
+  run_dir.mkdir(parents=True, exist_ok=True)
+  path = run_dir / RUN_CONFIG_FILE
+  _write_json_atomic(path, payload)
+  return path
+
+
+def read_run_config(run_dir: PathLike) -> dict[str, Any]:
+  """Reads ``run_dir/config.json``.
+
+  Raises:
+    FileNotFoundError: the run directory or its config.json is missing.
+    ValueError: config.json is not a JSON object.
+  """
+  run_dir = _existing_run_dir(run_dir)
+  return _read_json(run_dir / RUN_CONFIG_FILE, "run config")
+
+
+def config_differences(saved: Mapping[str, Any], expected: Mapping[str, Any]) -> list[str]:
+  """Dotted keys whose values differ between two JSON configs (missing on one side counts), sorted."""
+  saved, expected = to_json_dict(saved, name="saved"), to_json_dict(expected, name="expected")
+  out = []
+  for key in sorted(set(saved) | set(expected)):
+    a, b = saved.get(key, _MISSING), expected.get(key, _MISSING)
+    if isinstance(a, dict) and isinstance(b, dict):
+      out += [f"{key}.{sub}" for sub in config_differences(a, b)]
+    elif not _json_equal(a, b):
+      out.append(key)
+  return out
+
+
+_MISSING = object()
+
+
+def _json_equal(a: Any, b: Any) -> bool:
+  if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+    return True
+  return type(a) is type(b) and a == b or (_is_number(a) and _is_number(b) and a == b)
+
+
+def _is_number(x: Any) -> bool:
+  return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+# --------------------------------------------------------------------------------------- listing steps
+
+
+def checkpoints_dir(run_dir: PathLike) -> Path:
+  """``run_dir/checkpoints``."""
+  return Path(run_dir) / CHECKPOINTS_DIR
+
+
+def step_dir(run_dir: PathLike, step: int) -> Path:
+  """``run_dir/checkpoints/{step:012d}``."""
+  return checkpoints_dir(run_dir) / f"{_check_step(step):0{STEP_DIGITS}d}"
+
+
+def _check_step(step: Any) -> int:
+  if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+    raise ValueError(f"checkpoint step must be an int >= 0, got {step!r}")
+  return int(step)
+
+
+def _existing_run_dir(run_dir: PathLike) -> Path:
+  run_dir = Path(run_dir)
+  if not run_dir.is_dir():
+    raise FileNotFoundError(f"run directory {run_dir} does not exist")
+  return run_dir
+
+
+def _incomplete_reason(folder: Path) -> str | None:
+  """Why ``folder`` is not a complete checkpoint, or None when it is."""
+  if not (folder / COMMIT_MARKER).is_file():
+    return f"no {COMMIT_MARKER} (the write did not commit)"
+  if not (folder / STATE_ITEM).is_dir():
+    return f"no {STATE_ITEM}/ folder"
+  if not (folder / CONFIG_ITEM / CONFIG_FILE).is_file():
+    return f"no {CONFIG_ITEM}/{CONFIG_FILE}"
+  return None
+
+
+def _step_folders(run_dir: PathLike) -> dict[int, Path]:
+  folder = checkpoints_dir(run_dir)
+  if not folder.is_dir():
+    return {}
+  return {int(p.name): p for p in folder.iterdir() if p.is_dir() and _STEP_NAME.match(p.name)}
+
+
+def all_steps(run_dir: PathLike) -> list[int]:
+  """The complete checkpoint steps under ``run_dir``, ascending (temporary and partial folders skipped).
+
+  Raises:
+    FileNotFoundError: ``run_dir`` does not exist.
+  """
+  _existing_run_dir(run_dir)
+  return sorted(s for s, p in _step_folders(run_dir).items() if _incomplete_reason(p) is None)
+
+
+def latest_step(run_dir: PathLike) -> int | None:
+  """The newest complete checkpoint step under ``run_dir``, or None when there is none.
+
+  Raises:
+    FileNotFoundError: ``run_dir`` does not exist.
+  """
+  steps = all_steps(run_dir)
+  return steps[-1] if steps else None
+
+
+def _resolve_step(run_dir: PathLike, step: int | None) -> Path:
+  """The folder of ``step`` (default: the latest), checked complete."""
+  run_dir = _existing_run_dir(run_dir)
+  if step is None:
+    step = latest_step(run_dir)
+    if step is None:
+      partial = sorted(_step_folders(run_dir))
+      note = f" (incomplete step folders ignored: {partial})" if partial else ""
+      raise FileNotFoundError(f"no complete checkpoint in {checkpoints_dir(run_dir)}{note}")
+  folder = step_dir(run_dir, step)
+  if not folder.is_dir():
+    raise FileNotFoundError(
+        f"no checkpoint for step {step} at {folder}; complete steps: {all_steps(run_dir)}"
+    )
+  reason = _incomplete_reason(folder)
+  if reason is not None:
+    raise ValueError(f"checkpoint {folder} is incomplete: {reason}")
+  return folder
+
+
+# -------------------------------------------------------------------------------------------- loading
+
+
+def _path_str(path: tuple) -> str:
+  parts = []
+  for k in path:
+    for attr in ("key", "name", "idx"):
+      if hasattr(k, attr):
+        parts.append(str(getattr(k, attr)))
+        break
+    else:
+      parts.append(str(k))
+  return ".".join(parts)
+
+
+def _default_sharding() -> jax.sharding.Sharding:
+  return jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
+def _target_spec(leaf: Any) -> tuple[tuple[int, ...], np.dtype | None]:
+  """(shape, dtype) a target leaf occupies on disk; typed PRNG keys are stored as their uint32 key data."""
+  if isinstance(leaf, (jax.Array, jax.ShapeDtypeStruct)):
+    if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+      data = jax.eval_shape(jax.random.key_data, jax.ShapeDtypeStruct(leaf.shape, leaf.dtype))
+      return tuple(data.shape), np.dtype(data.dtype)
+    return tuple(leaf.shape), np.dtype(leaf.dtype)
+  if isinstance(leaf, (np.ndarray, np.generic)):
+    return tuple(leaf.shape), np.dtype(leaf.dtype)
+  return (), None  # Python scalar: its on-disk dtype follows jax's x64 setting, so only the shape counts
+
+
+def _abstract_leaf(leaf: Any, where: str) -> Any:
+  """What orbax restores ``leaf`` from: an abstract array with a sharding, or a numpy / Python value."""
+  if isinstance(leaf, jax.Array):
+    return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=leaf.sharding)
+  if isinstance(leaf, jax.ShapeDtypeStruct):
+    sharding = leaf.sharding if leaf.sharding is not None else _default_sharding()
+    return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=sharding)
+  if isinstance(leaf, (np.ndarray, np.generic, bool, int, float)):
+    return leaf
+  raise ValueError(f"target leaf {where!r}: unsupported type {type(leaf).__name__}")
+
+
+def _structure_mismatches(saved_tree: Any, target: Any) -> list[str]:
+  saved = {_path_str(p): m for p, m in jax.tree_util.tree_flatten_with_path(saved_tree)[0]}
+  wanted = {_path_str(p): x for p, x in jax.tree_util.tree_flatten_with_path(target)[0]}
+  out = [f"missing in the checkpoint: {k}" for k in sorted(set(wanted) - set(saved))]
+  out += [f"saved but not in the target: {k}" for k in sorted(set(saved) - set(wanted))]
+  for key in sorted(set(saved) & set(wanted)):
+    shape, dtype = _target_spec(wanted[key])
+    meta = saved[key]
+    if tuple(meta.shape) != shape:
+      out.append(f"{key}: saved shape {tuple(meta.shape)}, target {shape}")
+    elif (dtype is not None and not isinstance(meta, ocp.metadata.ScalarMetadata)
+          and np.dtype(meta.dtype) != dtype):
+      out.append(f"{key}: saved dtype {np.dtype(meta.dtype)}, target {dtype}")
+  return out
+
+
+def _restore_state(folder: Path, target: Any | None) -> Any:
+  state_dir = folder / STATE_ITEM
+  handler = ocp.StandardCheckpointHandler()  # the item's own handler: no step-level metadata needed
+  try:
+    try:
+      saved_tree = handler.metadata(state_dir).tree
+    except Exception as e:  # orbax raises assorted types for unreadable metadata
+      raise ValueError(f"checkpoint {state_dir} is corrupt (cannot read its metadata): {e}") from e
+    if target is None:
+      abstract = jax.tree.map(
+          lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=_default_sharding()), saved_tree
+      )
+    else:
+      problems = _structure_mismatches(saved_tree, target)
+      if problems:
+        more = f" (and {len(problems) - _MAX_LISTED} more)" if len(problems) > _MAX_LISTED else ""
+        raise ValueError(
+            f"checkpoint {state_dir} does not match the target structure: "
+            + "; ".join(problems[:_MAX_LISTED]) + more
+        )
+      abstract = jax.tree_util.tree_map_with_path(lambda p, x: _abstract_leaf(x, _path_str(p)), target)
+    try:
+      restored = handler.restore(state_dir, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:
+      raise ValueError(f"checkpoint {state_dir} is corrupt or unreadable: {type(e).__name__}: {e}") from e
+  finally:
+    handler.close()
+  if target is not None and jax.tree.structure(restored) != jax.tree.structure(target):
+    raise ValueError(f"checkpoint {state_dir}: restored tree structure differs from the target's")
+  return restored
+
+
+def load_checkpoint(
+    run_dir: PathLike,
+    step: int | None = None,
+    target: Any | None = None,
+    *,
+    expected_config: Mapping[str, Any] | None = None,
+) -> tuple[Any, dict[str, Any]]:
+  """Restores a saved training state and the config saved with it.
+
+  Args:
+    run_dir: the run directory.
+    step: the step to restore; None restores the latest complete one.
+    target: optional pytree (concrete arrays or ``jax.ShapeDtypeStruct``) of the saved structure; the
+      state comes back with exactly its tree structure, dtypes and shardings (abstract leaves without a
+      sharding go to the first local device). Without it: nested dicts/lists of arrays on the first
+      local device, typed PRNG keys included.
+    expected_config: when given, the saved config must equal it (see :func:`config_differences`).
+
+  Returns:
+    ``(state, config)``.
+
+  Raises:
+    FileNotFoundError: missing run directory, no complete checkpoint, or no checkpoint for ``step``.
+    ValueError: an incomplete or corrupt checkpoint, a target of another structure / shape / dtype, or
+      a config different from ``expected_config``; each message names the path and the problem.
+  """
+  folder = _resolve_step(run_dir, step)
+  config = _read_json(folder / CONFIG_ITEM / CONFIG_FILE, "checkpoint config")
+  if expected_config is not None:
+    diff = config_differences(config, expected_config)
+    if diff:
+      raise ValueError(f"checkpoint {folder} was saved with a different config; differing keys: {diff}")
+  return _restore_state(folder, target), config
+
+
+def load_extra_json(run_dir: PathLike, step: int | None = None) -> dict[str, Any] | None:
+  """The ``extra_json`` saved with a step (default: the latest), or None when none was saved."""
+  folder = _resolve_step(run_dir, step)
+  path = folder / EXTRA_ITEM / EXTRA_FILE
+  return _read_json(path, "checkpoint extra JSON") if path.exists() else None
+
+
+# --------------------------------------------------------------------------------------------- saving
+
+
+class Checkpointer:
+  """Saves steps of one run directory; one orbax ``CheckpointManager`` kept open across saves.
+
+  ``async_save=True`` returns from :meth:`save` once the arrays are copied off the device (they may then
+  be donated or deleted) and writes in a background thread; call :meth:`wait_until_finished` or
+  :meth:`close` before reading the step back. Only complete steps count toward ``keep``.
+  """
+
+  def __init__(self, run_dir: PathLike, *, keep: int | None = DEFAULT_KEEP, async_save: bool = False):
+    """Opens (creating) ``run_dir/checkpoints``.
+
+    Args:
+      run_dir: the run directory.
+      keep: how many of the newest complete steps to keep; None keeps all.
+      async_save: write in the background.
+    """
+    if keep is not None and (isinstance(keep, bool) or not isinstance(keep, int) or keep < 1):
+      raise ValueError(f"keep must be None or an int >= 1, got {keep!r}")
+    self.run_dir = Path(run_dir)
+    self.keep = keep
+    self.async_save = async_save
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=None,  # pruned here so that only complete steps count
+        step_format_fixed_length=STEP_DIGITS,
+        enable_async_checkpointing=async_save,
+        cleanup_tmp_directories=True,  # leftovers of crashed writes
+        create=True,
+    )
+    self._manager = ocp.CheckpointManager(
+        checkpoints_dir(self.run_dir),
+        options=options,
+        item_handlers={
+            STATE_ITEM: ocp.StandardCheckpointHandler(),
+            CONFIG_ITEM: ocp.JsonCheckpointHandler(CONFIG_FILE),
+            EXTRA_ITEM: ocp.JsonCheckpointHandler(EXTRA_FILE),
+        },
+    )
+
+  def save(
+      self, step: int, state: Any, *, config: Any, extra_json: Mapping[str, Any] | None = None
+  ) -> Path:
+    """Writes ``state`` (any pytree of arrays / scalars), ``config`` and ``extra_json`` as ``step``.
+
+    Args:
+      step: the step number (e.g. the iteration); must be newer than every complete saved step.
+      state: the pytree (params, optimizer, normalizer, sampler scores, PRNG key, iteration, ...).
+      config: the full config (mapping or dataclass), JSON-serialisable via :func:`to_json_dict`.
+      extra_json: optional JSON-serialisable mapping stored beside it.
+
+    Returns:
+      The step folder (complete on return unless ``async_save``).
+
+    Raises:
+      ValueError: a bad step, a step not newer than the latest complete one, or non-JSON config/extra.
+    """
+    step = _check_step(step)
+    items = {
+        STATE_ITEM: ocp.args.StandardSave(state),
+        CONFIG_ITEM: ocp.args.JsonSave(to_json_dict(config)),
+    }
+    if extra_json is not None:
+      items[EXTRA_ITEM] = ocp.args.JsonSave(to_json_dict(extra_json, name="extra_json"))
+    self._manager.wait_until_finished()
+    self._prune()
+    newest = latest_step(self.run_dir)
+    if newest is not None and step <= newest:
+      raise ValueError(
+          f"cannot save step {step} in {checkpoints_dir(self.run_dir)}: step {newest} is already saved "
+          "(resume from the latest step, or use a fresh run directory)"
+      )
+    self._remove_partial(step)
+    self._manager.save(step, args=ocp.args.Composite(**items), force=True)
+    if not self.async_save:
+      self._manager.wait_until_finished()
+      self._prune()
+    return step_dir(self.run_dir, step)
+
+  def _remove_partial(self, step: int) -> None:
+    """Deletes a final-named but incomplete folder of ``step`` (a crash on a non-atomic file system)."""
+    folder = step_dir(self.run_dir, step)
+    if folder.exists():
+      if jax.process_index() == 0:
+        shutil.rmtree(folder)
+      if jax.process_count() > 1:
+        from jax.experimental import multihost_utils  # noqa: PLC0415
+
+        multihost_utils.sync_global_devices(f"vqloco_checkpoint_remove_partial_{step}")
+      self._manager.reload()
+
+  def _prune(self) -> None:
+    if self.keep is None:
+      return
+    complete = all_steps(self.run_dir)
+    if len(complete) <= self.keep:
+      return
+    self._manager.reload()
+    for old in complete[: -self.keep]:
+      self._manager.delete(old)
+
+  def wait_until_finished(self) -> None:
+    """Blocks until a background save has committed, then prunes to ``keep``."""
+    self._manager.wait_until_finished()
+    self._prune()
+
+  def all_steps(self) -> list[int]:
+    """Complete steps, ascending."""
+    return all_steps(self.run_dir)
+
+  def latest_step(self) -> int | None:
+    """The newest complete step, or None."""
+    return latest_step(self.run_dir)
+
+  def close(self) -> None:
+    """Waits for a background save, prunes, and releases orbax's threads."""
+    self.wait_until_finished()
+    self._manager.close()
+
+  def __enter__(self) -> Checkpointer:
+    return self
+
+  def __exit__(self, *exc: Any) -> None:
+    self.close()
+
+
+def save_checkpoint(
+    run_dir: PathLike,
+    step: int,
+    state: Any,
+    *,
+    config: Any,
+    extra_json: Mapping[str, Any] | None = None,
+    keep: int | None = DEFAULT_KEEP,
+) -> Path:
+  """Writes one step synchronously and atomically to ``run_dir/checkpoints/{step:012d}``, keeping ``keep``.
+
+  See :meth:`Checkpointer.save` for the arguments; a host loop saving often should keep one
+  :class:`Checkpointer` open instead (and may use ``async_save``).
+
+  Returns:
+    The committed step folder.
+  """
+  with Checkpointer(run_dir, keep=keep) as checkpointer:
+    return checkpointer.save(step, state, config=config, extra_json=extra_json)
