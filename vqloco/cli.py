@@ -20,11 +20,46 @@ def _cmd_demo(args: argparse.Namespace) -> int:
   return 0 if result["all_standing"] else 1
 
 
-def _cmd_motions_info(args: argparse.Namespace) -> int:
-  from vqloco.motion import info  # noqa: PLC0415
+def _load_clips_arg(paths: list[str]):
+  """Clips from files/folders, or the built-in library for the word ``builtin``."""
+  from vqloco import motion  # noqa: PLC0415
 
-  clips = info.load_for_info(args.paths)
-  print(info.format_info_table(clips))
+  clips = []
+  for path in paths:
+    if path == "builtin":
+      clips += motion.builtin_library().clips()
+    else:
+      clips += motion.load_clips([path])
+  return clips
+
+
+def format_motion_table(clips) -> str:
+  """One line per clip (duration, fps, speed and height ranges, jumps, gait seconds) and the gait minutes."""
+  from vqloco import motion  # noqa: PLC0415
+
+  gaits = motion.GAITS
+  header = (f"{'clip':28s} {'dur s':>6s} {'fps':>5s} {'speed p50/p95/max m/s':>22s} "
+            f"{'height min/med/max m':>21s} {'jumps':>5s}  " + " ".join(f"{g:>5s}" for g in gaits))
+  lines = [header, "-" * len(header)]
+  for clip in clips:
+    st = motion.clip_stats(clip)
+    lines.append(
+        f"{st['name'][:28]:28s} {st['duration_s']:6.1f} {st['fps']:5.0f} "
+        f"{st['speed_median']:6.2f} /{st['speed_p95']:5.2f} /{st['speed_max']:5.2f}   "
+        f"{st['height_min']:5.2f} /{st['height_median']:5.2f} /{st['height_max']:5.2f}  {st['num_jumps']:5d}  "
+        + " ".join(f"{st['gait_seconds'][g]:5.1f}" for g in gaits)
+    )
+  minutes = motion.gait_minutes(clips)
+  total = sum(c.duration for c in clips) / 60
+  lines.append("-" * len(header))
+  lines.append(f"{len(clips)} clips, {total:.2f} min; gait minutes: "
+               + ", ".join(f"{g} {minutes[g]:.2f}" for g in gaits))
+  return "\n".join(lines)
+
+
+def _cmd_motions_info(args: argparse.Namespace) -> int:
+  clips = _load_clips_arg(args.paths)
+  print(format_motion_table(clips))
   if args.plot:
     from vqloco.motion import plot  # noqa: PLC0415
 
