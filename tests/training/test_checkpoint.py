@@ -196,6 +196,13 @@ def test_keep_last_n(tmp_path):
   assert config == {"step": 3}
 
 
+def test_relative_run_dir(tmp_path, monkeypatch):
+  monkeypatch.chdir(tmp_path)
+  ckpt.save_checkpoint("rel_run", 7, {"x": jnp.arange(3)}, config={"a": 1})
+  assert ckpt.latest_step("rel_run") == 7
+  np.testing.assert_array_equal(ckpt.load_checkpoint("rel_run")[0]["x"], [0, 1, 2])
+
+
 def test_async_save_copies_arrays_before_returning(tmp_path):
   state = {"w": jnp.arange(6.0).reshape(2, 3), "key": jax.random.key(3)}
   expected = jax.tree.map(lambda x: x.copy(), state)

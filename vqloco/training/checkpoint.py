@@ -319,7 +319,7 @@ def _structure_mismatches(saved_tree: Any, target: Any) -> list[str]:
 
 
 def _restore_state(folder: Path, target: Any | None) -> Any:
-  state_dir = folder / STATE_ITEM
+  state_dir = Path(os.path.abspath(folder / STATE_ITEM))  # orbax's tensorstore paths must be absolute
   handler = ocp.StandardCheckpointHandler()  # the item's own handler: no step-level metadata needed
   try:
     try:
@@ -413,7 +413,7 @@ class Checkpointer:
     """
     if keep is not None and (isinstance(keep, bool) or not isinstance(keep, int) or keep < 1):
       raise ValueError(f"keep must be None or an int >= 1, got {keep!r}")
-    self.run_dir = Path(run_dir)
+    self.run_dir = Path(os.path.abspath(run_dir))  # orbax's tensorstore paths must be absolute
     self.keep = keep
     self.async_save = async_save
     options = ocp.CheckpointManagerOptions(
