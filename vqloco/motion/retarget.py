@@ -182,11 +182,14 @@ def leg_chain_bodies(fk: kin.ForwardKinematics) -> np.ndarray:
 
 
 def make_robot_legs(robot: robot_lib.RobotModel, fk: kin.ForwardKinematics) -> RobotLegs:
-  """Reads hip positions, standing foot offsets and foot radius from the MJCF (no hard-coded lengths)."""
-  home_q = jnp.asarray(robot.home_joint_angles, jnp.float32)
-  pos, _ = kin.body_poses(fk, jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), home_q)
-  hips = np.asarray(pos, np.float64)[leg_chain_bodies(fk)[:, 0]]
-  feet = np.asarray(kin.foot_positions_in_trunk(fk, home_q), np.float64)
+  """Reads hip positions, standing foot offsets and foot radius from the MJCF (no hard-coded lengths),
+  by MuJoCo C kinematics of the home pose with the trunk at the origin."""
+  model, data = robot.model, mujoco.MjData(robot.model)
+  data.qpos[:] = robot.home_qpos
+  data.qpos[robot.root_qpos_adr : robot.root_qpos_adr + 7] = [0, 0, 0, 1, 0, 0, 0]  # trunk frame = world
+  mujoco.mj_kinematics(model, data)
+  hips = data.xpos[np.array(fk.body_ids)[leg_chain_bodies(fk)[:, 0]]].copy()
+  feet = data.geom_xpos[robot.foot_geom_ids].copy()
   radius = robot.model.geom_size[robot.foot_geom_ids, 0]
   return RobotLegs(
       hips=hips,
@@ -342,6 +345,7 @@ def make_ik_solver(
     robot: robot_lib.RobotModel,
     weights: IKWeights = IKWeights(),
     config: IKConfig = IKConfig(),
+    fk: kin.ForwardKinematics | None = None,
 ) -> Callable[..., np.ndarray]:
   """Builds ``solve(targets, up=None, lift=None, foot_weight=None, link=None, q_init=None) -> q [T, 12]``.
 
@@ -351,7 +355,7 @@ def make_ik_solver(
   cost (default all); q_init [T, 12] start, rad (default home). Frames are solved
   ``config.chunk_frames`` at a time by one jitted program (the smoothness link at a chunk edge is dropped).
   """
-  fk = kin.make_forward_kinematics(robot)
+  fk = fk or kin.make_forward_kinematics(robot)
   legs = make_robot_legs(robot, fk)
   lower, upper = legs.lower.copy(), legs.upper.copy()
   if config.knee_upper is not None:
@@ -455,7 +459,8 @@ def _standing_samples(kp: kp_lib.KeypointClip, config: RetargetConfig) -> _Stand
   roots, toes = kp.keypoints(kp_lib.LEG_ROOT_KEYPOINTS), kp.keypoints(kp_lib.TOE_KEYPOINTS)
   floor = float(kp_lib.toe_resting_heights(kp, config.contact).min())
   height = centre[:, 2] - floor
-  upright = height > 0.75 * np.percentile(height, 95)
+  supported = contact.sum(axis=1) >= 2
+  upright = height > 0.75 * np.percentile(height[supported] if supported.any() else height, 95)
   rel = np.einsum("tji,tkj->tki", _heading_rotation(rot), toes - roots)
   refs = [(contact[:, i] & upright) if (contact[:, i] & upright).sum() >= 3 else upright for i in range(4)]
   still = contact.all(axis=1) & upright
@@ -474,7 +479,8 @@ def estimate_scaling(
   """Estimates one :class:`Scaling` from the standing frames of ``clips`` (one animal: samples pooled).
 
   Standing frames of a toe: in contact, with the leg-root centre above 75 % of its 95th-percentile height
-  in that clip (this drops lying and sitting); all upright frames when the toe never touches down there.
+  over the clip's frames with two or more feet down (this drops lying, sitting and flight); all upright
+  frames when the toe never touches down there.
   ``config.leg_ratio`` and ``config.height_offset`` override the estimate.
   """
   samples = [_standing_samples(kp, config) for kp in clips]
@@ -677,7 +683,7 @@ def make_retargeter(
       fk=fk,
       legs=make_robot_legs(robot, fk),
       config=config,
-      solve=make_ik_solver(robot, config.weights, config.ik),
+      solve=make_ik_solver(robot, config.weights, config.ik, fk),
       feet_fn=_make_feet_fn(fk, config.ik.chunk_frames),
   )
 

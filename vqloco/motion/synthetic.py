@@ -447,12 +447,12 @@ def _build(recipe: str, rng: np.random.Generator, sk: DogSkeleton) -> list[Motio
     add(path(m[-1], [run, turns[0], run, turns[1], run], sk, accel=(3.0, 4.0)))
   elif recipe == "jump_running":
     v = u(1.3, 1.6)
-    for _ in range(3):
+    for _ in range(4):
       add(path(m[-1], [(u(3.0, 4.0), 0.0, v)], sk, end_speed=v))
       add(jump(m[-1], sk, rise=u(0.19, 0.23)))
     add(path(m[-1], [(3.0, 0.0, v)], sk))
   elif recipe == "jump_standing":
-    for rise in (u(0.18, 0.21), u(0.22, 0.25)):
+    for rise in (u(0.18, 0.21), u(0.22, 0.25), u(0.19, 0.23)):
       add(jump(m[-1], sk, rise=rise, crouch=0.12, push=0.3))
       add(stand(m[-1], 1.5, rng))
   elif recipe == "sit":
