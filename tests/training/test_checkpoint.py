@@ -196,6 +196,25 @@ def test_keep_last_n(tmp_path):
   assert config == {"step": 3}
 
 
+def test_mjx_data_with_zero_size_fields_round_trips(tmp_path, physics):
+  from vqloco._runtime import import_mjx
+
+  data = import_mjx().make_data(physics.mjx_model)
+  data = jax.tree.map(lambda x: jnp.stack([x, ~x] if x.dtype == jnp.bool_ else [x, x + 1]), data)  # [2, ...]
+  assert data.act.shape == (2, 0) and data.mocap_pos.shape == (2, 0, 3)  # orbax alone refuses these
+  ckpt.save_checkpoint(tmp_path, 1, {"env_state": data}, config=CONFIG)
+  layout = json.loads((ckpt.step_dir(tmp_path, 1) / "layout" / "layout.json").read_text())
+  assert layout["zero_size"]["env_state.mocap_pos"] == {"shape": [2, 0, 3], "dtype": "float32"}
+  restored, _ = ckpt.load_checkpoint(tmp_path, target={"env_state": data})
+  assert type(restored["env_state"]) is type(data)
+  assert_bitwise_equal(restored, {"env_state": data})
+  raw, _ = ckpt.load_checkpoint(tmp_path)
+  assert raw["env_state"]["mocap_pos"].shape == (2, 0, 3) and raw["env_state"]["eq_active"].dtype == jnp.bool_
+  wrong = {"env_state": data.replace(act=jnp.zeros((2, 1)))}
+  with pytest.raises(ValueError, match=r"env_state.act: saved shape \(2, 0\), target \(2, 1\)"):
+    ckpt.load_checkpoint(tmp_path, target=wrong)
+
+
 def test_relative_run_dir(tmp_path, monkeypatch):
   monkeypatch.chdir(tmp_path)
   ckpt.save_checkpoint("rel_run", 7, {"x": jnp.arange(3)}, config={"a": 1})
@@ -280,3 +299,40 @@ def test_save_rejects_bad_input(tmp_path, saved_run):
   with pytest.raises(ValueError, match=r"cannot save step 15 .*step 20 is already saved"):
     ckpt.save_checkpoint(run_dir, 15, make_state(0), config=CONFIG)
   assert ckpt.all_steps(run_dir) == [10, 20]
+
+
+@jax.jit
+def toy_iteration(state: dict) -> tuple[dict, jnp.ndarray]:
+  key, key_noise = jax.random.split(state["key"])
+  w = state["w"] - 0.1 * state["w"] + 0.05 * jax.random.normal(key_noise, state["w"].shape)
+  return {"w": w, "key": key, "iteration": state["iteration"] + 1}, jnp.sum(w**2)
+
+
+def run_toy(run_dir, until: int, *, resume: bool) -> dict:
+  """A host loop as the trainer runs it: iterate, log every iteration, checkpoint every 2."""
+  from vqloco.training import logging as log_lib
+
+  state = {"w": jnp.ones(4), "key": jax.random.key(0), "iteration": jnp.int32(0)}
+  start = 0
+  if resume:
+    start = ckpt.latest_step(run_dir)
+    state, _ = ckpt.load_checkpoint(run_dir, target=state)
+  with ckpt.Checkpointer(run_dir, keep=2) as checkpointer, log_lib.MetricsLogger(
+      run_dir, tensorboard=False, resume_from_step=start if resume else None) as logger:
+    for it in range(start + 1, until + 1):
+      state, loss = toy_iteration(state)
+      logger.log(it, {"train/loss": loss})
+      if it % 2 == 0:
+        checkpointer.save(it, state, config={"every": 2})
+  return state
+
+
+def test_resumed_toy_run_equals_uninterrupted(tmp_path):
+  straight = run_toy(tmp_path / "straight", 7, resume=False)
+  run_toy(tmp_path / "killed", 5, resume=False)  # "killed" after iteration 5; last checkpoint at 4
+  resumed = run_toy(tmp_path / "killed", 7, resume=True)
+  assert int(resumed["iteration"]) == 7
+  assert_bitwise_equal(resumed, straight)
+  csv = (tmp_path / "killed" / "metrics.csv").read_text()
+  assert csv == (tmp_path / "straight" / "metrics.csv").read_text() and len(csv.splitlines()) == 8
+  assert ckpt.all_steps(tmp_path / "killed") == [4, 6] == ckpt.all_steps(tmp_path / "straight")

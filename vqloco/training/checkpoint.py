@@ -10,6 +10,7 @@ Run directory layout (self-describing)::
           state/                       the pytree (orbax StandardCheckpointHandler: OCDBT + array metadata)
           config/config.json           the full config at save time (incl. network-factory kwargs)
           extra/extra.json             optional caller JSON (walltime, env steps, ...)
+          layout/layout.json           shapes/dtypes of zero-size leaves (orbax cannot store those)
         000000000040.orbax-checkpoint-tmp-<ns>/   a write in progress or a crashed one: never listed
 
 Writes go through ``orbax.checkpoint.CheckpointManager``: every item of a step is written into a temporary
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import re
 import shutil
@@ -33,13 +33,14 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
 CHECKPOINTS_DIR = "checkpoints"
 RUN_CONFIG_FILE = "config.json"
-STATE_ITEM, CONFIG_ITEM, EXTRA_ITEM = "state", "config", "extra"
-CONFIG_FILE, EXTRA_FILE = "config.json", "extra.json"
+STATE_ITEM, CONFIG_ITEM, EXTRA_ITEM, LAYOUT_ITEM = "state", "config", "extra", "layout"
+CONFIG_FILE, EXTRA_FILE, LAYOUT_FILE = "config.json", "extra.json", "layout.json"
 COMMIT_MARKER = "commit_success.txt"  # orbax writes it into the temporary folder just before the rename
 STEP_DIGITS = 12
 DEFAULT_KEEP = 3
@@ -150,29 +151,19 @@ def read_run_config(run_dir: PathLike) -> dict[str, Any]:
 
 
 def config_differences(saved: Mapping[str, Any], expected: Mapping[str, Any]) -> list[str]:
-  """Dotted keys whose values differ between two JSON configs (missing on one side counts), sorted."""
+  """Dotted keys whose JSON values differ between two configs (missing on one side counts), sorted."""
   saved, expected = to_json_dict(saved, name="saved"), to_json_dict(expected, name="expected")
   out = []
   for key in sorted(set(saved) | set(expected)):
     a, b = saved.get(key, _MISSING), expected.get(key, _MISSING)
     if isinstance(a, dict) and isinstance(b, dict):
       out += [f"{key}.{sub}" for sub in config_differences(a, b)]
-    elif not _json_equal(a, b):
+    elif a != b:  # after to_json_dict: tuples are lists; 4 == 4.0 counts as equal
       out.append(key)
   return out
 
 
 _MISSING = object()
-
-
-def _json_equal(a: Any, b: Any) -> bool:
-  if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-    return True
-  return type(a) is type(b) and a == b or (_is_number(a) and _is_number(b) and a == b)
-
-
-def _is_number(x: Any) -> bool:
-  return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 # --------------------------------------------------------------------------------------- listing steps
@@ -302,49 +293,112 @@ def _abstract_leaf(leaf: Any, where: str) -> Any:
   raise ValueError(f"target leaf {where!r}: unsupported type {type(leaf).__name__}")
 
 
-def _structure_mismatches(saved_tree: Any, target: Any) -> list[str]:
-  saved = {_path_str(p): m for p, m in jax.tree_util.tree_flatten_with_path(saved_tree)[0]}
+def _encode_zero_size(state: Any) -> tuple[Any, dict[str, dict[str, Any]]]:
+  """Swaps zero-size arrays (orbax refuses them; mjx.Data has some) for 0-d zeros, noting shape/dtype."""
+  zero_size = {}
+
+  def encode(path, leaf):
+    if isinstance(leaf, (jax.Array, np.ndarray)) and leaf.size == 0:
+      if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+        raise ValueError(f"state leaf {_path_str(path)!r}: zero-size PRNG key arrays are not supported")
+      zero_size[_path_str(path)] = {"shape": list(leaf.shape), "dtype": np.dtype(leaf.dtype).name}
+      return np.zeros((), leaf.dtype)
+    return leaf
+
+  return jax.tree_util.tree_map_with_path(encode, state), zero_size
+
+
+def _decode_zero_size(restored: Any, zero_size: Mapping[str, Any], target: Any | None) -> Any:
+  """Puts back the zero-size arrays :func:`_encode_zero_size` swapped out, as the target's leaf types."""
+  if not zero_size:
+    return restored
+  wanted = {} if target is None else {_path_str(p): x for p, x in jax.tree_util.tree_flatten_with_path(target)[0]}
+
+  def decode(path, leaf):
+    entry = zero_size.get(_path_str(path))
+    if entry is None:
+      return leaf
+    zeros = np.zeros(entry["shape"], jnp.dtype(entry["dtype"]))
+    like = wanted.get(_path_str(path))
+    if isinstance(like, np.ndarray):
+      return zeros
+    sharding = getattr(like, "sharding", None) or _default_sharding()
+    return jax.device_put(zeros, sharding)
+
+  return jax.tree_util.tree_map_with_path(decode, restored)
+
+
+def _saved_specs(saved_tree: Any, zero_size: Mapping[str, Any]) -> dict[str, tuple[tuple, np.dtype | None]]:
+  """path -> (shape, on-disk dtype; None for Python scalars) of the saved leaves."""
+  specs = {}
+  for path, meta in jax.tree_util.tree_flatten_with_path(saved_tree)[0]:
+    key = _path_str(path)
+    if key in zero_size:
+      specs[key] = (tuple(zero_size[key]["shape"]), jnp.dtype(zero_size[key]["dtype"]))
+    else:
+      scalar = isinstance(meta, ocp.metadata.ScalarMetadata)
+      specs[key] = (tuple(meta.shape), None if scalar else np.dtype(meta.dtype))
+  return specs
+
+
+def _structure_mismatches(saved: Mapping[str, tuple], target: Any) -> list[str]:
   wanted = {_path_str(p): x for p, x in jax.tree_util.tree_flatten_with_path(target)[0]}
   out = [f"missing in the checkpoint: {k}" for k in sorted(set(wanted) - set(saved))]
   out += [f"saved but not in the target: {k}" for k in sorted(set(saved) - set(wanted))]
   for key in sorted(set(saved) & set(wanted)):
-    shape, dtype = _target_spec(wanted[key])
-    meta = saved[key]
-    if tuple(meta.shape) != shape:
-      out.append(f"{key}: saved shape {tuple(meta.shape)}, target {shape}")
-    elif (dtype is not None and not isinstance(meta, ocp.metadata.ScalarMetadata)
-          and np.dtype(meta.dtype) != dtype):
-      out.append(f"{key}: saved dtype {np.dtype(meta.dtype)}, target {dtype}")
+    (shape, dtype), (saved_shape, saved_dtype) = _target_spec(wanted[key]), saved[key]
+    if saved_shape != shape:
+      out.append(f"{key}: saved shape {saved_shape}, target {shape}")
+    elif dtype is not None and saved_dtype is not None and saved_dtype != dtype:
+      out.append(f"{key}: saved dtype {saved_dtype}, target {dtype}")
   return out
+
+
+def _read_zero_size(folder: Path) -> dict[str, Any]:
+  path = folder / LAYOUT_ITEM / LAYOUT_FILE
+  return _read_json(path, "checkpoint layout").get("zero_size", {}) if path.exists() else {}
+
+
+def _restore_abstract(saved_tree: Any, zero_size: Mapping[str, Any], target: Any | None) -> Any:
+  """The abstract tree orbax restores into: the saved layout on the first device, or the target's."""
+  device = _default_sharding()
+  if target is None:
+    return jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device), saved_tree)
+
+  def leaf(path, x):
+    key = _path_str(path)
+    if key in zero_size:  # stored as a 0-d placeholder
+      return jax.ShapeDtypeStruct((), jnp.dtype(zero_size[key]["dtype"]), sharding=device)
+    return _abstract_leaf(x, key)
+
+  return jax.tree_util.tree_map_with_path(leaf, target)
 
 
 def _restore_state(folder: Path, target: Any | None) -> Any:
   state_dir = Path(os.path.abspath(folder / STATE_ITEM))  # orbax's tensorstore paths must be absolute
+  zero_size = _read_zero_size(folder)
   handler = ocp.StandardCheckpointHandler()  # the item's own handler: no step-level metadata needed
   try:
     try:
       saved_tree = handler.metadata(state_dir).tree
     except Exception as e:  # orbax raises assorted types for unreadable metadata
       raise ValueError(f"checkpoint {state_dir} is corrupt (cannot read its metadata): {e}") from e
-    if target is None:
-      abstract = jax.tree.map(
-          lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=_default_sharding()), saved_tree
-      )
-    else:
-      problems = _structure_mismatches(saved_tree, target)
+    if target is not None:
+      problems = _structure_mismatches(_saved_specs(saved_tree, zero_size), target)
       if problems:
         more = f" (and {len(problems) - _MAX_LISTED} more)" if len(problems) > _MAX_LISTED else ""
         raise ValueError(
             f"checkpoint {state_dir} does not match the target structure: "
             + "; ".join(problems[:_MAX_LISTED]) + more
         )
-      abstract = jax.tree_util.tree_map_with_path(lambda p, x: _abstract_leaf(x, _path_str(p)), target)
+    abstract = _restore_abstract(saved_tree, zero_size, target)
     try:
       restored = handler.restore(state_dir, args=ocp.args.StandardRestore(abstract))
     except Exception as e:
       raise ValueError(f"checkpoint {state_dir} is corrupt or unreadable: {type(e).__name__}: {e}") from e
   finally:
     handler.close()
+  restored = _decode_zero_size(restored, zero_size, target)
   if target is not None and jax.tree.structure(restored) != jax.tree.structure(target):
     raise ValueError(f"checkpoint {state_dir}: restored tree structure differs from the target's")
   return restored
@@ -430,6 +484,7 @@ class Checkpointer:
             STATE_ITEM: ocp.StandardCheckpointHandler(),
             CONFIG_ITEM: ocp.JsonCheckpointHandler(CONFIG_FILE),
             EXTRA_ITEM: ocp.JsonCheckpointHandler(EXTRA_FILE),
+            LAYOUT_ITEM: ocp.JsonCheckpointHandler(LAYOUT_FILE),
         },
     )
 
@@ -451,9 +506,11 @@ class Checkpointer:
       ValueError: a bad step, a step not newer than the latest complete one, or non-JSON config/extra.
     """
     step = _check_step(step)
+    state, zero_size = _encode_zero_size(state)
     items = {
         STATE_ITEM: ocp.args.StandardSave(state),
         CONFIG_ITEM: ocp.args.JsonSave(to_json_dict(config)),
+        LAYOUT_ITEM: ocp.args.JsonSave({"zero_size": zero_size}),
     }
     if extra_json is not None:
       items[EXTRA_ITEM] = ocp.args.JsonSave(to_json_dict(extra_json, name="extra_json"))

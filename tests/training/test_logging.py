@@ -1,0 +1,158 @@
+"""Metrics logging: wide CSV with late keys, resume truncation, TensorBoard events, throughput, progress bar."""
+
+from __future__ import annotations
+
+import io
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from vqloco.training import logging as log_lib
+
+
+def read_events(run_dir) -> list:
+  """Every Event in ``run_dir/tb`` (TFRecord framing: u64 length, u32 crc, payload, u32 crc)."""
+  from tensorboardX.proto import event_pb2
+
+  events = []
+  for path in sorted((run_dir / log_lib.TB_DIR).glob("events.out.tfevents.*")):
+    data = path.read_bytes()
+    offset = 0
+    while offset < len(data):
+      (length,) = struct.unpack("<Q", data[offset:offset + 8])
+      events.append(event_pb2.Event.FromString(data[offset + 12:offset + 12 + length]))
+      offset += 12 + length + 4
+  return events
+
+
+def scalars(events) -> dict[str, list[tuple[int, float]]]:
+  out = {}
+  for e in events:
+    for v in e.summary.value:
+      out.setdefault(v.tag, []).append((e.step, v.simple_value))
+  return out
+
+
+def test_csv_round_trip_with_a_late_key(tmp_path):
+  with log_lib.MetricsLogger(tmp_path, tensorboard=False) as logger:
+    logger.log(0, {"train/loss": 1.0})
+    logger.log(1, {"train/loss": np.float32(0.5), "eval/return": 0.25})  # eval/return appears late
+    logger.log(2, {"train/loss": math.nan, "vq/perplexity": 1e-5})
+    logger.log(2, {"eval/return": 3})  # a second call at the same step (e.g. the evaluation)
+    assert logger.keys == ("train/loss", "eval/return", "vq/perplexity")
+  assert (tmp_path / "metrics.csv").read_text() == (
+      "step,train/loss,eval/return,vq/perplexity\n"
+      "0,1.0,,\n"
+      "1,0.5,0.25,\n"
+      "2,nan,,1e-05\n"
+      "2,,3.0,\n"
+  )
+  data = log_lib.read_metrics(tmp_path)
+  np.testing.assert_array_equal(data["step"], [0, 1, 2])
+  np.testing.assert_array_equal(data["train/loss"], [1.0, 0.5, np.nan])
+  np.testing.assert_array_equal(data["eval/return"], [np.nan, 0.25, 3.0])  # the two step-2 rows merged
+  np.testing.assert_array_equal(data["vq/perplexity"], [np.nan, np.nan, 1e-5])
+  # plain numpy reads it too (empty cells -> nan)
+  table = np.genfromtxt(tmp_path / "metrics.csv", delimiter=",", names=True)
+  np.testing.assert_array_equal(table["step"], [0, 1, 2, 2])
+  np.testing.assert_array_equal(table["evalreturn"], [np.nan, 0.25, np.nan, 3.0])
+
+
+def log_run(logger, steps) -> None:
+  for step in steps:
+    metrics = {"train/loss": 1.0 / (step + 1), "train/env_steps_per_s": 100.0 * step}
+    if step >= 4:
+      metrics["eval/return"] = step * 0.1  # first seen after the checkpoint at step 2
+    logger.log(step, metrics)
+
+
+def test_resume_truncates_to_the_checkpoint_and_matches_an_uninterrupted_run(tmp_path):
+  with log_lib.MetricsLogger(tmp_path / "straight", tensorboard=False) as logger:
+    log_run(logger, range(7))
+  with log_lib.MetricsLogger(tmp_path / "killed", tensorboard=False) as logger:
+    log_run(logger, range(6))  # killed after step 5; its last checkpoint is at step 2
+  with open(tmp_path / "killed" / "metrics.csv", "a") as f:
+    f.write("6,0.1")  # a torn line from the kill
+  with log_lib.MetricsLogger(tmp_path / "killed", tensorboard=False, resume_from_step=2) as logger:
+    assert logger.keys == ("train/loss", "train/env_steps_per_s")  # eval/return only came later
+    assert (tmp_path / "killed" / "metrics.csv").read_text().splitlines()[-1].startswith("2,")
+    log_run(logger, range(3, 7))
+  straight = (tmp_path / "straight" / "metrics.csv").read_text()
+  assert (tmp_path / "killed" / "metrics.csv").read_text() == straight
+  assert straight.splitlines()[0] == "step,train/loss,train/env_steps_per_s,eval/return"
+  assert len(straight.splitlines()) == 8
+
+
+def test_existing_csv_needs_resume_or_overwrite(tmp_path):
+  with log_lib.MetricsLogger(tmp_path, tensorboard=False) as logger:
+    logger.log(0, {"train/a": 1.0})
+  with pytest.raises(FileExistsError, match=r"metrics.csv exists: pass resume_from_step"):
+    log_lib.MetricsLogger(tmp_path, tensorboard=False)
+  with log_lib.MetricsLogger(tmp_path, tensorboard=False, overwrite=True) as logger:
+    logger.log(0, {"train/b": 2.0})
+  assert (tmp_path / "metrics.csv").read_text() == "step,train/b\n0,2.0\n"
+
+
+def test_bad_input_raises_clear_errors(tmp_path):
+  with log_lib.MetricsLogger(tmp_path, tensorboard=False) as logger:
+    with pytest.raises(ValueError, match=r"metric key 'loss': expected 'namespace/name'"):
+      logger.log(0, {"loss": 1.0})
+    with pytest.raises(ValueError, match=r"metric 'train/x': expected one number, got ndarray \(2,\)"):
+      logger.log(0, {"train/x": np.zeros(2)})
+    with pytest.raises(ValueError, match=r"step must be an int >= 0, got -1"):
+      logger.log(-1, {"train/x": 1.0})
+    logger.log(5, {"train/x": 1.0})
+    with pytest.raises(ValueError, match=r"step 4 is below the last logged step 5"):
+      logger.log(4, {"train/x": 1.0})
+  with pytest.raises(FileNotFoundError, match=r"metrics CSV not found: .*nothing/metrics.csv"):
+    log_lib.read_metrics(tmp_path / "nothing")
+  bad = tmp_path / "bad.csv"
+  bad.write_text("step,train/x\n0,1.0\n1,2.0,3.0\n")
+  with pytest.raises(ValueError, match=r"bad.csv line 3: 3 cells, expected 2"):
+    log_lib.read_metrics(bad)
+  bad.write_text("iteration,train/x\n")
+  with pytest.raises(ValueError, match=r"header must start with 'step'"):
+    log_lib.read_metrics(bad)
+
+
+def test_tensorboard_events_hold_the_scalars_and_the_resume_purge(tmp_path):
+  with log_lib.MetricsLogger(tmp_path) as logger:
+    log_run(logger, range(5))
+  tags = scalars(read_events(tmp_path))
+  assert [s for s, _ in tags["train/loss"]] == [0, 1, 2, 3, 4]
+  assert tags["train/loss"][1][1] == pytest.approx(0.5)
+  assert tags["eval/return"] == [(4, pytest.approx(0.4))]
+  with log_lib.MetricsLogger(tmp_path, resume_from_step=2) as logger:
+    log_run(logger, range(3, 5))
+  events = read_events(tmp_path)
+  assert len(list((tmp_path / "tb").glob("events.out.tfevents.*"))) == 2
+  # TensorBoard hides older events at steps >= 3 once it sees this session start.
+  assert any(e.step == 3 and e.HasField("session_log") for e in events)
+  assert len(scalars(events)["train/loss"]) == 5 + 2
+
+
+def test_throughput_meter_with_a_fake_clock():
+  now = [10.0]
+  meter = log_lib.ThroughputMeter(env_steps=1000, walltime_s=50.0, clock=lambda: now[0])
+  now[0] = 12.0
+  meter.mark(1500)  # e.g. the first (compiling) iteration: counted in walltime, left out of the rate
+  now[0] = 16.0
+  m = meter.metrics(3500)
+  # (3500 - 1500) steps / (16 - 12) s = 500 steps/s; walltime 50 + 2 + 4 = 56 s
+  assert m == {"train/env_steps_per_s": 500.0, "train/walltime_s": 56.0, "train/env_steps": 3500.0}
+
+
+def test_progress_bar_disabled_and_enabled():
+  with log_lib.ProgressBar(10, disable=True) as bar:
+    for step in range(1, 11):
+      bar.update(step, {"train/episode_return": 1.0})
+  assert bar.disabled and bar.step == 10
+  assert log_lib.ProgressBar(10, file=io.StringIO()).disabled  # not a terminal -> off
+  out = io.StringIO()
+  with log_lib.ProgressBar(10, initial=2, disable=False, file=out, mininterval=0.0) as bar:
+    bar.update(5, {"train/episode_return": 12.3456, "vq/perplexity": 7, "train/kl": 0.1})
+  text = out.getvalue()
+  assert "5/10" in text and "episode_return=12.35" in text and "perplexity=7" in text
+  assert "kl=" not in text  # only the selected keys are shown
