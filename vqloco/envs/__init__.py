@@ -1,5 +1,34 @@
-"""Batched MJX environments: the PD physics core (base) and, later, the imitation and gait envs."""
+"""Batched MJX environments: the PD physics core (base), the stage-1 imitation env and its parts
+(observations, domain randomization, prioritized clip sampling, jump obstacles)."""
 
 from vqloco.envs.base import PDParams, Physics, make_data, make_physics, step_action, step_pd
+from vqloco.envs.imitation import (
+    ImitationEnv,
+    ImitationEnvConfig,
+    ImitationState,
+    TerminationConfig,
+    default_config,
+    eval_config,
+)
+from vqloco.envs.obstacles import ObstacleConfig
+from vqloco.envs.randomize import RandomizationConfig
+from vqloco.envs.sampler import SamplerConfig, SamplingMode
 
-__all__ = ["PDParams", "Physics", "make_data", "make_physics", "step_action", "step_pd"]
+__all__ = [
+    "PDParams",
+    "Physics",
+    "make_data",
+    "make_physics",
+    "step_action",
+    "step_pd",
+    "ImitationEnv",
+    "ImitationEnvConfig",
+    "ImitationState",
+    "TerminationConfig",
+    "default_config",
+    "eval_config",
+    "ObstacleConfig",
+    "RandomizationConfig",
+    "SamplerConfig",
+    "SamplingMode",
+]

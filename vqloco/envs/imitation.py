@@ -1,0 +1,537 @@
+"""Stage-1 env: batched MJX motion imitation (paper Sec. II-B) with the Brax env API.
+
+One env step = one control step (1/30 s, ``n_substeps`` PD physics steps, vqloco.envs.base):
+
+1. the policy action (Δq̇ by default; Δq or absolute) is delayed by the env's latency, scaled and turned into
+   PD targets; the periodic push and the randomized model (friction, trunk mass) apply;
+2. the reference at the new clip time gives the imitation reward table (vqloco.rewards.imitation), each
+   scaled term logged as ``reward/<name>``;
+3. early termination: trunk or thigh box touching the ground, root position error > 1 m, root orientation
+   error > 0.5π, a robot geom touching a jump obstacle (vqloco.envs.obstacles), or non-finite physics;
+   reaching the end of a non-looping clip or the episode step limit is a *truncation* (``truncation`` = 1,
+   bootstrapped by the learner), never a termination. Each reason is logged as ``termination/<reason>`` or
+   ``truncation/<reason>``;
+4. a done env is reset inside ``step``, from a fresh key carried in the state: a new clip drawn by the
+   prioritized sampler (vqloco.envs.sampler), a uniform start time, new domain parameters. The returned state
+   holds the new episode's first observation in ``obs`` and the last one of the finished episode in
+   ``final_obs`` (so truncated episodes can be bootstrapped). Do not wrap it in Brax's AutoResetWrapper or
+   EpisodeWrapper (they would replay a cached first state and overwrite ``truncation``); VmapWrapper is fine.
+
+Observations are documented in vqloco.envs.observations. The prioritized sampler's statistics live in every
+env's state; call :meth:`ImitationEnv.update_sampler` on the batched state between rollouts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs import base as brax_env
+from flax import struct
+
+from vqloco import rewards
+from vqloco import robot as robot_lib
+from vqloco._runtime import import_mjx
+from vqloco.envs import base, observations
+from vqloco.envs import obstacles as obstacles_lib
+from vqloco.envs import randomize
+from vqloco.envs import sampler as sampler_lib
+from vqloco.motion import kinematics as kin
+from vqloco.motion import labels as labels_lib
+from vqloco.motion.clip import MotionLibrary
+from vqloco.motion.sampling import ReferenceState, sample_reference
+
+mjx = import_mjx()
+
+TERMINATION_REASONS: tuple[str, ...] = (
+    "ground_contact", "root_position", "root_orientation", "obstacle", "non_finite"
+)
+TRUNCATION_REASONS: tuple[str, ...] = ("clip_end", "time_limit")
+_LOOP_STEPS = 2**30  # "never" for the clip-end step count of looping clips
+
+
+@dataclasses.dataclass(frozen=True)
+class TerminationConfig:
+  """Early termination settings.
+
+  Attributes:
+    early_termination: the ET switch (off: only non-finite physics ends an episode early).
+    ground_contact_eps: a trunk or thigh box whose lowest corner is at most this high touches the ground, m.
+    max_root_position_error: root position error that ends the episode, m.
+    max_root_angle_error: root orientation error that ends the episode, rad.
+  """
+
+  early_termination: bool = True
+  ground_contact_eps: float = 0.005
+  max_root_position_error: float = 1.0
+  max_root_angle_error: float = 0.5 * math.pi
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitationEnvConfig:
+  """Everything the stage-1 env needs besides the motion library.
+
+  Attributes:
+    action_space: vqloco.robot.ActionSpace (the paper's Δq̇ by default).
+    action_scale: the policy action is multiplied by this before the PD targets are formed.
+    pd: PD gains and the control step.
+    max_episode_steps: episode step limit (a truncation), control steps.
+    future_offsets_s: times of the future targets ahead of the current clip time, s.
+    reward, termination, obstacles, randomization, sampler: the parts' configs.
+  """
+
+  action_space: robot_lib.ActionSpace | str = robot_lib.ActionSpace.DELTA_QDOT
+  action_scale: float = 1.0
+  pd: robot_lib.PDConfig = dataclasses.field(default_factory=robot_lib.PDConfig)
+  max_episode_steps: int = 300
+  future_offsets_s: tuple[float, ...] = observations.FUTURE_OFFSETS_S
+  reward: rewards.ImitationRewardConfig = dataclasses.field(default_factory=rewards.ImitationRewardConfig)
+  termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
+  obstacles: obstacles_lib.ObstacleConfig = dataclasses.field(default_factory=obstacles_lib.ObstacleConfig)
+  randomization: randomize.RandomizationConfig = dataclasses.field(
+      default_factory=randomize.RandomizationConfig
+  )
+  sampler: sampler_lib.SamplerConfig = dataclasses.field(default_factory=sampler_lib.SamplerConfig)
+
+  def __post_init__(self):
+    object.__setattr__(self, "action_space", robot_lib.ActionSpace(self.action_space))
+    if self.max_episode_steps < 1:
+      raise ValueError(f"ImitationEnvConfig.max_episode_steps must be >= 1, got {self.max_episode_steps}")
+    if not self.future_offsets_s or any(o < 0 for o in self.future_offsets_s):
+      raise ValueError(f"ImitationEnvConfig.future_offsets_s must be non-negative, got {self.future_offsets_s}")
+
+
+def default_config() -> ImitationEnvConfig:
+  """The paper's settings."""
+  return ImitationEnvConfig()
+
+
+def eval_config(config: ImitationEnvConfig | None = None) -> ImitationEnvConfig:
+  """``config`` (default: the paper's) with every domain randomization off."""
+  config = config or default_config()
+  return dataclasses.replace(config, randomization=config.randomization.disabled())
+
+
+@struct.dataclass
+class EpisodeStats:
+  """Running statistics of the current episode.
+
+  Attributes:
+    imitation_return: [] Σ_t r_t / r_max so far.
+    length: [] int32 control steps so far.
+    clip_steps: [] int32 steps from the start time to the clip's end (huge for looping clips).
+  """
+
+  imitation_return: jnp.ndarray
+  length: jnp.ndarray
+  clip_steps: jnp.ndarray
+
+
+@struct.dataclass(kw_only=True)
+class ImitationState(brax_env.State):
+  """Brax env state plus the typed fields of motion imitation (one env; vmap for a batch).
+
+  Attributes:
+    key: PRNG key for pushes and resets.
+    clip_id: [] int32 clip being imitated.
+    clip_time: [] time in the clip of the current sim state, s.
+    proprio_history: [3, 30] proprio states t−2..t.
+    action_history: [3, 12] policy actions t−3..t−1.
+    domain: this episode's randomized parameters.
+    obstacles: the jump obstacles near the current clip time ([3K] slots).
+    episode: running episode statistics.
+    sampler: prioritized-sampler statistics (identical in every env).
+    tally: finished episodes per clip since the last :meth:`ImitationEnv.update_sampler`.
+    truncation: [] 1.0 when the episode ended by truncation at this step.
+    final_obs: the last observation of an episode that ended at this step (= ``obs`` otherwise).
+  """
+
+  key: jax.Array
+  clip_id: jnp.ndarray
+  clip_time: jnp.ndarray
+  proprio_history: jnp.ndarray
+  action_history: jnp.ndarray
+  domain: randomize.DomainParams
+  obstacles: obstacles_lib.Obstacles
+  episode: EpisodeStats
+  sampler: sampler_lib.SamplerState
+  tally: sampler_lib.EpisodeTally
+  truncation: jnp.ndarray
+  final_obs: dict
+
+
+def metric_names() -> tuple[str, ...]:
+  """Names of the per-step metrics in ``State.metrics``."""
+  return (
+      tuple(f"reward/{n}" for n in rewards.REWARD_NAMES)
+      + ("reward/total",)
+      + tuple(f"termination/{r}" for r in TERMINATION_REASONS)
+      + tuple(f"truncation/{r}" for r in TRUNCATION_REASONS)
+      + ("episode/done", "episode/normalized_return", "episode/length")
+  )
+
+
+def _select(pred: jnp.ndarray, on_true, on_false):
+  return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+class ImitationEnv(brax_env.Env):
+  """The stage-1 motion-imitation env (see module docstring). Pure: ``reset`` and ``step`` jit and vmap."""
+
+  def __init__(
+      self,
+      library: MotionLibrary,
+      config: ImitationEnvConfig | None = None,
+      physics: base.Physics | None = None,
+      apex_frames: Sequence[np.ndarray] | None = None,
+  ):
+    """Builds the env.
+
+    Args:
+      library: the reference clips.
+      config: env settings (default: :func:`default_config`).
+      physics: MJX physics (default: the flat-ground scene with ``config.pd``); its PD config must match.
+      apex_frames: per clip, jump-apex frame indices for the obstacles (default:
+        vqloco.motion.labels.detect_jump_apexes of each clip).
+    """
+    self._config = config = config or default_config()
+    self._physics = physics = physics or base.make_physics(config.pd)
+    if physics.pd != config.pd:
+      raise ValueError(f"physics PD config {physics.pd} differs from the env config's {config.pd}")
+    robot = physics.robot
+    if robot.floor_geom_id is None:
+      raise ValueError("the imitation env needs an MJCF with a 'floor' geom (use the scene, not the robot)")
+    randomize.check_friction_range(config.randomization, robot)
+    self._lib = library
+    if apex_frames is None:
+      apex_frames = [labels_lib.detect_jump_apexes(library.clip(i)) for i in range(library.num_clips)]
+    self._apexes = obstacles_lib.make_apex_table(apex_frames, np.asarray(library.fps))
+    self._has_obstacles = config.obstacles.enabled and bool(np.any(np.asarray(self._apexes.valid)))
+    self._sampler0 = sampler_lib.make_sampler_state(library.weights)
+    model = robot.model
+    self._boxes = np.concatenate([[robot.trunk_geom_id], robot.thigh_geom_ids, robot.calf_geom_ids])
+    self._box_half = jnp.asarray(model.geom_size[self._boxes], jnp.float32)
+    self._foot_radius = jnp.asarray(model.geom_size[robot.foot_geom_ids, 0], jnp.float32)
+    self._nominal_friction = float(model.geom_friction[robot.floor_geom_id, 0])
+    self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
+    self._offsets = jnp.asarray((0.0,) + tuple(config.future_offsets_s), jnp.float32)
+
+  # ----------------------------------------------------------------------------------------- properties
+
+  @property
+  def config(self) -> ImitationEnvConfig:
+    return self._config
+
+  @property
+  def library(self) -> MotionLibrary:
+    return self._lib
+
+  @property
+  def physics(self) -> base.Physics:
+    return self._physics
+
+  @property
+  def apexes(self) -> obstacles_lib.ApexTable:
+    return self._apexes
+
+  @property
+  def dt(self) -> float:
+    return self._physics.control_dt
+
+  @property
+  def observation_size(self) -> dict[str, tuple[int]]:
+    k = len(self._config.future_offsets_s)
+    return {
+        "state": (observations.policy_obs_size(k),),
+        "privileged_state": (observations.critic_obs_size(k),),
+    }
+
+  @property
+  def action_size(self) -> int:
+    return robot_lib.NUM_JOINTS
+
+  @property
+  def backend(self) -> str:
+    return "mjx"
+
+  # ----------------------------------------------------------------------------------------- building blocks
+
+  def reference_data(self, ref: ReferenceState) -> "mjx.Data":
+    """MJX data whose state is the reference ``ref`` (one pose), with kinematics computed."""
+    robot = self._physics.robot
+    r, v = robot.root_qpos_adr, robot.root_qvel_adr
+    qpos = self._template.qpos.at[r : r + 3].set(ref.root_pos).at[r + 3 : r + 7].set(ref.root_quat)
+    qpos = qpos.at[robot.joint_qpos_adr].set(ref.joint_pos)
+    body_ang_vel = kin.quat_rotate_inverse(ref.root_quat, ref.root_ang_vel)
+    qvel = self._template.qvel.at[v : v + 3].set(ref.root_lin_vel).at[v + 3 : v + 6].set(body_ang_vel)
+    qvel = qvel.at[robot.joint_qvel_adr].set(ref.joint_vel)
+    return mjx.kinematics(self._physics.mjx_model, self._template.replace(qpos=qpos, qvel=qvel))
+
+  def obstacles_at(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> obstacles_lib.Obstacles:
+    """The obstacles of the clip's apexes in the previous, current and next cycle ([3K] slots).
+
+    For a looping clip, cycle k's apex is the reference at apex time + k·duration (so the cycle transform
+    of vqloco.motion.sampling moves the obstacles with the motion); non-looping clips use cycle 0 only.
+    """
+    lib, k = self._lib, self._apexes.num_slots
+    loop, duration = lib.loop[clip_id], lib.duration[clip_id]
+    cycle = jnp.where(loop, jnp.floor(clip_time / duration), 0.0)
+    shift = jnp.array([0.0, -1.0, 1.0])[:, None]
+    times = self._apexes.time[clip_id][None] + (cycle + shift) * duration  # [3, K]
+    valid = self._apexes.valid[clip_id][None] & (loop | (shift == 0.0))
+    if not self._has_obstacles:
+      valid = jnp.zeros((3, k), bool)
+      root_pos, root_quat = jnp.zeros((3, k, 3)), jnp.zeros((3, k, 4)).at[..., 0].set(1.0)
+    else:
+      ref = sample_reference(lib, clip_id, times)
+      root_pos, root_quat = ref.root_pos, ref.root_quat
+    return obstacles_lib.place_obstacles(
+        root_pos.reshape(3 * k, 3), root_quat.reshape(3 * k, 4), valid.reshape(3 * k), self._config.obstacles
+    )
+
+  def tracking_features(self, data: "mjx.Data") -> rewards.TrackingFeatures:
+    """The robot's reward features from MJX data (kinematics must be current)."""
+    robot = self._physics.robot
+    r, v = robot.root_qpos_adr, robot.root_qvel_adr
+    root_pos, root_quat = data.qpos[r : r + 3], data.qpos[r + 3 : r + 7]
+    return rewards.TrackingFeatures(
+        joint_pos=data.qpos[robot.joint_qpos_adr],
+        joint_vel=data.qvel[robot.joint_qvel_adr],
+        root_pos=root_pos,
+        root_quat=root_quat,
+        root_lin_vel=data.qvel[v : v + 3],
+        root_ang_vel=kin.quat_rotate(root_quat, data.qvel[v + 3 : v + 6]),
+        foot=rewards.compute_foot_features(data.geom_xpos[robot.foot_geom_ids], root_pos, root_quat),
+    )
+
+  def compute_tracking(
+      self, data: "mjx.Data", ref: ReferenceState, obstacles: obstacles_lib.Obstacles
+  ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray]]:
+    """Unscaled reward terms ``{name: []}`` and early-termination tests ``{reason: bool []}`` (all reasons
+    but ``non_finite``) of the sim state ``data`` against the reference ``ref``."""
+    cfg = self._config.termination
+    sim = self.tracking_features(data)
+    ref_features = rewards.TrackingFeatures(
+        joint_pos=ref.joint_pos,
+        joint_vel=ref.joint_vel,
+        root_pos=ref.root_pos,
+        root_quat=ref.root_quat,
+        root_lin_vel=ref.root_lin_vel,
+        root_ang_vel=ref.root_ang_vel,
+        foot=rewards.compute_foot_features(ref.foot_pos, ref.root_pos, ref.root_quat),
+    )
+    terms = rewards.compute_imitation_terms(self._config.reward, sim, ref_features)
+    box_pos, box_rot = data.geom_xpos[self._boxes], data.geom_xmat[self._boxes]
+    ground = obstacles_lib.boxes_touch_ground(
+        box_pos[:5], box_rot[:5], self._box_half[:5], cfg.ground_contact_eps
+    )  # trunk and thighs
+    feet = data.geom_xpos[self._physics.robot.foot_geom_ids]
+    flags = {
+        "ground_contact": jnp.any(ground),
+        "root_position": jnp.linalg.norm(sim.root_pos - ref.root_pos) > cfg.max_root_position_error,
+        "root_orientation": kin.quat_angle_between(sim.root_quat, ref.root_quat) > cfg.max_root_angle_error,
+        "obstacle": obstacles_lib.robot_touches_obstacles(
+            box_pos, box_rot, self._box_half, feet, self._foot_radius, obstacles
+        ),
+    }
+    return terms, flags
+
+  def _observe(
+      self,
+      data: "mjx.Data",
+      future: ReferenceState,
+      clip_id: jnp.ndarray,
+      clip_time: jnp.ndarray,
+      proprio_history: jnp.ndarray,
+      action_history: jnp.ndarray,
+      domain: randomize.DomainParams,
+  ) -> dict[str, jnp.ndarray]:
+    robot = self._physics.robot
+    r, v = robot.root_qpos_adr, robot.root_qvel_adr
+    root_pos, root_quat = data.qpos[r : r + 3], data.qpos[r + 3 : r + 7]
+    targets = observations.compute_future_target(future, root_pos, root_quat)
+    duration = self._lib.duration[clip_id]
+    phase = jnp.where(
+        self._lib.loop[clip_id], jnp.mod(clip_time, duration) / duration, jnp.clip(clip_time / duration, 0, 1)
+    )
+    privileged = observations.compute_privileged(
+        root_pos, root_quat, data.qvel[v : v + 3], phase, randomize.params_vector(domain, self._config.pd)
+    )
+    return observations.assemble_observation(proprio_history, action_history, targets, privileged)
+
+  def _proprio(self, data: "mjx.Data") -> jnp.ndarray:
+    robot = self._physics.robot
+    r, v = robot.root_qpos_adr, robot.root_qvel_adr
+    return observations.compute_proprio_state(
+        data.qpos[robot.joint_qpos_adr],
+        data.qvel[robot.joint_qvel_adr],
+        data.qpos[r + 3 : r + 7],
+        data.qvel[v + 3 : v + 6],
+    )
+
+  def _references(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> tuple[ReferenceState, ReferenceState]:
+    """(reference now [], future targets [K]) in one batched lookup."""
+    refs = sample_reference(self._lib, clip_id, clip_time + self._offsets)
+    return jax.tree.map(lambda x: x[0], refs), jax.tree.map(lambda x: x[1:], refs)
+
+  # ----------------------------------------------------------------------------------------- episodes
+
+  def _new_episode(
+      self, key: jax.Array, sampler: sampler_lib.SamplerState, tally: sampler_lib.EpisodeTally
+  ) -> ImitationState:
+    """A fresh episode: prioritized clip, uniform start time, new domain parameters."""
+    cfg, lib, dt = self._config, self._lib, self.dt
+    key_clip, key_time, key_domain, key_next = jax.random.split(key, 4)
+    clip_id = sampler_lib.sample_clip(cfg.sampler, sampler, key_clip)
+    duration, loop = lib.duration[clip_id], lib.loop[clip_id]
+    latest_start = jnp.where(loop, duration, jnp.maximum(duration - dt, 0.0))
+    clip_time = jax.random.uniform(key_time) * latest_start
+    clip_steps = jnp.where(
+        loop, _LOOP_STEPS, jnp.maximum(jnp.floor((duration - clip_time) / dt + 1e-4), 1.0).astype(jnp.int32)
+    )
+    ref, future = self._references(clip_id, clip_time)
+    data = self.reference_data(ref)
+    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain)
+    proprio = jnp.tile(self._proprio(data)[None], (observations.HISTORY_STEPS, 1))
+    actions = jnp.zeros((observations.HISTORY_STEPS, robot_lib.NUM_JOINTS))
+    obs = self._observe(data, future, clip_id, clip_time, proprio, actions, domain)
+    zero = jnp.zeros(())
+    return ImitationState(
+        pipeline_state=data,
+        obs=obs,
+        reward=zero,
+        done=zero,
+        metrics={name: zero for name in metric_names()},
+        info={"truncation": zero},
+        key=key_next,
+        clip_id=clip_id,
+        clip_time=clip_time,
+        proprio_history=proprio,
+        action_history=actions,
+        domain=domain,
+        obstacles=self.obstacles_at(clip_id, clip_time),
+        episode=EpisodeStats(
+            imitation_return=zero, length=jnp.zeros((), jnp.int32), clip_steps=clip_steps
+        ),
+        sampler=sampler,
+        tally=tally,
+        truncation=zero,
+        final_obs=obs,
+    )
+
+  def reset(self, rng: jax.Array) -> ImitationState:
+    """A first episode for one env (vmap over keys for a batch)."""
+    return self._new_episode(rng, self._sampler0, sampler_lib.make_tally(self._lib.num_clips))
+
+  def _advance_physics(
+      self, state: ImitationState, action: jnp.ndarray, key: jax.Array
+  ) -> tuple["mjx.Data", randomize.DomainParams]:
+    cfg, physics = self._config, self._physics
+    executed = randomize.delayed_action(state.action_history, action, state.domain.latency_steps)
+    domain = randomize.update_push(cfg.randomization, self.dt, state.domain, state.episode.length, key)
+    xfrc = None
+    if cfg.randomization.enabled:
+      model = randomize.apply_to_model(physics.mjx_model, domain, physics.robot)
+      physics = dataclasses.replace(physics, mjx_model=model)
+      xfrc = randomize.push_xfrc(domain, physics.mjx_model.nbody, physics.robot.trunk_body_id)
+    data = base.step_action(
+        physics, state.pipeline_state, cfg.action_scale * executed, cfg.action_space, domain.pd_params, xfrc
+    )
+    return mjx.kinematics(physics.mjx_model, data), domain
+
+  def step(self, state: ImitationState, action: jnp.ndarray) -> ImitationState:
+    """One control step, with auto-reset of a done env (see module docstring)."""
+    cfg = self._config
+    key_push, key_reset, key_next = jax.random.split(state.key, 3)
+    data, domain = self._advance_physics(state, action, key_push)
+    clip_time = state.clip_time + self.dt
+    ref, future = self._references(state.clip_id, clip_time)
+    obstacles = self.obstacles_at(state.clip_id, clip_time)
+    terms, flags = self.compute_tracking(data, ref, obstacles)
+    finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+    terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
+    scaled = rewards.scale_rewards(terms, cfg.reward.scales)
+    reward = sum(scaled.values())
+    if not cfg.termination.early_termination:
+      flags = {reason: jnp.zeros((), bool) for reason in flags}
+    flags["non_finite"] = ~finite
+    terminated = jnp.any(jnp.stack(list(flags.values())))
+    length = state.episode.length + 1
+    ends = {"clip_end": length >= state.episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
+    truncated = (ends["clip_end"] | ends["time_limit"]) & ~terminated
+    done = terminated | truncated
+
+    action_history = observations.push_history(state.action_history, action)
+    proprio = observations.push_history(state.proprio_history, self._proprio(data))
+    obs = self._observe(data, future, state.clip_id, clip_time, proprio, action_history, domain)
+    obs = jax.tree.map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
+    episode = EpisodeStats(
+        imitation_return=state.episode.imitation_return + reward / cfg.reward.max_reward,
+        length=length,
+        clip_steps=state.episode.clip_steps,
+    )
+    possible = jnp.minimum(state.episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
+    normalized_return = episode.imitation_return / possible
+    tally = sampler_lib.record_episode(
+        state.tally, state.clip_id, normalized_return, episode.imitation_return / length, done
+    )
+    stepped = state.replace(
+        pipeline_state=data,
+        obs=obs,
+        clip_time=clip_time,
+        proprio_history=proprio,
+        action_history=action_history,
+        domain=domain,
+        obstacles=obstacles,
+        episode=episode,
+    )
+    fresh = self._new_episode(key_reset, state.sampler, tally)
+    fields = ("pipeline_state", "obs", "clip_id", "clip_time", "proprio_history", "action_history",
+              "domain", "obstacles", "episode")
+    merged = {f: _select(done, getattr(fresh, f), getattr(stepped, f)) for f in fields}
+    done_f, trunc_f = done.astype(jnp.float32), truncated.astype(jnp.float32)
+    metrics = {f"reward/{n}": v for n, v in scaled.items()}
+    metrics["reward/total"] = reward
+    metrics.update({f"termination/{r}": (f & terminated).astype(jnp.float32) for r, f in flags.items()})
+    metrics.update({f"truncation/{r}": (e & truncated).astype(jnp.float32) for r, e in ends.items()})
+    metrics["episode/done"] = done_f
+    metrics["episode/normalized_return"] = done_f * normalized_return
+    metrics["episode/length"] = done_f * length
+    return stepped.replace(
+        **merged,
+        reward=reward,
+        done=done_f,
+        metrics=metrics,
+        info={"truncation": trunc_f},
+        key=key_next,
+        tally=tally,
+        truncation=trunc_f,
+        final_obs=obs,
+    )
+
+  # ----------------------------------------------------------------------------------------- sampler
+
+  def update_sampler(self, state: ImitationState) -> ImitationState:
+    """Merges a batch's finished-episode tallies into the sampler statistics (state batched [B]).
+
+    Jittable; call between rollouts. Every env gets the same new statistics and an empty tally.
+    """
+    tally = sampler_lib.merge_tallies(state.tally)
+    current = jax.tree.map(lambda x: x[0], state.sampler)
+    new = sampler_lib.update_sampler(self._config.sampler, current, tally)
+    batch = state.clip_id.shape[0]
+    return state.replace(
+        sampler=jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), new),
+        tally=jax.tree.map(jnp.zeros_like, state.tally),
+    )
+
+  def clip_probabilities(self, state: ImitationState) -> jnp.ndarray:
+    """[C] current sampling probabilities (from env 0 of a batched state, or an unbatched state)."""
+    sampler = state.sampler
+    if sampler.normalized_return.ndim == 2:
+      sampler = jax.tree.map(lambda x: x[0], sampler)
+    return sampler_lib.compute_clip_probabilities(self._config.sampler, sampler)
