@@ -65,7 +65,7 @@ class IKWeights:
   joint_limit: float = 1.0
   smoothness: float = 1e-4
   default_pose: float = 1e-5
-  ground: float = 100.0
+  ground: float = 1000.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +75,7 @@ class IKConfig:
   Attributes:
     iterations: Gauss-Newton iterations (all frames in parallel).
     damping: Levenberg-Marquardt damping added to the normal matrix.
-    max_step: per-iteration joint step clip, rad.
+    max_step: largest joint change per iteration, rad (a leg's step is scaled down, keeping its direction).
     limit_margin: soft joint-limit margin inside the MJCF range, rad.
     knee_upper: upper knee bound for the solver, rad (keeps the home branch, knee bent backwards); None
       uses the MJCF range.
@@ -337,7 +337,8 @@ def _gauss_newton_step(chains, weights, cfg, bounds, q, frames: IKFrames):
   blocked = ((ql <= lower + 1e-6) & (step < 0)) | ((ql >= upper - 1e-6) & (step > 0))
   free = (~blocked).astype(q.dtype)
   hess = hess * free[..., :, None] * free[..., None, :] + (1 - free)[..., None] * jnp.eye(3)
-  step = jnp.clip(-_solve3(hess, grad * free), -cfg.max_step, cfg.max_step)
+  step = -_solve3(hess, grad * free)
+  step = step * jnp.minimum(1.0, cfg.max_step / jnp.maximum(jnp.abs(step).max(-1, keepdims=True), 1e-9))
   return jnp.clip(ql + step, lower, upper).reshape(q.shape)
 
 

@@ -246,8 +246,8 @@ def jump(
   xy = state.centre[-1, :2] + np.outer(step, [np.cos(yaw), np.sin(yaw)])
   forced = np.ones((n, 4))
   forced[n_push : n_push + n_fly] = 0
-  if speed > 0.05:  # a running jump starts with a gathering step: fresh footprints for the push
-    forced[:4, :2], forced[2:6, 2:] = 0, 0
+  if speed > 0.05:  # a running jump starts with a gathering step (fronts, then hinds): fresh footprints
+    forced[:4, :2], forced[4:8, 2:] = 0, 0
   pitch = np.zeros(n)
   pitch[:n_push] = 0.1 * _ramp(np.arange(n_push), a, n_push)
   pitch[n_push : n_push + n_fly] = 0.1 - 0.2 * np.arange(n_fly) / n_fly
@@ -345,7 +345,7 @@ def plan_steps(motion: Motion, skeleton: DogSkeleton, max_offset: float = 0.2, r
 def toe_trajectories(motion: Motion, down: np.ndarray, prints: np.ndarray, skeleton: DogSkeleton) -> np.ndarray:
   """[T, 4, 3] toes: planted at their footprints, swinging in between (the world path between
   footprints blended by sin(pi u) into the body-fixed standing pose lifted by a speed-dependent
-  clearance plus ``motion.tuck``)."""
+  clearance plus ``motion.tuck``, and at least 3 cm sin(pi u) above the floor)."""
   rot = _rotations(motion.yaw, motion.pitch, motion.roll)
   clearance = gait_weights(motion.speed) @ np.array([0.05, 0.07, 0.10])
   lifted = skeleton.neutral_toes() + motion.tuck + clearance[:, None, None] * np.array([0.0, 0.0, 1.0])
@@ -358,7 +358,7 @@ def toe_trajectories(motion: Motion, down: np.ndarray, prints: np.ndarray, skele
       ground = (1 - s) * prints[start - 1, i] + s * prints[stop, i]
       w = np.sin(np.pi * u)
       toes[start:stop, i] = (1 - w) * ground + w * body_toes[start:stop, i]
-  toes[..., 2] = np.maximum(toes[..., 2], 0.0)
+      toes[start:stop, i, 2] = np.maximum(toes[start:stop, i, 2], 0.03 * w[:, 0])  # off the floor
   return toes
 
 
