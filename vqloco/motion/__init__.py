@@ -65,3 +65,38 @@ from vqloco.motion.labels import (
     merge_short_segments,
 )
 from vqloco.motion.formats import load_clips, load_max_json, repair_joint_glitches
+
+# --- keypoints & retargeting ---
+# (vqloco.motion.plot is not imported here: it pulls in matplotlib.)
+from vqloco.motion.keypoints import (
+    DOG_MOCAP_KEYPOINTS,
+    REQUIRED_KEYPOINTS,
+    ContactConfig,
+    KeypointClip,
+    compute_body_frames,
+    detect_toe_contacts,
+    load_keypoint_npz,
+    read_dog_mocap,
+    read_keypoints,
+    save_keypoint_npz,
+)
+from vqloco.motion.retarget import (
+    FootTargets,
+    IKConfig,
+    IKWeights,
+    RetargetConfig,
+    Retargeter,
+    RetargetResult,
+    Scaling,
+    compute_foot_targets,
+    compute_report,
+    estimate_scaling,
+    make_ik_solver,
+    make_retargeter,
+    retarget_clip,
+    retarget_files,
+    write_report,
+)
+from vqloco.motion.synthetic import RECIPES, DogSkeleton, generate_clip, generate_library
+from vqloco.motion.mirror import make_joint_mirror, mirror_clip, with_mirrors
+from vqloco.motion.builtin import builtin_clips, builtin_library, builtin_report
