@@ -93,7 +93,8 @@ def replay_fn(env):
   def replay(clip_id, time):
     ref = sample_reference(env.library, clip_id, time)
     data = env.reference_data(ref)
-    return env.compute_tracking(data, ref, env.obstacles_at(clip_id, time))
+    heights = env.reference_ground_heights(clip_id, time)
+    return env.compute_tracking(data, ref, env.obstacles_at(clip_id, time), heights)
 
   return jax.jit(jax.vmap(replay))
 
@@ -182,7 +183,9 @@ def test_hop_future_offsets_hand_computed(env):
 
 def _tracking(env, data, clip=STAND, time=0.5):
   ref = sample_reference(env.library, jnp.int32(clip), jnp.float32(time))
-  return env.compute_tracking(data, ref, env.obstacles_at(jnp.int32(clip), jnp.float32(time)))[1]
+  clip, time = jnp.int32(clip), jnp.float32(time)
+  heights = env.reference_ground_heights(clip, time)
+  return env.compute_tracking(data, ref, env.obstacles_at(clip, time), heights)[1]
 
 
 def _ref_data(env, clip=STAND, time=0.5, dpos=(0.0, 0.0, 0.0), yaw=0.0):
@@ -230,6 +233,14 @@ def test_thigh_or_trunk_on_the_ground_terminates(env, robot):
     assert bool(_tracking(env, data)["ground_contact"])
     lowest = np.asarray(obstacles_lib.box_lowest_z(data.geom_xpos[ids], data.geom_xmat[ids], half))
     np.testing.assert_allclose(lowest, [trunk_z] + [thigh_z] * 4, atol=2e-4)
+  # Not while the reference's own boxes are on the ground (crouching, sitting): allowance 5 cm.
+  ref = sample_reference(env.library, jnp.int32(STAND), jnp.float32(0.5))
+  data, obstacles = _ref_data(env, dpos=(0, 0, -0.27)), env.obstacles_at(jnp.int32(STAND), jnp.float32(0.5))
+  for ref_low, expected in ((0.06, True), (0.05, False), (-0.1, False)):  # eps + allowance = 0.055 m
+    flags = env.compute_tracking(data, ref, obstacles, jnp.full(5, ref_low))[1]
+    assert bool(flags["ground_contact"]) is expected, ref_low
+  np.testing.assert_allclose(env.reference_ground_heights(jnp.int32(STAND), jnp.float32(0.5)),
+                             [0.2685] + [0.1855] * 4, atol=2e-4)
 
 
 def _like(first, **changes):
@@ -358,3 +369,32 @@ def test_random_actions_300_steps_one_compile_no_nan(env, fns, first):
   # One trace (= one compile) for every step of every test in this module, none added by the loop.
   assert TRACES["step"] == 1
   assert fns["step"]._cache_size() == max(cached, 1)
+
+
+@pytest.mark.data
+def test_real_max_clips_replay_scores_one_and_clears_the_obstacles(shared_data, robot):
+  from vqloco.motion import formats
+
+  files = sorted((shared_data / "lifelike_max_motions").glob("*_ret.txt"))
+  assert len(files) == 13
+  lib = MotionLibrary.from_clips([formats.load_max_json(f) for f in files], robot)
+  env = imitation.ImitationEnv(lib)
+  apexes = dict(zip(lib.names, np.asarray(env.apexes.valid).sum(axis=1).tolist()))
+  assert apexes["dog_jump_002_ret"] == 3 and apexes["dog_jump_high_002_ret"] == 4
+  assert sum(apexes.values()) == 13  # 3 + 3 + 3 + 4, none in the other clips
+
+  def replay(clip_id, time):
+    ref = sample_reference(lib, clip_id, time)
+    heights = env.reference_ground_heights(clip_id, time)
+    return env.compute_tracking(env.reference_data(ref), ref, env.obstacles_at(clip_id, time), heights)
+
+  replay_fn = jax.jit(jax.vmap(replay))
+  worst, flagged = {}, {}
+  for c in range(lib.num_clips):
+    times = jnp.linspace(0.0, float(lib.duration[c]), 512)
+    terms, flags = replay_fn(jnp.full(512, c, jnp.int32), times)
+    worst[lib.names[c]] = min(float(jnp.min(v)) for v in terms.values())
+    flagged[lib.names[c]] = {r: int(jnp.sum(f)) for r, f in flags.items() if int(jnp.sum(f))}
+  print(f"real clips: worst unscaled term per clip {worst}; flagged frames {flagged}")
+  assert not any(flagged.values())  # no termination reason fires, jump obstacles cleared
+  assert min(worst.values()) > 0.98  # < 1 only from interpolating FK feet between fast frames

@@ -43,7 +43,7 @@ from vqloco.envs import sampler as sampler_lib
 from vqloco.motion import kinematics as kin
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import MotionLibrary
-from vqloco.motion.sampling import ReferenceState, sample_reference
+from vqloco.motion.sampling import ReferenceState, compute_frame_blend, sample_reference
 
 mjx = import_mjx()
 
@@ -61,12 +61,17 @@ class TerminationConfig:
   Attributes:
     early_termination: the ET switch (off: only non-finite physics ends an episode early).
     ground_contact_eps: a trunk or thigh box whose lowest corner is at most this high touches the ground, m.
+    ground_contact_allowance: a touching box does not end the episode while the reference's same box is
+      itself within ``eps + allowance`` of the ground, m. The retargeted clips crouch and sit with hind
+      thighs at (and through) the ground (dog_back_002: 16 cm), so a blind rule would end the reference's
+      own sitting.
     max_root_position_error: root position error that ends the episode, m.
     max_root_angle_error: root orientation error that ends the episode, rad.
   """
 
   early_termination: bool = True
   ground_contact_eps: float = 0.005
+  ground_contact_allowance: float = 0.05
   max_root_position_error: float = 1.0
   max_root_angle_error: float = 0.5 * math.pi
 
@@ -217,6 +222,7 @@ class ImitationEnv(brax_env.Env):
     self._box_half = jnp.asarray(model.geom_size[self._boxes], jnp.float32)
     self._foot_radius = jnp.asarray(model.geom_size[robot.foot_geom_ids, 0], jnp.float32)
     self._nominal_friction = float(model.geom_friction[robot.floor_geom_id, 0])
+    self._ref_box_low = jnp.asarray(self._reference_box_heights(), jnp.float32)  # [N, 5]
     self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
     self._offsets = jnp.asarray((0.0,) + tuple(config.future_offsets_s), jnp.float32)
 
@@ -259,6 +265,24 @@ class ImitationEnv(brax_env.Env):
     return "mjx"
 
   # ----------------------------------------------------------------------------------------- building blocks
+
+  def _reference_box_heights(self) -> np.ndarray:
+    """[N, 5] lowest-corner heights of the trunk and thigh boxes at every library frame, m."""
+    robot, lib = self._physics.robot, self._lib
+    root_pos, root_quat = np.asarray(lib.root_pos), np.asarray(lib.root_quat)
+    joint_pos, r = np.asarray(lib.joint_pos), robot.root_qpos_adr
+
+    def qpos(i):
+      q = robot.home_qpos.copy()
+      q[r : r + 3], q[r + 3 : r + 7], q[robot.joint_qpos_adr] = root_pos[i], root_quat[i], joint_pos[i]
+      return q
+
+    return obstacles_lib.reference_box_heights(robot.model, self._boxes[:5], qpos, lib.total_frames)
+
+  def reference_ground_heights(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> jnp.ndarray:
+    """[5] the reference's lowest trunk and thigh corners at ``clip_time`` (interpolated), m."""
+    f0, f1, blend, _ = compute_frame_blend(self._lib, clip_id, clip_time)
+    return (1.0 - blend) * self._ref_box_low[f0] + blend * self._ref_box_low[f1]
 
   def reference_data(self, ref: ReferenceState) -> "mjx.Data":
     """MJX data whose state is the reference ``ref`` (one pose), with kinematics computed."""
@@ -309,10 +333,21 @@ class ImitationEnv(brax_env.Env):
     )
 
   def compute_tracking(
-      self, data: "mjx.Data", ref: ReferenceState, obstacles: obstacles_lib.Obstacles
+      self,
+      data: "mjx.Data",
+      ref: ReferenceState,
+      obstacles: obstacles_lib.Obstacles,
+      ref_ground_heights: jnp.ndarray,
   ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray]]:
     """Unscaled reward terms ``{name: []}`` and early-termination tests ``{reason: bool []}`` (all reasons
-    but ``non_finite``) of the sim state ``data`` against the reference ``ref``."""
+    but ``non_finite``) of the sim state ``data`` against the reference ``ref``.
+
+    Args:
+      data: MJX data with current kinematics.
+      ref: the reference at the same time.
+      obstacles: the jump obstacles there (:meth:`obstacles_at`).
+      ref_ground_heights: [5] the reference's lowest trunk/thigh corners (:meth:`reference_ground_heights`).
+    """
     cfg = self._config.termination
     sim = self.tracking_features(data)
     ref_features = rewards.TrackingFeatures(
@@ -326,9 +361,11 @@ class ImitationEnv(brax_env.Env):
     )
     terms = rewards.compute_imitation_terms(self._config.reward, sim, ref_features)
     box_pos, box_rot = data.geom_xpos[self._boxes], data.geom_xmat[self._boxes]
-    ground = obstacles_lib.boxes_touch_ground(
+    touching = obstacles_lib.boxes_touch_ground(
         box_pos[:5], box_rot[:5], self._box_half[:5], cfg.ground_contact_eps
     )  # trunk and thighs
+    ref_touching = ref_ground_heights <= cfg.ground_contact_eps + cfg.ground_contact_allowance
+    ground = touching & ~ref_touching
     feet = data.geom_xpos[self._physics.robot.foot_geom_ids]
     flags = {
         "ground_contact": jnp.any(ground),
@@ -451,7 +488,8 @@ class ImitationEnv(brax_env.Env):
     clip_time = state.clip_time + self.dt
     ref, future = self._references(state.clip_id, clip_time)
     obstacles = self.obstacles_at(state.clip_id, clip_time)
-    terms, flags = self.compute_tracking(data, ref, obstacles)
+    ground_heights = self.reference_ground_heights(state.clip_id, clip_time)
+    terms, flags = self.compute_tracking(data, ref, obstacles, ground_heights)
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
     terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
     scaled = rewards.scale_rewards(terms, cfg.reward.scales)

@@ -17,6 +17,7 @@ import dataclasses
 from typing import Sequence
 
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from flax import struct
 
@@ -231,3 +232,32 @@ def robot_touches_obstacles(
       sphere_center[:, None], sphere_radius[:, None], oc[None], orot[None], oh[None]
   )
   return jnp.any(box_hit & valid[None]) | jnp.any(sphere_hit & valid[None])
+
+
+def reference_box_heights(
+    model: "mujoco.MjModel",
+    geom_ids: np.ndarray,
+    qpos_fn,
+    num_frames: int,
+) -> np.ndarray:
+  """Lowest-corner heights of box geoms over the frames of a motion, by MuJoCo C kinematics.
+
+  Args:
+    model: the MuJoCo model.
+    geom_ids: [G] box geom ids.
+    qpos_fn: ``qpos_fn(i) -> [nq]`` qpos of frame i.
+    num_frames: number of frames.
+
+  Returns:
+    [num_frames, G] lowest-corner z of each box, m.
+  """
+  data = mujoco.MjData(model)
+  pos = np.zeros((num_frames, len(geom_ids), 3))
+  rot = np.zeros((num_frames, len(geom_ids), 3, 3))
+  for i in range(num_frames):
+    data.qpos[:] = qpos_fn(i)
+    mujoco.mj_kinematics(model, data)
+    pos[i] = data.geom_xpos[geom_ids]
+    rot[i] = data.geom_xmat[geom_ids].reshape(-1, 3, 3)
+  half = model.geom_size[geom_ids]
+  return pos[..., 2] - np.sum(np.abs(rot[..., 2, :]) * half, axis=-1)
