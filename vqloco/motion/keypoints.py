@@ -33,11 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from vqloco.motion.clip import GAITS
+
 LEGS: tuple[str, ...] = ("FR", "FL", "HR", "HL")
 LEG_ROOT_KEYPOINTS: tuple[str, ...] = tuple(f"{leg}_root" for leg in LEGS)
 TOE_KEYPOINTS: tuple[str, ...] = tuple(f"{leg}_toe" for leg in LEGS)
 REQUIRED_KEYPOINTS: tuple[str, ...] = ("pelvis", "neck") + LEG_ROOT_KEYPOINTS + TOE_KEYPOINTS
-NUM_GAITS = 5  # len(vqloco.motion.clip.GAITS): stand, walk, run, jump, sit
+NUM_GAITS = len(GAITS)
 MIN_FRAMES = 2
 
 # Keypoint order of the dog_mocap *_joint_pos.txt files (data README section 1; our labels). Leg roots are

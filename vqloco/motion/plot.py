@@ -11,6 +11,7 @@ The source of a clip is found from ``MotionClip.source``: a keypoint file that s
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from pathlib import Path
@@ -87,7 +88,7 @@ def source_toes_on_robot(
   scaling = rt.estimate_scaling([source], retargeter.legs, retargeter.config)
   if src_len > 0.2:
     ratio = np.linalg.norm(np.diff(root[:, :2], axis=0), axis=1).sum() / src_len
-    scaling = rt.Scaling(**{**scaling.__dict__, "leg_ratio": float(ratio)})
+    scaling = dataclasses.replace(scaling, leg_ratio=float(ratio))
   ft = rt.compute_foot_targets(source, retargeter.legs, scaling, retargeter.config)
   toes, contact = ft.scaled, ft.contact
   if mirrored:

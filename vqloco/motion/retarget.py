@@ -20,7 +20,8 @@ Pipeline (one :class:`~vqloco.motion.keypoints.KeypointClip` -> one robot ``Moti
    stay above the ground.
 5. **IK** (:func:`make_ik_solver`): projected damped Gauss-Newton on our MJCF's FK over all frames at
    once, minimising the named :class:`IKWeights` costs (foot position, joint-limit margin, frame-to-frame
-   smoothness as a Jacobi sweep, closeness to the home pose) inside the MJCF joint ranges.
+   smoothness as a Jacobi sweep, closeness to the home pose, feet below the floor) inside the MJCF joint
+   ranges. Each foot depends on its own leg only, so a frame is four 3x3 solves.
 6. **Report** (:func:`compute_report`): foot error, limit violations, skating, penetration, footfall
    agreement between source toes and robot feet, root height and speed ranges, solve time.
 """
@@ -57,8 +58,8 @@ class IKWeights:
     joint_limit: per rad^2 of a joint beyond its range shrunk by ``IKConfig.limit_margin``.
     smoothness: per rad^2 of joint change between consecutive frames.
     default_pose: per rad^2 away from the home pose (picks a natural solution when feet leave reach).
-    ground: per m^2 of a foot sphere below the floor (wins over the foot cost when a target is out of
-      reach, so unreachable feet stay out of the floor).
+    ground: per m^2 of a foot sphere below the floor, for feet below it or that the step would take
+      there (wins over the foot cost when a target is out of reach: such feet slide along the floor).
   """
 
   foot: float = 1.0
