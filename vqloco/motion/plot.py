@@ -56,6 +56,7 @@ def plot_gait_minutes(clips: ClipsLike, out: str | os.PathLike, title: str | Non
   fig, ax = plt.subplots(figsize=(5, 3.2))
   bars = ax.bar(list(minutes), list(minutes.values()), color="tab:blue")
   ax.bar_label(bars, fmt="%.2f")
+  ax.set_ylim(0.0, 1.15 * max(max(minutes.values()), 1e-3))
   ax.set_xlabel("gait")
   ax.set_ylabel("duration (min)")
   ax.set_title(title or f"motion data: {sum(minutes.values()):.1f} min")
