@@ -106,6 +106,12 @@ def test_make_observation_layouts_and_errors():
   pair = networks.make_observation(({"proprio": p, "future": f}, x))
   assert pair.critic.shape == (2, 5)
   assert networks.make_observation(direct) is direct
+  flat = networks.make_observation({"state": jnp.concatenate([p, f], -1), "privileged_state": x}, proprio_size=3)
+  np.testing.assert_allclose(np.asarray(flat.proprio), np.asarray(p))
+  np.testing.assert_allclose(np.asarray(flat.future), np.asarray(f))
+  assert flat.critic.shape == (2, 5)
+  with pytest.raises(ValueError, match="proprio_size"):
+    networks.make_observation({"state": p, "privileged_state": x})
   with pytest.raises(ValueError, match="missing key"):
     networks.make_observation({"proprio": p})
   with pytest.raises(ValueError, match="proprio"):

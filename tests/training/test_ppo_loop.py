@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.envs.base import State
+from flax import struct
 from jax.sharding import PartitionSpec as P
 
 from vqloco import networks, training
@@ -52,9 +53,10 @@ class ReachEnv:
     t = jnp.zeros(())
     obs = self._obs(p, g, t)
     info = {"p": p, "g": g, "t": t, "rng": key, "truncation": jnp.zeros(()), "final_obs": obs,
-            "episodes": jnp.zeros(()), "sampler_score": jnp.zeros(())}
+            "episodes": jnp.zeros(()), "sampler_score": jnp.zeros(()),
+            "empty": jnp.zeros((0,))}  # zero-size leaf, like MJX's Data.act for an actuator-free model
     return State(pipeline_state=None, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
-                 metrics={"distance": jnp.zeros(())}, info=info)
+                 metrics={"distance": jnp.zeros(()), "episode/length": jnp.zeros(())}, info=info)
 
   def step(self, state: State, action: jax.Array) -> State:
     info = state.info
@@ -66,6 +68,7 @@ class ReachEnv:
     truncated = (t >= EPISODE_STEPS) & ~terminated
     done = terminated | truncated
     final_obs = self._obs(p, info["g"], t)
+    metrics = {"distance": distance, "episode/length": done * t}  # episode/*: set when an episode ends
     key, key_init = jax.random.split(info["rng"])
     p_new, g_new = self._fresh(key_init)
     p = jnp.where(done, p_new, p)
@@ -74,7 +77,7 @@ class ReachEnv:
     info = {**info, "p": p, "g": g, "t": t, "rng": key, "truncation": truncated.astype(jnp.float32),
             "final_obs": final_obs, "episodes": info["episodes"] + done}
     return state.replace(obs=self._obs(p, g, t), reward=reward, done=done.astype(jnp.float32),
-                         metrics={"distance": distance}, info=info)
+                         metrics=metrics, info=info)
 
   def update_sampler(self, state: State, axis_name: str | None = None) -> State:
     """Stand-in for the prioritized sampler: every env stores the global mean of finished episodes."""
@@ -84,6 +87,39 @@ class ReachEnv:
       total, count = jax.lax.psum((total, count), axis_name)
     score = jnp.broadcast_to(total / count, state.info["episodes"].shape)
     return state.replace(info={**state.info, "sampler_score": score})
+
+
+@struct.dataclass
+class TypedState(State):
+  """A State with the contract fields as typed attributes (the layout vqloco.envs.imitation uses)."""
+
+  truncation: jnp.ndarray = 0.0
+  final_obs: dict = struct.field(default_factory=dict)
+
+
+class TypedReachEnv(ReachEnv):
+  """ReachEnv with obs {"state": [s^p, s^f], "privileged_state"}, typed fields and a 1-arg sampler hook."""
+
+  @staticmethod
+  def _layout(obs):
+    return {"state": jnp.concatenate([obs["proprio"], obs["future"]], -1), "privileged_state": obs["critic"]}
+
+  def _typed(self, state: State) -> TypedState:
+    info = {k: v for k, v in state.info.items() if k not in ("truncation", "final_obs")}
+    return TypedState(pipeline_state=None, obs=self._layout(state.obs), reward=state.reward,
+                      done=state.done, metrics=state.metrics, info=info,
+                      truncation=state.info["truncation"], final_obs=self._layout(state.info["final_obs"]))
+
+  def reset(self, key):
+    return self._typed(super().reset(key))
+
+  def step(self, state, action):
+    inner = State(pipeline_state=None, obs=None, reward=state.reward, done=state.done,
+                  metrics=state.metrics, info={**state.info, "truncation": state.truncation, "final_obs": None})
+    return self._typed(super().step(inner, action))
+
+  def update_sampler(self, state):
+    return state
 
 
 SMALL_NETS = ["latent_size=8", "num_codes=16", "encoder_hidden=32,32", "decoder_hidden=32,32",
@@ -121,6 +157,8 @@ def test_ppo_increases_return_on_the_toy_task(learned):
   assert float(history[-1]["vq/perplexity"]) > 4.0  # the target is encoded in several codes, not one
   for m in history:
     assert all(np.isfinite(float(v)) for v in m.values())
+    # the env's per-episode metric is averaged over finished episodes, like the loop's own count
+    np.testing.assert_allclose(float(m["episode/length"]), float(m["train/episode_length"]), rtol=1e-6)
   assert int(state.iteration) == LEARN_ITERATIONS
 
 
@@ -167,13 +205,26 @@ def test_env_contract_and_device_errors():
       state = super().reset(key)
       return state.replace(info={k: v for k, v in state.info.items() if k != "final_obs"})
 
-  with pytest.raises(ValueError, match=r"State.info lacks \['final_obs'\]"):
+  with pytest.raises(ValueError, match=r"State lacks \[.final_obs.\]"):
     training.make_train(cfg, NoFinalObs(), make_nets(cfg))
   wrong = networks.make_vq_policy_networks(3, 2, 5, action_size=2, **cfg.network.network_kwargs())
   with pytest.raises(ValueError, match=r"observation sizes .* = \(2, 2, 5\) but the networks expect \(3, 2, 5\)"):
     training.make_train(cfg, ReachEnv(), wrong)
   with pytest.raises(ValueError, match="devices exist"):
     training.make_train(cfg.with_overrides(["num_devices=4"]), ReachEnv(), make_nets(cfg))
+
+
+def test_typed_state_fields_and_state_layout_match_the_info_layout():
+  cfg = training.TrainConfig().with_overrides(["num_envs=8", "unroll_length=20", "num_minibatches=2",
+                                               "update_epochs=1"] + SMALL_NETS)
+  losses = []
+  for env in (ReachEnv(), TypedReachEnv()):
+    trainer = training.make_train(cfg, env, make_nets(cfg))
+    state = trainer.init(jax.random.PRNGKey(0))
+    state, metrics = trainer.step(state)
+    losses.append((float(metrics["train/total_loss"]), float(metrics["train/episodes"])))
+  assert losses[0][1] > 0  # episodes ended inside the unroll, so final_obs was used
+  np.testing.assert_allclose(losses[1], losses[0], rtol=1e-5)
 
 
 def test_adaptive_learning_rate_rule():
@@ -224,7 +275,7 @@ for devices in (1, 2):
     state, m = trainer.step(state)
     losses.append(float(m["train/total_loss"]))
   params = jax.device_get(state.learner.params)
-  out[devices] = dict(losses=losses, params=[np.asarray(x).tolist() for x in jax.tree.leaves(params)],
+  out[devices] = dict(losses=losses, compiles=trainer.step._cache_size(), params=[np.asarray(x).tolist() for x in jax.tree.leaves(params)],
                       score=float(np.asarray(state.env_state.info["sampler_score"])[0]),
                       sharding=list(state.env_state.obs["proprio"].sharding.spec))
 print("RESULT" + json.dumps(out))
@@ -250,3 +301,4 @@ def test_two_devices_match_one_device():
   for a, b in zip(one["params"], two["params"]):
     np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-4, atol=1e-5)
   assert two["score"] == one["score"]
+  assert one["compiles"] == 1 and two["compiles"] == 1  # the step's output layout equals its input's

@@ -20,7 +20,9 @@ Observation adapter (the meeting point with the env): networks consume an :class
 * an :class:`Observation` itself;
 * a mapping with keys ``"proprio"`` (s^p) and ``"future"`` (s^f), plus either ``"critic"`` (the full
   critic input, used as is) or optionally ``"privileged"`` (critic input = [s^p, s^f, privileged]);
-* a pair ``(policy_obs, critic_obs)`` with ``policy_obs`` a mapping holding ``"proprio"`` and ``"future"``.
+* a pair ``(policy_obs, critic_obs)`` with ``policy_obs`` a mapping holding ``"proprio"`` and ``"future"``;
+* the brax/playground layout ``{"state": [s^p, s^f], "privileged_state": critic input}``, split at
+  ``proprio_size`` (the loop passes ``nets.observation_sizes[0]``).
 
 Params are a dict ``{"encoder", "codebook", "decoder", "log_std", "value"}``; stage 2 keeps
 ``codebook``, ``decoder`` and ``log_std`` frozen and replaces ``encoder``.
@@ -57,8 +59,12 @@ class Observation(NamedTuple):
   critic: jnp.ndarray
 
 
-def make_observation(obs: Any) -> Observation:
+def make_observation(obs: Any, proprio_size: int | None = None) -> Observation:
   """Builds the network :class:`Observation` from an env's ``State.obs`` (see module docstring).
+
+  Args:
+    obs: the env observation, batched or not.
+    proprio_size: P, needed only for the ``{"state", "privileged_state"}`` layout.
 
   Raises:
     ValueError: when ``obs`` has none of the accepted layouts.
@@ -69,6 +75,12 @@ def make_observation(obs: Any) -> Observation:
     policy_obs, critic = obs
     _check_keys(policy_obs, ("proprio", "future"), "policy observation")
     return Observation(policy_obs["proprio"], policy_obs["future"], critic)
+  if isinstance(obs, Mapping) and "state" in obs and "proprio" not in obs:
+    _check_keys(obs, ("state", "privileged_state"), "observation")
+    if proprio_size is None:
+      raise ValueError("observation {'state', 'privileged_state'} needs proprio_size to split s^p from s^f")
+    state = obs["state"]
+    return Observation(state[..., :proprio_size], state[..., proprio_size:], obs["privileged_state"])
   if isinstance(obs, Mapping):
     _check_keys(obs, ("proprio", "future"), "observation")
     if "critic" in obs:
@@ -79,8 +91,8 @@ def make_observation(obs: Any) -> Observation:
     return Observation(obs["proprio"], obs["future"], critic)
   raise ValueError(
       "env observation must be a vqloco Observation, a mapping with 'proprio' and 'future' (and "
-      "optionally 'critic' or 'privileged'), or a pair (policy mapping, critic array); got "
-      f"{type(obs).__name__}"
+      "optionally 'critic' or 'privileged'), a mapping {'state', 'privileged_state'}, or a pair "
+      f"(policy mapping, critic array); got {type(obs).__name__}"
   )
 
 
@@ -287,7 +299,8 @@ def make_inference_fn(nets: VQPolicyNetworks) -> Callable[..., Callable]:
     normalizer, net_params = params
 
     def policy(obs: Any, key: jax.Array) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
-      sample = sample_actions(nets, net_params, normalizer, make_observation(obs), key, deterministic)
+      obs = make_observation(obs, nets.observation_sizes[0])
+      sample = sample_actions(nets, net_params, normalizer, obs, key, deterministic)
       return sample.action, {"log_prob": sample.log_prob, "code_index": sample.code_index}
 
     return policy

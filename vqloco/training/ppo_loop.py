@@ -9,14 +9,16 @@ Env contract (Brax API, single env; the loop vmaps it):
 
 * ``reset(key) -> State`` and ``step(state, action) -> State`` with ``obs`` in a layout
   ``vqloco.networks.make_observation`` accepts, ``reward``, ``done`` (termination or truncation) and
-  ``metrics`` (dict of per-env scalars, averaged over the rollout; keys without a ``/`` get ``env/``).
-* The env auto-resets inside ``step``. ``info["truncation"]`` is 1 where ``done`` is a time-limit /
-  end-of-clip cut, and ``info["final_obs"]`` holds the observation of the true next state before the
-  reset (equal to ``obs`` when not done) so truncated steps bootstrap from it. Both keys must be present
-  from ``reset`` on.
-* Optional ``update_sampler(state, axis_name) -> state``: called once per iteration, after the rollout, on
-  the batched (per-device) env state, so the env can turn the episodes it finished into new
-  prioritized-sampling scores (reduce over ``axis_name`` with ``jax.lax.psum`` to stay device-consistent).
+  ``metrics`` (dict of per-env scalars, averaged over the rollout; keys without a ``/`` get ``env/``;
+  ``episode/*`` keys are per-episode values set at the step an episode ends, averaged over those episodes).
+* The env auto-resets inside ``step``. ``truncation`` is 1 where ``done`` is a time-limit / end-of-clip
+  cut, and ``final_obs`` holds the observation of the true next state before the reset (equal to ``obs``
+  when not done) so truncated steps bootstrap from it. Each is read from ``State.info[name]`` or, failing
+  that, a ``State`` attribute of that name (a typed field); both must exist from ``reset`` on.
+* Optional ``update_sampler(state[, axis_name]) -> state``: called once per iteration, after the rollout,
+  on the batched (per-device) env state, so the env can turn the episodes it finished into new
+  prioritized-sampling scores. With several devices it must accept ``axis_name`` and ``jax.lax.psum`` its
+  tallies over it, or each device's sampler would only see its own envs (make_train warns).
 
 Data parallelism: the iteration runs under ``jax.shard_map`` over a 1-D mesh of ``num_devices`` devices
 (``AXIS``). Envs are split over devices; params, optimizer, normalizer and key are replicated and kept
@@ -29,6 +31,8 @@ computes the same updates as on 1 device up to float summation order.
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import warnings
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -172,6 +176,23 @@ def sgd_step(
   return jax.lax.scan(body, carry, minibatches)
 
 
+def env_field(state: Any, name: str) -> Any:
+  """``state.info[name]`` if present, else the attribute ``state.<name>`` (the env contract's fields)."""
+  info = getattr(state, "info", None) or {}
+  if name in info:
+    return info[name]
+  if hasattr(state, name):
+    return getattr(state, name)
+  raise KeyError(name)
+
+
+def _sampler_accepts_axis(env: Any) -> bool:
+  try:
+    return "axis_name" in inspect.signature(env.update_sampler).parameters
+  except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+    return False
+
+
 def _global_env_ids(num_local_envs: int) -> jnp.ndarray:
   """[B] global index of this device's envs (device-count independent randomness)."""
   return jax.lax.axis_index(AXIS) * num_local_envs + jnp.arange(num_local_envs)
@@ -188,10 +209,11 @@ def rollout(
   """Runs the policy for ``unroll_length`` steps on this device's envs; returns the [T, B] transitions."""
   params, normalizer = learner.params, learner.normalizer
   ids = _global_env_ids(state.episode_return.shape[0])
+  proprio_size = nets.observation_sizes[0]
 
   def step(carry, t):
     env_state, ep_return, ep_length = carry
-    obs = policy_lib.make_observation(env_state.obs)
+    obs = policy_lib.make_observation(env_state.obs, proprio_size)
     out = nets.apply(params, normalizer, obs)
     noise = jax.vmap(lambda k: jax.random.normal(k, (nets.action_size,)))(
         _per_env_keys(jax.random.fold_in(key, t), ids)
@@ -199,10 +221,10 @@ def rollout(
     action = out.mean + out.std * noise
     next_state = jax.vmap(env.step)(env_state, action)
     done = next_state.done.astype(jnp.float32)
-    truncation = next_state.info["truncation"].astype(jnp.float32) * done
+    truncation = env_field(next_state, "truncation").astype(jnp.float32) * done
     ep_return = ep_return + next_state.reward
     ep_length = ep_length + 1.0
-    final_obs = policy_lib.make_observation(next_state.info["final_obs"])
+    final_obs = policy_lib.make_observation(env_field(next_state, "final_obs"), proprio_size)
     transition = Transition(
         obs=obs, action=action, log_prob=nets.distribution.log_prob((out.mean, out.std), action),
         mean=out.mean, std=out.std, code_index=out.quantized.index,
@@ -247,8 +269,11 @@ def rollout_metrics(data: Transition) -> dict[str, jnp.ndarray]:
       "train/step_reward": jax.lax.pmean(jnp.mean(data.reward), AXIS),
   }
   for name, value in data.env_metrics.items():
-    key = name if "/" in name else f"env/{name}"
-    metrics[key] = jax.lax.pmean(jnp.mean(value.astype(jnp.float32)), AXIS)
+    value = value.astype(jnp.float32)
+    if name.startswith("episode/"):  # per-episode values, set at the step an episode ends
+      metrics[name] = per_episode(value)
+    else:
+      metrics[name if "/" in name else f"env/{name}"] = jax.lax.pmean(jnp.mean(value), AXIS)
   return metrics
 
 
@@ -302,7 +327,10 @@ def train_step(
     )
   env_state = state.env_state
   if hasattr(env, "update_sampler"):
-    env_state = env.update_sampler(env_state, axis_name=AXIS)
+    if _sampler_accepts_axis(env):
+      env_state = env.update_sampler(env_state, axis_name=AXIS)
+    else:
+      env_state = env.update_sampler(env_state)
   state = state.replace(learner=learner, env_state=env_state, iteration=state.iteration + 1)
   return state, metrics
 
@@ -317,7 +345,8 @@ def init_train_state(
   env_state = jax.vmap(env.reset)(_per_env_keys(key_env, jnp.arange(cfg.ppo.num_envs)))
   normalizer = None
   if cfg.ppo.normalize_observations:
-    single = jax.tree.map(lambda x: x[0], policy_lib.make_observation(env_state.obs))
+    obs = policy_lib.make_observation(env_state.obs, nets.observation_sizes[0])
+    single = jax.tree.map(lambda x: x[0], obs)
     normalizer = running_statistics.init_state(single)
   learner = LearnerState(
       params=params, opt_state=make_optimizer(cfg.ppo).init(params), normalizer=normalizer,
@@ -369,14 +398,19 @@ class Trainer:
 def check_env(env: Any, nets: policy_lib.VQPolicyNetworks) -> None:
   """Checks the env contract (module docstring) on ``eval_shape(env.reset)``; raises ValueError."""
   state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
-  missing = [k for k in REQUIRED_INFO if k not in state.info]
+  missing = []
+  for name in REQUIRED_INFO:
+    try:
+      env_field(state, name)
+    except KeyError:
+      missing.append(name)
   if missing:
     raise ValueError(
-        f"env {type(env).__name__}: State.info lacks {missing}; the loop needs info['truncation'] and "
-        "info['final_obs'] (pre-reset observation) from reset() on"
+        f"env {type(env).__name__}: State lacks {missing}; the loop needs 'truncation' and 'final_obs' "
+        "(pre-reset observation) in State.info or as State fields, from reset() on"
     )
-  obs = policy_lib.make_observation(state.obs)
-  sizes = tuple(int(x.shape[-1]) for x in obs)
+  adapt = lambda key: policy_lib.make_observation(env.reset(key).obs, nets.observation_sizes[0])  # noqa: E731
+  sizes = tuple(int(x.shape[-1]) for x in jax.eval_shape(adapt, jax.random.PRNGKey(0)))
   if sizes != tuple(nets.observation_sizes):
     raise ValueError(
         f"env {type(env).__name__}: observation sizes (proprio, future, critic) = {sizes} but the "
@@ -405,6 +439,11 @@ def make_train(
     devices = jax.devices()[:count]
   validate_devices(config.ppo, len(devices))
   check_env(env, nets)
+  if len(devices) > 1 and hasattr(env, "update_sampler") and not _sampler_accepts_axis(env):
+    warnings.warn(
+        f"{type(env).__name__}.update_sampler takes no axis_name: on {len(devices)} devices each device's "
+        "sampler only sees its own envs' episodes", stacklevel=2,
+    )
   mesh = jax.sharding.Mesh(np.array(devices), (AXIS,))
   init_fn = lambda key: init_train_state(config, nets, env, key)  # noqa: E731
   specs = state_specs(jax.eval_shape(init_fn, jax.random.PRNGKey(0)))
@@ -418,6 +457,8 @@ def make_train(
   return Trainer(
       config=config, env=env, nets=nets, mesh=mesh,
       init=jax.jit(init_fn, out_shardings=shardings),
-      step=jax.jit(iteration, donate_argnums=0),
+      # Explicit out_shardings: jit would report zero-size leaves (e.g. MJX's empty ``act``) as replicated,
+      # and the changed input layout would recompile the second call.
+      step=jax.jit(iteration, donate_argnums=0, out_shardings=(shardings, NamedSharding(mesh, P()))),
       iteration=iteration,
   )
