@@ -195,6 +195,7 @@ def test_synthetic_jumps_and_sprint_on_the_robot(synthetic_results):
     r = res.report
     assert r["foot_error_mm_mean"] < 1.0 and r["joint_limit_violations"] == 0, (name, r)
     assert r["skate_mm_per_s"] < 1.0 and r["penetration_mm"] < 0.1 and r["footfall_agreement"] > 0.98, (name, r)
+    assert r["knee_penetration_mm"] == 0.0, (name, r)
     np.testing.assert_array_equal(res.clip.gait, syn.generate_clip(name).gait)  # generator's labels
 
 
@@ -217,6 +218,18 @@ def test_real_dog_clips(shared_data):
     assert r["penetration_mm"] < 1.0, (name, r)
   assert 0.8 < report["dog_run01"]["scaling"]["leg_ratio"] < 0.9  # 0.3235 m / ~0.38 m
   assert report["dog_run01"]["root_speed_mps"][1] > 3.5  # the gallop stays fast on the robot
+
+
+def test_min_hip_height_raises_the_root(retargeter):
+  # The synthetic sit lowers the hind hips to ~0.13 m; with a 0.2 m floor for the hips the root rises.
+  kp = syn.generate_clip("sit")
+  scaling = rt.estimate_scaling([kp], retargeter.legs, retargeter.config)
+  plain = rt.compute_foot_targets(kp, retargeter.legs, scaling, retargeter.config)
+  config = rt.RetargetConfig(min_hip_height=0.2)
+  raised = rt.compute_foot_targets(kp, retargeter.legs, scaling, config)
+  hips_z = lambda ft: ft.root_pos[:, 2:] + np.einsum("tij,kj->tki", ft.root_rot, retargeter.legs.hips)[..., 2]  # noqa: E731
+  assert hips_z(plain).min() < 0.15 and hips_z(raised).min() > 0.2 - 1e-9
+  np.testing.assert_allclose(raised.root_pos[:60], plain.root_pos[:60])  # standing frames untouched
 
 
 def test_retarget_files_npz_and_report(tmp_path, retargeter):

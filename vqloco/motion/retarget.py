@@ -102,6 +102,10 @@ class RetargetConfig:
     neck_weight: weight of the pelvis-to-neck axis in the body forward axis (0: leg roots only).
     leg_ratio: override of the estimated animal-to-robot leg length ratio (None: estimate it).
     height_offset: added to the robot root height, m.
+    min_hip_height: the root is raised where a hip would be lower than this, m (0: off, the default).
+      A lying dog folds its legs under its body in ways the robot's knee range does not allow, so the
+      robot's knees go into the floor there (see the report's knee_penetration_mm); 0.12 m halves that
+      depth but lifts lying frames above the 0.2 m "sit" label height.
     ballistic_flight: refit the root to a ballistic arc (true g) in flight phases.
     min_flight_frames: shortest all-feet-off run treated as flight, frames.
     gravity: m/s^2.
@@ -113,6 +117,7 @@ class RetargetConfig:
   neck_weight: float = 0.2
   leg_ratio: float | None = None
   height_offset: float = 0.0
+  min_hip_height: float = 0.0
   ballistic_flight: bool = True
   min_flight_frames: int = 3
   gravity: float = 9.81
@@ -558,6 +563,8 @@ def compute_foot_targets(
   root = r * (centre - np.array([0.0, 0.0, floor]))
   root[:, :2] -= root[0, :2]
   root[:, 2] += scaling.height_offset
+  hips_z = root[:, 2:] + np.einsum("tij,kj->tki", rot, legs.hips)[..., 2]
+  root[:, 2] += np.maximum(config.min_hip_height - hips_z.min(axis=1), 0.0)
   root, flight = _ballistic_root(root, contact, kp.fps, config)
   heading = _heading_rotation(rot)
   toes, roots = kp.keypoints(kp_lib.TOE_KEYPOINTS), kp.keypoints(kp_lib.LEG_ROOT_KEYPOINTS)
@@ -595,6 +602,7 @@ def compute_report(
     fps: float,
     solve_s: float,
     contact_config: kp_lib.ContactConfig = kp_lib.ContactConfig(),
+    knee_heights: np.ndarray | None = None,
 ) -> dict:
   """Quality numbers of one retargeted clip.
 
@@ -606,6 +614,7 @@ def compute_report(
     fps: frame rate.
     solve_s: IK wall time, s.
     contact_config: source contact rule (robot contacts use it with lengths scaled by the leg ratio).
+    knee_heights: optional [T, 4] knee-hinge heights above the floor, m (adds knee_penetration_mm).
 
   Returns:
     JSON-ready dict: frames, fps, foot_error_mm_mean/max (robot feet vs IK targets),
@@ -614,7 +623,9 @@ def compute_report(
     source toe is planted), penetration_mm (deepest foot sphere below the floor), footfall_agreement
     (fraction of frame-foot pairs whose robot contact equals the source contact), footfall_agreement_frames
     (fraction of frames with all four equal), stance_fraction, flight_frames, root_height_m [min, max],
-    root_speed_mps [min, max] (horizontal), solve_s, scaling.
+    root_speed_mps [min, max] (horizontal), solve_s, floor_height_m (source), scaling, and with
+    ``knee_heights`` knee_penetration_mm (deepest knee hinge below the floor: the robot cannot fold its
+    legs under a lying dog's body, so its knees go into the floor there).
   """
   err = np.linalg.norm(feet - ft.targets, axis=-1) * 1e3
   robot_contact = robot_foot_contacts(feet, fps, legs.foot_radius, ft.scaling.leg_ratio, contact_config)
@@ -640,6 +651,7 @@ def compute_report(
       "solve_s": float(solve_s),
       "floor_height_m": float(ft.floor_height),
       "scaling": ft.scaling.to_dict(),
+      **({} if knee_heights is None else {"knee_penetration_mm": float(max(0.0, -knee_heights.min()) * 1e3)}),
   }
 
 
@@ -657,6 +669,20 @@ class Retargeter:
   config: RetargetConfig
   solve: Callable[..., np.ndarray]
   feet_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def knee_heights(robot: robot_lib.RobotModel, root_pos: np.ndarray, root_quat: np.ndarray, q: np.ndarray) -> np.ndarray:
+  """[T, 4] heights of the knee hinges (calf-body origins) above the floor, m (MuJoCo C kinematics)."""
+  model, data = robot.model, mujoco.MjData(robot.model)
+  calves = model.geom_bodyid[robot.foot_geom_ids]
+  out = np.empty((len(q), 4))
+  for t in range(len(q)):
+    data.qpos[robot.root_qpos_adr : robot.root_qpos_adr + 3] = root_pos[t]
+    data.qpos[robot.root_qpos_adr + 3 : robot.root_qpos_adr + 7] = root_quat[t]
+    data.qpos[robot.joint_qpos_adr] = q[t]
+    mujoco.mj_kinematics(model, data)
+    out[t] = data.xpos[calves, 2]
+  return out
 
 
 def _make_feet_fn(fk: kin.ForwardKinematics, chunk: int) -> Callable:
@@ -741,7 +767,8 @@ def retarget_clip(
   )
   if kp.gait is None:
     clip = labels_lib.label_clip(clip)
-  report = compute_report(feet, q, ft, retargeter.legs, kp.fps, solve_s, retargeter.config.contact)
+  knees = knee_heights(retargeter.robot, ft.root_pos, ft.root_quat, q)
+  report = compute_report(feet, q, ft, retargeter.legs, kp.fps, solve_s, retargeter.config.contact, knees)
   return RetargetResult(clip=clip, report=report, targets=ft, feet=feet)
 
 
