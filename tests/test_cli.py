@@ -31,3 +31,29 @@ def test_motions_info_missing_file_is_a_clear_error(tmp_path, capsys):
   assert cli.main(["motions", "info", str(missing)]) == 2
   err = capsys.readouterr().err
   assert str(missing) in err
+
+
+@pytest.mark.data
+def test_retarget_then_info_and_plot(shared_data, tmp_path, capsys):
+  import json
+
+  src = shared_data / "dog_mocap" / "dog_trot_joint_pos.txt"
+  lib, report = tmp_path / "lib.npz", tmp_path / "REPORT.json"
+  assert cli.main(["retarget", str(src), "--out", str(lib), "--report", str(report)]) == 0
+  rows = json.loads(report.read_text())
+  row = rows["dog_trot"]
+  assert row["frames"] == 33 and row["fps"] == 60
+  assert row["foot_error_mm_mean"] < 2.0 and row["joint_limit_violations"] == 0
+  assert row["footfall_agreement"] >= 0.9
+  assert cli.main(["motions", "info", str(lib), "--plot", str(tmp_path / "stats.png")]) == 0
+  assert cli.main(["motions", "plot", str(lib), "--clip", "dog_trot", "--out", str(tmp_path / "trot.png")]) == 0
+  assert (tmp_path / "stats.png").stat().st_size > 10_000 and (tmp_path / "trot.png").stat().st_size > 10_000
+  assert "dog_trot" in capsys.readouterr().out
+
+
+def test_retarget_bad_input_is_a_clear_error(tmp_path, capsys):
+  bad = tmp_path / "bad_joint_pos.txt"
+  bad.write_text("1,2,3\n4,5,6\n")
+  assert cli.main(["retarget", str(bad), "--out", str(tmp_path / "x.npz")]) == 2
+  err = capsys.readouterr().err
+  assert str(bad) in err

@@ -2,6 +2,8 @@
 
   vqloco demo [--num-envs N] [--seconds S]
   vqloco motions info PATH... [--plot stats.png]
+  vqloco motions plot LIB --clip NAME --out fig.png
+  vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
 """
 
 from __future__ import annotations
@@ -68,6 +70,31 @@ def _cmd_motions_info(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cmd_motions_plot(args: argparse.Namespace) -> int:
+  from vqloco.motion import plot  # noqa: PLC0415
+
+  source = _load_clips_arg([args.library]) if args.library == "builtin" else args.library
+  plot.plot_clip(source, args.clip, args.out)
+  print(f"wrote {args.out}")
+  return 0
+
+
+def _cmd_retarget(args: argparse.Namespace) -> int:
+  from vqloco.motion import clip as clip_lib, retarget  # noqa: PLC0415
+
+  clips, report = retarget.retarget_files(args.inputs, format=args.format)
+  clip_lib.save_clips(args.out, clips)
+  print(f"retargeted {len(clips)} clips -> {args.out}")
+  for name, row in report.items():
+    print(f"  {name:24s} {row['frames']:6d} frames  foot error {row['foot_error_mm_mean']:6.2f}/"
+          f"{row['foot_error_mm_max']:6.1f} mm  skate {row['skate_mm_per_s']:5.2f} mm/s  "
+          f"footfall {row['footfall_agreement']:.3f}  limits {row['joint_limit_violations']}  {row['solve_s']:.2f} s")
+  if args.report:
+    retarget.write_report(report, args.report)
+    print(f"wrote {args.report}")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   sub = parser.add_subparsers(dest="command", required=True)
@@ -84,6 +111,18 @@ def build_parser() -> argparse.ArgumentParser:
   info.add_argument("paths", nargs="+", help="clip files (.json/.txt Max format, .npz) or folders, or 'builtin'")
   info.add_argument("--plot", default=None, help="write a minutes-per-gait bar chart (paper Fig. 2)")
   info.set_defaults(func=_cmd_motions_info)
+  plot = motions_sub.add_parser("plot", help="source toes vs robot feet and joint curves of one clip")
+  plot.add_argument("library", help="clip/library .npz, or 'builtin'")
+  plot.add_argument("--clip", required=True, help="clip name")
+  plot.add_argument("--out", required=True, help="PNG to write")
+  plot.set_defaults(func=_cmd_motions_plot)
+
+  retarget = sub.add_parser("retarget", help="retarget animal keypoint files to robot clips")
+  retarget.add_argument("inputs", nargs="+", help="keypoint files (dog_mocap *_joint_pos.txt or keypoint .npz)")
+  retarget.add_argument("--out", required=True, help="clip library .npz to write")
+  retarget.add_argument("--report", default=None, help="quality report JSON to write")
+  retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
+  retarget.set_defaults(func=_cmd_retarget)
   return parser
 
 
