@@ -127,6 +127,18 @@ def test_hop_obstacle_stands_under_the_apex(env):
   np.testing.assert_allclose(obstacles.yaw[valid][0], HOP_YAW, atol=1e-5)
 
 
+def test_static_obstacle_table_matches_per_step_placement(env, robot):
+  # Without a looping jump clip the env looks obstacles up in a per-clip table ([K] slots).
+  lib = MotionLibrary.from_clips([env.library.clip(STAND), env.library.clip(HOP)], robot)
+  static = imitation.ImitationEnv(lib, physics=env.physics)
+  placed = static.obstacles_at(jnp.int32(HOP), jnp.float32(0.2))
+  dynamic = env.obstacles_at(jnp.int32(HOP), jnp.float32(0.2))
+  assert placed.center.shape == (1, 3) and dynamic.center.shape == (3, 3)
+  np.testing.assert_allclose(placed.center[0], dynamic.center[np.asarray(dynamic.valid)][0], atol=1e-6)
+  np.testing.assert_allclose(placed.yaw[0], HOP_YAW, atol=1e-5)
+  assert not bool(static.obstacles_at(jnp.int32(STAND), jnp.float32(0.2)).valid[0])
+
+
 def test_looping_obstacles_follow_the_cycles(env):
   # Apex at frame 15 = 0.5 s of a 1 s cycle moving 2 m per cycle: at t = 3.2 s (cycle 3) the obstacles
   # are those of cycles 2, 3, 4 at x = 1 + 2 k = 5, 7, 9 m.
@@ -398,3 +410,15 @@ def test_real_max_clips_replay_scores_one_and_clears_the_obstacles(shared_data, 
   print(f"real clips: worst unscaled term per clip {worst}; flagged frames {flagged}")
   assert not any(flagged.values())  # no termination reason fires, jump obstacles cleared
   assert min(worst.values()) > 0.98  # < 1 only from interpolating FK feet between fast frames
+
+
+def test_brax_api_and_vmap_wrapper(env, first):
+  from brax.envs import base as brax_env
+  from brax.envs.wrappers.training import VmapWrapper
+
+  assert isinstance(env, brax_env.Env) and isinstance(first, brax_env.State)
+  assert env.action_size == 12 and env.backend == "mjx" and env.dt == pytest.approx(1 / 30)
+  wrapped = VmapWrapper(env, batch_size=4)
+  state = jax.jit(wrapped.reset)(jax.random.PRNGKey(3))
+  assert state.obs["state"].shape == (4, 210) and state.info["truncation"].shape == (4,)
+  assert isinstance(state.pipeline_state, type(first.pipeline_state))

@@ -207,7 +207,7 @@ class ImitationEnv(brax_env.Env):
     self._physics = physics = physics or base.make_physics(config.pd)
     if physics.pd != config.pd:
       raise ValueError(f"physics PD config {physics.pd} differs from the env config's {config.pd}")
-    robot = physics.robot
+    robot = self._robot = physics.robot
     if robot.floor_geom_id is None:
       raise ValueError("the imitation env needs an MJCF with a 'floor' geom (use the scene, not the robot)")
     randomize.check_friction_range(config.randomization, robot)
@@ -215,18 +215,17 @@ class ImitationEnv(brax_env.Env):
     if apex_frames is None:
       apex_frames = [labels_lib.detect_jump_apexes(library.clip(i)) for i in range(library.num_clips)]
     self._apexes = obstacles_lib.make_apex_table(apex_frames, np.asarray(library.fps))
-    self._has_obstacles = config.obstacles.enabled and bool(np.any(np.asarray(self._apexes.valid)))
+    self._any_obstacles = config.obstacles.enabled and bool(np.any(np.asarray(self._apexes.valid)))
+    self._obstacle_table = obstacles_lib.make_obstacle_table(library, self._apexes, config.obstacles)
     self._sampler0 = sampler_lib.make_sampler_state(library.weights)
-    model = robot.model
     self._boxes = np.concatenate([[robot.trunk_geom_id], robot.thigh_geom_ids, robot.calf_geom_ids])
-    self._box_half = jnp.asarray(model.geom_size[self._boxes], jnp.float32)
-    self._foot_radius = jnp.asarray(model.geom_size[robot.foot_geom_ids, 0], jnp.float32)
-    self._nominal_friction = float(model.geom_friction[robot.floor_geom_id, 0])
-    self._ref_box_low = jnp.asarray(self._reference_box_heights(), jnp.float32)  # [N, 5]
+    self._box_half = jnp.asarray(robot.model.geom_size[self._boxes], jnp.float32)
+    self._foot_radius = jnp.asarray(robot.model.geom_size[robot.foot_geom_ids, 0], jnp.float32)
+    self._nominal_friction = float(robot.model.geom_friction[robot.floor_geom_id, 0])
+    heights = obstacles_lib.reference_box_heights(library, robot, self._boxes[:5])
+    self._ref_box_low = jnp.asarray(heights, jnp.float32)  # [N, 5] trunk and thighs
     self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
     self._offsets = jnp.asarray((0.0,) + tuple(config.future_offsets_s), jnp.float32)
-
-  # ----------------------------------------------------------------------------------------- properties
 
   @property
   def config(self) -> ImitationEnvConfig:
@@ -246,15 +245,8 @@ class ImitationEnv(brax_env.Env):
 
   @property
   def dt(self) -> float:
+    """Control step, s."""
     return self._physics.control_dt
-
-  @property
-  def observation_size(self) -> dict[str, tuple[int]]:
-    k = len(self._config.future_offsets_s)
-    return {
-        "state": (observations.policy_obs_size(k),),
-        "privileged_state": (observations.critic_obs_size(k),),
-    }
 
   @property
   def action_size(self) -> int:
@@ -264,20 +256,15 @@ class ImitationEnv(brax_env.Env):
   def backend(self) -> str:
     return "mjx"
 
+  @property
+  def observation_size(self) -> dict[str, tuple[int]]:
+    k = len(self._config.future_offsets_s)
+    return {
+        "state": (observations.policy_obs_size(k),),
+        "privileged_state": (observations.critic_obs_size(k),),
+    }
+
   # ----------------------------------------------------------------------------------------- building blocks
-
-  def _reference_box_heights(self) -> np.ndarray:
-    """[N, 5] lowest-corner heights of the trunk and thigh boxes at every library frame, m."""
-    robot, lib = self._physics.robot, self._lib
-    root_pos, root_quat = np.asarray(lib.root_pos), np.asarray(lib.root_quat)
-    joint_pos, r = np.asarray(lib.joint_pos), robot.root_qpos_adr
-
-    def qpos(i):
-      q = robot.home_qpos.copy()
-      q[r : r + 3], q[r + 3 : r + 7], q[robot.joint_qpos_adr] = root_pos[i], root_quat[i], joint_pos[i]
-      return q
-
-    return obstacles_lib.reference_box_heights(robot.model, self._boxes[:5], qpos, lib.total_frames)
 
   def reference_ground_heights(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> jnp.ndarray:
     """[5] the reference's lowest trunk and thigh corners at ``clip_time`` (interpolated), m."""
@@ -286,7 +273,7 @@ class ImitationEnv(brax_env.Env):
 
   def reference_data(self, ref: ReferenceState) -> "mjx.Data":
     """MJX data whose state is the reference ``ref`` (one pose), with kinematics computed."""
-    robot = self._physics.robot
+    robot = self._robot
     r, v = robot.root_qpos_adr, robot.root_qvel_adr
     qpos = self._template.qpos.at[r : r + 3].set(ref.root_pos).at[r + 3 : r + 7].set(ref.root_quat)
     qpos = qpos.at[robot.joint_qpos_adr].set(ref.joint_pos)
@@ -296,40 +283,22 @@ class ImitationEnv(brax_env.Env):
     return mjx.kinematics(self._physics.mjx_model, self._template.replace(qpos=qpos, qvel=qvel))
 
   def obstacles_at(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> obstacles_lib.Obstacles:
-    """The obstacles of the clip's apexes in the previous, current and next cycle ([3K] slots).
-
-    For a looping clip, cycle k's apex is the reference at apex time + k·duration (so the cycle transform
-    of vqloco.motion.sampling moves the obstacles with the motion); non-looping clips use cycle 0 only.
-    """
-    lib, k = self._lib, self._apexes.num_slots
-    loop, duration = lib.loop[clip_id], lib.duration[clip_id]
-    cycle = jnp.where(loop, jnp.floor(clip_time / duration), 0.0)
-    shift = jnp.array([0.0, -1.0, 1.0])[:, None]
-    times = self._apexes.time[clip_id][None] + (cycle + shift) * duration  # [3, K]
-    valid = self._apexes.valid[clip_id][None] & (loop | (shift == 0.0))
-    if not self._has_obstacles:
-      valid = jnp.zeros((3, k), bool)
-      root_pos, root_quat = jnp.zeros((3, k, 3)), jnp.zeros((3, k, 4)).at[..., 0].set(1.0)
-    else:
-      ref = sample_reference(lib, clip_id, times)
-      root_pos, root_quat = ref.root_pos, ref.root_quat
-    return obstacles_lib.place_obstacles(
-        root_pos.reshape(3 * k, 3), root_quat.reshape(3 * k, 4), valid.reshape(3 * k), self._config.obstacles
+    """The jump obstacles of clip ``clip_id`` near ``clip_time``: a per-clip table lookup ([K] slots), or
+    placed per cycle ([3K] slots) when the library has looping jump clips (vqloco.envs.obstacles)."""
+    if self._obstacle_table is not None:
+      return jax.tree.map(lambda x: x[clip_id], self._obstacle_table)
+    return obstacles_lib.place_clip_obstacles(
+        self._lib, self._apexes, clip_id, clip_time, self._config.obstacles
     )
 
   def tracking_features(self, data: "mjx.Data") -> rewards.TrackingFeatures:
     """The robot's reward features from MJX data (kinematics must be current)."""
-    robot = self._physics.robot
+    robot = self._robot
     r, v = robot.root_qpos_adr, robot.root_qvel_adr
-    root_pos, root_quat = data.qpos[r : r + 3], data.qpos[r + 3 : r + 7]
-    return rewards.TrackingFeatures(
-        joint_pos=data.qpos[robot.joint_qpos_adr],
-        joint_vel=data.qvel[robot.joint_qvel_adr],
-        root_pos=root_pos,
-        root_quat=root_quat,
-        root_lin_vel=data.qvel[v : v + 3],
-        root_ang_vel=kin.quat_rotate(root_quat, data.qvel[v + 3 : v + 6]),
-        foot=rewards.compute_foot_features(data.geom_xpos[robot.foot_geom_ids], root_pos, root_quat),
+    return rewards.features_from_state(
+        data.qpos[robot.joint_qpos_adr], data.qvel[robot.joint_qvel_adr], data.qpos[r : r + 3],
+        data.qpos[r + 3 : r + 7], data.qvel[v : v + 3], data.qvel[v + 3 : v + 6],
+        data.geom_xpos[robot.foot_geom_ids],
     )
 
   def compute_tracking(
@@ -350,30 +319,24 @@ class ImitationEnv(brax_env.Env):
     """
     cfg = self._config.termination
     sim = self.tracking_features(data)
-    ref_features = rewards.TrackingFeatures(
-        joint_pos=ref.joint_pos,
-        joint_vel=ref.joint_vel,
-        root_pos=ref.root_pos,
-        root_quat=ref.root_quat,
-        root_lin_vel=ref.root_lin_vel,
-        root_ang_vel=ref.root_ang_vel,
-        foot=rewards.compute_foot_features(ref.foot_pos, ref.root_pos, ref.root_quat),
-    )
-    terms = rewards.compute_imitation_terms(self._config.reward, sim, ref_features)
+    terms = rewards.compute_imitation_terms(self._config.reward, sim, rewards.features_from_reference(ref))
     box_pos, box_rot = data.geom_xpos[self._boxes], data.geom_xmat[self._boxes]
-    touching = obstacles_lib.boxes_touch_ground(
+    touching = obstacles_lib.boxes_touch_ground(  # trunk and thighs
         box_pos[:5], box_rot[:5], self._box_half[:5], cfg.ground_contact_eps
-    )  # trunk and thighs
+    )
     ref_touching = ref_ground_heights <= cfg.ground_contact_eps + cfg.ground_contact_allowance
-    ground = touching & ~ref_touching
-    feet = data.geom_xpos[self._physics.robot.foot_geom_ids]
+    obstacle = jnp.zeros((), bool)
+    if self._any_obstacles:
+      feet = data.geom_xpos[self._robot.foot_geom_ids]
+      obstacle = obstacles_lib.robot_touches_obstacles(
+          box_pos, box_rot, self._box_half, feet, self._foot_radius, obstacles
+      )
+    angle = kin.quat_angle_between(sim.root_quat, ref.root_quat)
     flags = {
-        "ground_contact": jnp.any(ground),
+        "ground_contact": jnp.any(touching & ~ref_touching),
         "root_position": jnp.linalg.norm(sim.root_pos - ref.root_pos) > cfg.max_root_position_error,
-        "root_orientation": kin.quat_angle_between(sim.root_quat, ref.root_quat) > cfg.max_root_angle_error,
-        "obstacle": obstacles_lib.robot_touches_obstacles(
-            box_pos, box_rot, self._box_half, feet, self._foot_radius, obstacles
-        ),
+        "root_orientation": angle > cfg.max_root_angle_error,
+        "obstacle": obstacle,
     }
     return terms, flags
 
@@ -387,30 +350,14 @@ class ImitationEnv(brax_env.Env):
       action_history: jnp.ndarray,
       domain: randomize.DomainParams,
   ) -> dict[str, jnp.ndarray]:
-    robot = self._physics.robot
-    r, v = robot.root_qpos_adr, robot.root_qvel_adr
-    root_pos, root_quat = data.qpos[r : r + 3], data.qpos[r + 3 : r + 7]
-    targets = observations.compute_future_target(future, root_pos, root_quat)
-    duration = self._lib.duration[clip_id]
-    phase = jnp.where(
-        self._lib.loop[clip_id], jnp.mod(clip_time, duration) / duration, jnp.clip(clip_time / duration, 0, 1)
-    )
-    privileged = observations.compute_privileged(
-        root_pos, root_quat, data.qvel[v : v + 3], phase, randomize.params_vector(domain, self._config.pd)
-    )
-    return observations.assemble_observation(proprio_history, action_history, targets, privileged)
-
-  def _proprio(self, data: "mjx.Data") -> jnp.ndarray:
-    robot = self._physics.robot
-    r, v = robot.root_qpos_adr, robot.root_qvel_adr
-    return observations.compute_proprio_state(
-        data.qpos[robot.joint_qpos_adr],
-        data.qvel[robot.joint_qvel_adr],
-        data.qpos[r + 3 : r + 7],
-        data.qvel[v + 3 : v + 6],
+    return observations.compute_observation(
+        self._robot, data.qpos, data.qvel, future, observations.clip_phase(self._lib, clip_id, clip_time),
+        proprio_history, action_history, randomize.params_vector(domain, self._config.pd),
     )
 
-  def _references(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> tuple[ReferenceState, ReferenceState]:
+  def _references(
+      self, clip_id: jnp.ndarray, clip_time: jnp.ndarray
+  ) -> tuple[ReferenceState, ReferenceState]:
     """(reference now [], future targets [K]) in one batched lookup."""
     refs = sample_reference(self._lib, clip_id, clip_time + self._offsets)
     return jax.tree.map(lambda x: x[0], refs), jax.tree.map(lambda x: x[1:], refs)
@@ -425,39 +372,25 @@ class ImitationEnv(brax_env.Env):
     key_clip, key_time, key_domain, key_next = jax.random.split(key, 4)
     clip_id = sampler_lib.sample_clip(cfg.sampler, sampler, key_clip)
     duration, loop = lib.duration[clip_id], lib.loop[clip_id]
-    latest_start = jnp.where(loop, duration, jnp.maximum(duration - dt, 0.0))
-    clip_time = jax.random.uniform(key_time) * latest_start
-    clip_steps = jnp.where(
-        loop, _LOOP_STEPS, jnp.maximum(jnp.floor((duration - clip_time) / dt + 1e-4), 1.0).astype(jnp.int32)
-    )
+    clip_time = jax.random.uniform(key_time) * jnp.where(loop, duration, jnp.maximum(duration - dt, 0.0))
+    steps_left = jnp.maximum(jnp.floor((duration - clip_time) / dt + 1e-4), 1.0).astype(jnp.int32)
     ref, future = self._references(clip_id, clip_time)
     data = self.reference_data(ref)
     domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain)
-    proprio = jnp.tile(self._proprio(data)[None], (observations.HISTORY_STEPS, 1))
+    proprio = jnp.tile(observations.proprio_from_state(self._robot, data.qpos, data.qvel)[None], (3, 1))
     actions = jnp.zeros((observations.HISTORY_STEPS, robot_lib.NUM_JOINTS))
     obs = self._observe(data, future, clip_id, clip_time, proprio, actions, domain)
     zero = jnp.zeros(())
     return ImitationState(
-        pipeline_state=data,
-        obs=obs,
-        reward=zero,
-        done=zero,
-        metrics={name: zero for name in metric_names()},
-        info={"truncation": zero},
-        key=key_next,
-        clip_id=clip_id,
-        clip_time=clip_time,
-        proprio_history=proprio,
-        action_history=actions,
-        domain=domain,
-        obstacles=self.obstacles_at(clip_id, clip_time),
+        pipeline_state=data, obs=obs, reward=zero, done=zero,
+        metrics={name: zero for name in metric_names()}, info={"truncation": zero},
+        key=key_next, clip_id=clip_id, clip_time=clip_time, proprio_history=proprio,
+        action_history=actions, domain=domain, obstacles=self.obstacles_at(clip_id, clip_time),
         episode=EpisodeStats(
-            imitation_return=zero, length=jnp.zeros((), jnp.int32), clip_steps=clip_steps
+            imitation_return=zero, length=jnp.zeros((), jnp.int32),
+            clip_steps=jnp.where(loop, _LOOP_STEPS, steps_left),
         ),
-        sampler=sampler,
-        tally=tally,
-        truncation=zero,
-        final_obs=obs,
+        sampler=sampler, tally=tally, truncation=zero, final_obs=obs,
     )
 
   def reset(self, rng: jax.Array) -> ImitationState:
@@ -467,6 +400,7 @@ class ImitationEnv(brax_env.Env):
   def _advance_physics(
       self, state: ImitationState, action: jnp.ndarray, key: jax.Array
   ) -> tuple["mjx.Data", randomize.DomainParams]:
+    """One control step of physics under latency, push and randomized model; kinematics refreshed."""
     cfg, physics = self._config, self._physics
     executed = randomize.delayed_action(state.action_history, action, state.domain.latency_steps)
     domain = randomize.update_push(cfg.randomization, self.dt, state.domain, state.episode.length, key)
@@ -480,76 +414,66 @@ class ImitationEnv(brax_env.Env):
     )
     return mjx.kinematics(physics.mjx_model, data), domain
 
+  def _score(
+      self, data: "mjx.Data", clip_id: jnp.ndarray, clip_time: jnp.ndarray, episode: EpisodeStats
+  ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], ReferenceState]:
+    """Scaled rewards, termination flags (ET switch and non-finite applied), truncation reasons at the
+    new clip time, and the future references."""
+    cfg = self._config
+    ref, future = self._references(clip_id, clip_time)
+    terms, flags = self.compute_tracking(
+        data, ref, self.obstacles_at(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
+    )
+    finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+    scaled = rewards.scale_rewards({n: jnp.where(finite, v, 0.0) for n, v in terms.items()}, cfg.reward.scales)
+    if not cfg.termination.early_termination:
+      flags = {reason: jnp.zeros((), bool) for reason in flags}
+    flags["non_finite"] = ~finite
+    length = episode.length + 1
+    ends = {"clip_end": length >= episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
+    return scaled, flags, ends, future
+
   def step(self, state: ImitationState, action: jnp.ndarray) -> ImitationState:
     """One control step, with auto-reset of a done env (see module docstring)."""
     cfg = self._config
     key_push, key_reset, key_next = jax.random.split(state.key, 3)
     data, domain = self._advance_physics(state, action, key_push)
     clip_time = state.clip_time + self.dt
-    ref, future = self._references(state.clip_id, clip_time)
-    obstacles = self.obstacles_at(state.clip_id, clip_time)
-    ground_heights = self.reference_ground_heights(state.clip_id, clip_time)
-    terms, flags = self.compute_tracking(data, ref, obstacles, ground_heights)
-    finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
-    scaled = rewards.scale_rewards(terms, cfg.reward.scales)
+    scaled, flags, ends, future = self._score(data, state.clip_id, clip_time, state.episode)
     reward = sum(scaled.values())
-    if not cfg.termination.early_termination:
-      flags = {reason: jnp.zeros((), bool) for reason in flags}
-    flags["non_finite"] = ~finite
     terminated = jnp.any(jnp.stack(list(flags.values())))
-    length = state.episode.length + 1
-    ends = {"clip_end": length >= state.episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
     truncated = (ends["clip_end"] | ends["time_limit"]) & ~terminated
     done = terminated | truncated
-
     action_history = observations.push_history(state.action_history, action)
-    proprio = observations.push_history(state.proprio_history, self._proprio(data))
+    proprio = observations.push_history(
+        state.proprio_history, observations.proprio_from_state(self._robot, data.qpos, data.qvel)
+    )
     obs = self._observe(data, future, state.clip_id, clip_time, proprio, action_history, domain)
     obs = jax.tree.map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
-    episode = EpisodeStats(
+    episode = state.episode.replace(
         imitation_return=state.episode.imitation_return + reward / cfg.reward.max_reward,
-        length=length,
-        clip_steps=state.episode.clip_steps,
+        length=state.episode.length + 1,
     )
-    possible = jnp.minimum(state.episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
+    possible = jnp.minimum(episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
     normalized_return = episode.imitation_return / possible
     tally = sampler_lib.record_episode(
-        state.tally, state.clip_id, normalized_return, episode.imitation_return / length, done
+        state.tally, state.clip_id, normalized_return, episode.imitation_return / episode.length, done
     )
-    stepped = state.replace(
-        pipeline_state=data,
-        obs=obs,
-        clip_time=clip_time,
-        proprio_history=proprio,
-        action_history=action_history,
-        domain=domain,
-        obstacles=obstacles,
-        episode=episode,
-    )
+    stepped = dict(pipeline_state=data, obs=obs, clip_id=state.clip_id, clip_time=clip_time,
+                   proprio_history=proprio, action_history=action_history, domain=domain,
+                   obstacles=self.obstacles_at(state.clip_id, clip_time), episode=episode)
     fresh = self._new_episode(key_reset, state.sampler, tally)
-    fields = ("pipeline_state", "obs", "clip_id", "clip_time", "proprio_history", "action_history",
-              "domain", "obstacles", "episode")
-    merged = {f: _select(done, getattr(fresh, f), getattr(stepped, f)) for f in fields}
+    merged = {f: _select(done, getattr(fresh, f), value) for f, value in stepped.items()}
     done_f, trunc_f = done.astype(jnp.float32), truncated.astype(jnp.float32)
     metrics = {f"reward/{n}": v for n, v in scaled.items()}
-    metrics["reward/total"] = reward
     metrics.update({f"termination/{r}": (f & terminated).astype(jnp.float32) for r, f in flags.items()})
     metrics.update({f"truncation/{r}": (e & truncated).astype(jnp.float32) for r, e in ends.items()})
-    metrics["episode/done"] = done_f
-    metrics["episode/normalized_return"] = done_f * normalized_return
-    metrics["episode/length"] = done_f * length
-    return stepped.replace(
-        **merged,
-        reward=reward,
-        done=done_f,
-        metrics=metrics,
-        info={"truncation": trunc_f},
-        key=key_next,
-        tally=tally,
-        truncation=trunc_f,
-        final_obs=obs,
-    )
+    metrics.update({"reward/total": reward, "episode/done": done_f,
+                    "episode/normalized_return": done_f * normalized_return,
+                    "episode/length": done_f * episode.length})
+    return state.replace(**merged, reward=reward, done=done_f, metrics=metrics,
+                         info={"truncation": trunc_f}, key=key_next, tally=tally, truncation=trunc_f,
+                         final_obs=obs)
 
   # ----------------------------------------------------------------------------------------- sampler
 

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 from vqloco import robot as robot_lib
 from vqloco.envs import randomize
 from vqloco.motion import kinematics as kin
+from vqloco.motion.clip import MotionLibrary
 from vqloco.motion.sampling import ReferenceState
 
 HISTORY_STEPS = 3
@@ -67,6 +68,22 @@ def compute_proprio_state(
   """
   return jnp.concatenate(
       [joint_pos, joint_vel, body_ang_vel, kin.gravity_in_body(root_quat)], axis=-1
+  )
+
+
+def proprio_from_state(robot: robot_lib.RobotModel, qpos: jnp.ndarray, qvel: jnp.ndarray) -> jnp.ndarray:
+  """One proprio state [30] from MuJoCo qpos [nq] and qvel [nv] (ids from ``robot``)."""
+  r, v = robot.root_qpos_adr, robot.root_qvel_adr
+  return compute_proprio_state(
+      qpos[robot.joint_qpos_adr], qvel[robot.joint_qvel_adr], qpos[r + 3 : r + 7], qvel[v + 3 : v + 6]
+  )
+
+
+def clip_phase(lib: MotionLibrary, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> jnp.ndarray:
+  """[] clip phase in [0, 1]: t / duration, within the current cycle for looping clips."""
+  duration = lib.duration[clip_id]
+  return jnp.where(
+      lib.loop[clip_id], jnp.mod(clip_time, duration) / duration, jnp.clip(clip_time / duration, 0.0, 1.0)
   )
 
 
@@ -117,6 +134,34 @@ def compute_privileged(
       jnp.reshape(phase, (1,)),
       domain_vector,
   ])
+
+
+def compute_observation(
+    robot: robot_lib.RobotModel,
+    qpos: jnp.ndarray,
+    qvel: jnp.ndarray,
+    future: ReferenceState,
+    phase: jnp.ndarray,
+    proprio_history: jnp.ndarray,
+    action_history: jnp.ndarray,
+    domain_vector: jnp.ndarray,
+) -> dict[str, jnp.ndarray]:
+  """The policy and critic observations of one env (layout in the module docstring).
+
+  Args:
+    robot: qpos/qvel addresses.
+    qpos, qvel: [nq], [nv] current MuJoCo state.
+    future: [K] reference states at the future offsets.
+    phase: [] clip phase (:func:`clip_phase`).
+    proprio_history: [3, 30] proprio states t−2..t (t = the current state).
+    action_history: [3, 12] policy actions t−3..t−1.
+    domain_vector: [42] vqloco.envs.randomize.params_vector.
+  """
+  r, v = robot.root_qpos_adr, robot.root_qvel_adr
+  root_pos, root_quat = qpos[r : r + 3], qpos[r + 3 : r + 7]
+  targets = compute_future_target(future, root_pos, root_quat)
+  privileged = compute_privileged(root_pos, root_quat, qvel[v : v + 3], phase, domain_vector)
+  return assemble_observation(proprio_history, action_history, targets, privileged)
 
 
 def assemble_observation(

@@ -21,7 +21,10 @@ import mujoco
 import numpy as np
 from flax import struct
 
+from vqloco import robot as robot_lib
 from vqloco.motion import kinematics as kin
+from vqloco.motion.clip import MotionLibrary
+from vqloco.motion.sampling import sample_reference
 
 _NEXT = np.array([1, 2, 0])  # (i + 1) % 3
 _PREV = np.array([2, 0, 1])  # (i + 2) % 3
@@ -235,29 +238,63 @@ def robot_touches_obstacles(
 
 
 def reference_box_heights(
-    model: "mujoco.MjModel",
-    geom_ids: np.ndarray,
-    qpos_fn,
-    num_frames: int,
+    lib: MotionLibrary, robot: robot_lib.RobotModel, geom_ids: np.ndarray
 ) -> np.ndarray:
-  """Lowest-corner heights of box geoms over the frames of a motion, by MuJoCo C kinematics.
+  """Lowest-corner heights of box geoms at every library frame, by MuJoCo C kinematics.
 
   Args:
-    model: the MuJoCo model.
+    lib: the motion library (frames [N]).
+    robot: the robot (its model and qpos addresses).
     geom_ids: [G] box geom ids.
-    qpos_fn: ``qpos_fn(i) -> [nq]`` qpos of frame i.
-    num_frames: number of frames.
 
   Returns:
-    [num_frames, G] lowest-corner z of each box, m.
+    [N, G] lowest-corner z of each box, m.
   """
-  data = mujoco.MjData(model)
-  pos = np.zeros((num_frames, len(geom_ids), 3))
-  rot = np.zeros((num_frames, len(geom_ids), 3, 3))
-  for i in range(num_frames):
-    data.qpos[:] = qpos_fn(i)
+  model, data = robot.model, mujoco.MjData(robot.model)
+  root_pos, root_quat, joint_pos = (np.asarray(x) for x in (lib.root_pos, lib.root_quat, lib.joint_pos))
+  r, num = robot.root_qpos_adr, lib.total_frames
+  pos, rot = np.zeros((num, len(geom_ids), 3)), np.zeros((num, len(geom_ids), 3, 3))
+  qpos = robot.home_qpos.copy()
+  for i in range(num):
+    qpos[r : r + 3], qpos[r + 3 : r + 7], qpos[robot.joint_qpos_adr] = root_pos[i], root_quat[i], joint_pos[i]
+    data.qpos[:] = qpos
     mujoco.mj_kinematics(model, data)
-    pos[i] = data.geom_xpos[geom_ids]
-    rot[i] = data.geom_xmat[geom_ids].reshape(-1, 3, 3)
-  half = model.geom_size[geom_ids]
-  return pos[..., 2] - np.sum(np.abs(rot[..., 2, :]) * half, axis=-1)
+    pos[i], rot[i] = data.geom_xpos[geom_ids], data.geom_xmat[geom_ids].reshape(-1, 3, 3)
+  return pos[..., 2] - np.sum(np.abs(rot[..., 2, :]) * model.geom_size[geom_ids], axis=-1)
+
+
+def make_obstacle_table(
+    lib: MotionLibrary, apexes: ApexTable, config: ObstacleConfig
+) -> Obstacles | None:
+  """Every clip's obstacles [C, K], placed once, when no looping clip has an apex; else None (looping
+  clips need :func:`place_clip_obstacles` per step)."""
+  has_apex = np.any(np.asarray(apexes.valid), axis=1)
+  if np.any(has_apex & np.asarray(lib.loop)):
+    return None
+  clip_ids = jnp.broadcast_to(jnp.arange(lib.num_clips)[:, None], apexes.time.shape)
+  ref = sample_reference(lib, clip_ids, apexes.time)
+  return place_obstacles(ref.root_pos, ref.root_quat, apexes.valid, config)
+
+
+def place_clip_obstacles(
+    lib: MotionLibrary,
+    apexes: ApexTable,
+    clip_id: jnp.ndarray,
+    clip_time: jnp.ndarray,
+    config: ObstacleConfig,
+) -> Obstacles:
+  """Obstacles [3K] of the previous, current and next cycle of clip ``clip_id`` at ``clip_time``.
+
+  Cycle k's apex is the reference at apex time + k·duration, so vqloco.motion.sampling's cycle transform
+  moves the obstacles with a looping motion; non-looping clips use cycle 0 only.
+  """
+  k = apexes.num_slots
+  loop, duration = lib.loop[clip_id], lib.duration[clip_id]
+  cycle = jnp.where(loop, jnp.floor(clip_time / duration), 0.0)
+  shift = jnp.array([0.0, -1.0, 1.0])[:, None]
+  times = apexes.time[clip_id][None] + (cycle + shift) * duration  # [3, K]
+  valid = apexes.valid[clip_id][None] & (loop | (shift == 0.0))
+  ref = sample_reference(lib, clip_id, times)
+  return place_obstacles(
+      ref.root_pos.reshape(3 * k, 3), ref.root_quat.reshape(3 * k, 4), valid.reshape(3 * k), config
+  )

@@ -11,6 +11,8 @@ from vqloco.rewards.imitation import (
     compute_root_pose_error,
     compute_root_velocity_error,
     compute_sum_sq,
+    features_from_reference,
+    features_from_state,
     scale_rewards,
 )
 
@@ -25,5 +27,7 @@ __all__ = [
     "compute_root_pose_error",
     "compute_root_velocity_error",
     "compute_sum_sq",
+    "features_from_reference",
+    "features_from_state",
     "scale_rewards",
 ]

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from vqloco.motion import kinematics
+from vqloco.motion.sampling import ReferenceState
 
 REWARD_NAMES: tuple[str, ...] = (
     "reward_pose",
@@ -111,6 +112,42 @@ class TrackingFeatures:
   root_lin_vel: jnp.ndarray
   root_ang_vel: jnp.ndarray
   foot: jnp.ndarray
+
+
+def features_from_reference(ref: ReferenceState) -> TrackingFeatures:
+  """The reward features of a reference state (vqloco.motion.sampling)."""
+  return TrackingFeatures(
+      joint_pos=ref.joint_pos,
+      joint_vel=ref.joint_vel,
+      root_pos=ref.root_pos,
+      root_quat=ref.root_quat,
+      root_lin_vel=ref.root_lin_vel,
+      root_ang_vel=ref.root_ang_vel,
+      foot=compute_foot_features(ref.foot_pos, ref.root_pos, ref.root_quat),
+  )
+
+
+def features_from_state(
+    joint_pos: jnp.ndarray,
+    joint_vel: jnp.ndarray,
+    root_pos: jnp.ndarray,
+    root_quat: jnp.ndarray,
+    root_lin_vel: jnp.ndarray,
+    body_ang_vel: jnp.ndarray,
+    foot_pos: jnp.ndarray,
+) -> TrackingFeatures:
+  """The reward features of a simulated state: [12] joints (rad, rad/s), root [3] m, [4] quaternion,
+  [3] world linear velocity m/s, [3] body-frame angular velocity rad/s (MuJoCo's free joint), feet
+  [4, 3] world m."""
+  return TrackingFeatures(
+      joint_pos=joint_pos,
+      joint_vel=joint_vel,
+      root_pos=root_pos,
+      root_quat=root_quat,
+      root_lin_vel=root_lin_vel,
+      root_ang_vel=kinematics.quat_rotate(root_quat, body_ang_vel),
+      foot=compute_foot_features(foot_pos, root_pos, root_quat),
+  )
 
 
 def compute_exp_reward(error: jnp.ndarray, coef: float) -> jnp.ndarray:
