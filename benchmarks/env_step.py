@@ -47,7 +47,9 @@ def load_library(kind: str, robot: robot_lib.RobotModel) -> MotionLibrary:
 
     folder = paths.shared_data_dir()
     if folder is None:
-      raise FileNotFoundError(f"--library max needs the shared data (${paths.DATA_ENV_VAR} or ../shared/data)")
+      raise FileNotFoundError(
+          f"--library max needs the shared data (${paths.DATA_ENV_VAR} or ../shared/data)"
+      )
     files = sorted((folder / "lifelike_max_motions").glob("*_ret.txt"))
     return MotionLibrary.from_clips([formats.load_max_json(f) for f in files], robot)
   from vqloco.motion import builtin  # noqa: PLC0415
@@ -66,7 +68,9 @@ def _timed(compiled, *args, repeats: int) -> float:
   return best
 
 
-def env_rate(env: imitation.ImitationEnv, batch: int, steps: int, repeats: int) -> tuple[float, float, object]:
+def env_rate(
+    env: imitation.ImitationEnv, batch: int, steps: int, repeats: int
+) -> tuple[float, float, imitation.ImitationState]:
   """(control steps/s over the batch, compile s, reset states)."""
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
   actions = jnp.zeros((batch, env.action_size))
@@ -85,7 +89,10 @@ def mjx_rate(model: "mjx.Model", data: "mjx.Data", steps: int, repeats: int) -> 
   batch = data.qpos.shape[0]
 
   def run(d):
-    return jax.lax.scan(lambda d, _: (jax.vmap(lambda x: mjx.step(model, x))(d), None), d, None, length=steps)[0]
+    def body(d, _):
+      return jax.vmap(lambda x: mjx.step(model, x))(d), None
+
+    return jax.lax.scan(body, d, None, length=steps)[0]
 
   t0 = time.perf_counter()
   compiled = jax.jit(run).lower(data).compile()
@@ -144,7 +151,8 @@ def main():
   meta = dict(
       library=f"{args.library} ({lib.num_clips} clips)", control_steps=args.steps, substeps=substeps,
       cpu_count=os.cpu_count(), platform=platform.platform(), jax=jax.__version__,
-      mujoco=mujoco.__version__, devices=[str(d) for d in jax.devices()], xla_flags=os.environ.get("XLA_FLAGS"),
+      mujoco=mujoco.__version__, devices=[str(d) for d in jax.devices()],
+      xla_flags=os.environ.get("XLA_FLAGS"),
       **solver_meta(robot.model),
   )
   print(json.dumps(meta, indent=1))
@@ -154,8 +162,9 @@ def main():
   print(header, flush=True)
   for batch in args.batch:
     env_sps, compile_s, state = env_rate(env, batch, args.steps, args.repeats)
-    mjx_sps, mjx_compile_s = mjx_rate(physics.mjx_model, state.pipeline_state, args.steps * substeps, args.repeats)
-    native_sps = native_rate(robot.model, batch, args.steps * substeps, args.repeats)
+    physics_steps = args.steps * substeps
+    mjx_sps, mjx_compile_s = mjx_rate(physics.mjx_model, state.pipeline_state, physics_steps, args.repeats)
+    native_sps = native_rate(robot.model, batch, physics_steps, args.repeats)
     row = dict(
         batch=batch,
         env_steps_per_s=env_sps,
@@ -168,8 +177,9 @@ def main():
         mjx_compile_s=mjx_compile_s,
     )
     rows.append(row)
-    print(f"{batch:6d} {env_sps:12.0f} {row['env_physics_steps_per_s']:12.0f} {mjx_sps:12.0f} {native_sps:12.0f} "
-          f"{row['env_over_mjx']:8.3f} {row['mjx_over_native']:8.3f} {compile_s:9.1f}", flush=True)
+    print(f"{batch:6d} {env_sps:12.0f} {row['env_physics_steps_per_s']:12.0f} {mjx_sps:12.0f} "
+          f"{native_sps:12.0f} {row['env_over_mjx']:8.3f} {row['mjx_over_native']:8.3f} {compile_s:9.1f}",
+          flush=True)
   if args.json:
     with open(args.json, "w") as f:
       json.dump(dict(meta=meta, results=rows), f, indent=2)

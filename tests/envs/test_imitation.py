@@ -151,7 +151,8 @@ def test_looping_obstacles_follow_the_cycles(env):
 
 def test_observation_sizes_and_frame_offsets(env, first):
   assert env.observation_size == {"state": (210,), "privileged_state": (257,)}
-  assert first.obs["state"].shape == (NUM_ENVS, 210) and first.obs["privileged_state"].shape == (NUM_ENVS, 257)
+  assert first.obs["state"].shape == (NUM_ENVS, 210)
+  assert first.obs["privileged_state"].shape == (NUM_ENVS, 257)
   lib = env.library
   clip, t0 = np.asarray(first.clip_id), np.asarray(first.clip_time)
   obs = np.asarray(first.obs["state"])
@@ -358,7 +359,8 @@ def test_prioritized_sampler_updates_from_finished_episodes(env, fns, first):
   np.testing.assert_allclose(updated.sampler.normalized_return[0], mean, rtol=1e-5)
   score = 1.0 / np.maximum(mean, env.config.sampler.floor)
   np.testing.assert_allclose(env.clip_probabilities(updated), score / score.sum(), rtol=1e-5)
-  print(f"R̄ per clip after one failed step {mean.round(4).tolist()} -> p {(score / score.sum()).round(3).tolist()}")
+  print(f"R̄ per clip after one failed step {mean.round(4).tolist()} -> "
+        f"p {(score / score.sum()).round(3).tolist()}")
 
 
 def test_random_actions_300_steps_one_compile_no_nan(env, fns, first):
@@ -372,7 +374,9 @@ def test_random_actions_300_steps_one_compile_no_nan(env, fns, first):
     finite &= bool(jnp.all(jnp.isfinite(state.obs["privileged_state"]))) and bool(
         jnp.all(jnp.isfinite(state.reward))
     )
-  reasons = {k: float(v.sum()) for k, v in state.metrics.items() if k.startswith(("termination", "truncation"))}
+  reasons = {
+      k: float(v.sum()) for k, v in state.metrics.items() if k.startswith(("termination", "truncation"))
+  }
   print(f"300 random steps x {NUM_ENVS} envs: {dones:.0f} episodes ended; last-step reasons {reasons}")
   assert finite
   assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree.leaves(state.pipeline_state)

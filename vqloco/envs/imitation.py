@@ -107,7 +107,9 @@ class ImitationEnvConfig:
     if self.max_episode_steps < 1:
       raise ValueError(f"ImitationEnvConfig.max_episode_steps must be >= 1, got {self.max_episode_steps}")
     if not self.future_offsets_s or any(o < 0 for o in self.future_offsets_s):
-      raise ValueError(f"ImitationEnvConfig.future_offsets_s must be non-negative, got {self.future_offsets_s}")
+      raise ValueError(
+          f"ImitationEnvConfig.future_offsets_s must be non-negative, got {self.future_offsets_s}"
+      )
 
 
 def default_config() -> ImitationEnvConfig:
@@ -425,7 +427,8 @@ class ImitationEnv(brax_env.Env):
         data, ref, self.obstacles_at(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
     )
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    scaled = rewards.scale_rewards({n: jnp.where(finite, v, 0.0) for n, v in terms.items()}, cfg.reward.scales)
+    terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
+    scaled = rewards.scale_rewards(terms, cfg.reward.scales)
     if not cfg.termination.early_termination:
       flags = {reason: jnp.zeros((), bool) for reason in flags}
     flags["non_finite"] = ~finite
