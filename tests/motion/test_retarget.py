@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from vqloco.motion import builtin, keypoints as kp_lib, kinematics as kin, labels, plot
+from vqloco.motion import builtin, ik, keypoints as kp_lib, kinematics as kin, labels, plot
 from vqloco.motion import retarget as rt
 from vqloco.motion import synthetic as syn
 
@@ -40,7 +40,7 @@ def smooth_joint_trajectory(num: int, seed: int = 0) -> np.ndarray:
 def test_leg_chains_match_mujoco(retargeter, robot):
   # Foot centres and their Jacobians against MuJoCo C (mj_kinematics, mj_jac) with the trunk at the origin.
   q = smooth_joint_trajectory(6)
-  feet, jac = rt.leg_fk_and_jacobian(rt.make_leg_chains(retargeter.fk), jnp.asarray(q, jnp.float32))
+  feet, jac = ik.leg_fk_and_jacobian(ik.make_leg_chains(retargeter.fk), jnp.asarray(q, jnp.float32))
   model, data = robot.model, mujoco.MjData(robot.model)
   jacp = np.zeros((3, model.nv))
   for t in range(len(q)):

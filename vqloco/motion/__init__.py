@@ -80,10 +80,9 @@ from vqloco.motion.keypoints import (
     read_keypoints,
     save_keypoint_npz,
 )
+from vqloco.motion.ik import IKConfig, IKWeights, make_ik_solver
 from vqloco.motion.retarget import (
     FootTargets,
-    IKConfig,
-    IKWeights,
     RetargetConfig,
     Retargeter,
     RetargetResult,
@@ -91,7 +90,6 @@ from vqloco.motion.retarget import (
     compute_foot_targets,
     compute_report,
     estimate_scaling,
-    make_ik_solver,
     make_retargeter,
     retarget_clip,
     retarget_files,

@@ -23,10 +23,10 @@ import numpy as np
 
 from vqloco import robot as robot_lib
 from vqloco.motion import clip as clip_lib
-from vqloco.motion import keypoints, mirror, retarget, synthetic
+from vqloco.motion import ik, keypoints, mirror, retarget, synthetic
 
 CACHE_ENV = "VQLOCO_CACHE"
-_SOURCES = (synthetic, retarget, keypoints, mirror, clip_lib)
+_SOURCES = (synthetic, retarget, ik, keypoints, mirror, clip_lib)
 
 
 def cache_dir() -> Path:
