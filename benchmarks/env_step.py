@@ -40,8 +40,11 @@ from vqloco.motion.clip import MotionLibrary
 mjx = import_mjx()
 
 
-def load_library(kind: str, robot: robot_lib.RobotModel) -> MotionLibrary:
-  """The Max clips of the shared data (``max``) or the built-in library (``builtin``)."""
+def load_library(kind: str, robot: robot_lib.RobotModel) -> tuple[str, MotionLibrary]:
+  """(kind used, library): the Max clips of the shared data (``max``), the built-in library
+  (``builtin``), or ``auto`` (max when the shared data is there)."""
+  if kind == "auto":
+    kind = "max" if paths.shared_data_dir() is not None else "builtin"
   if kind == "max":
     from vqloco.motion import formats  # noqa: PLC0415
 
@@ -51,10 +54,10 @@ def load_library(kind: str, robot: robot_lib.RobotModel) -> MotionLibrary:
           f"--library max needs the shared data (${paths.DATA_ENV_VAR} or ../shared/data)"
       )
     files = sorted((folder / "lifelike_max_motions").glob("*_ret.txt"))
-    return MotionLibrary.from_clips([formats.load_max_json(f) for f in files], robot)
+    return kind, MotionLibrary.from_clips([formats.load_max_json(f) for f in files], robot)
   from vqloco.motion import builtin  # noqa: PLC0415
 
-  return builtin.builtin_library(robot)
+  return kind, builtin.builtin_library(robot)
 
 
 def _timed(compiled, *args, repeats: int) -> float:
@@ -139,17 +142,17 @@ def main():
   parser.add_argument("--batch", type=int, nargs="+", default=[64, 256, 1024])
   parser.add_argument("--steps", type=int, default=50, help="control steps per timed run")
   parser.add_argument("--repeats", type=int, default=3)
-  parser.add_argument("--library", choices=("max", "builtin"), default="max")
+  parser.add_argument("--library", choices=("auto", "max", "builtin"), default="auto")
   parser.add_argument("--json", default=None, help="write the results here")
   args = parser.parse_args()
 
   robot = robot_lib.make_robot()
-  lib = load_library(args.library, robot)
+  kind, lib = load_library(args.library, robot)
   env = imitation.ImitationEnv(lib)
   physics = env.physics
   substeps = physics.n_substeps
   meta = dict(
-      library=f"{args.library} ({lib.num_clips} clips)", control_steps=args.steps, substeps=substeps,
+      library=f"{kind} ({lib.num_clips} clips)", control_steps=args.steps, substeps=substeps,
       cpu_count=os.cpu_count(), platform=platform.platform(), jax=jax.__version__,
       mujoco=mujoco.__version__, devices=[str(d) for d in jax.devices()],
       xla_flags=os.environ.get("XLA_FLAGS"),
