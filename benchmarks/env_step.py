@@ -12,6 +12,8 @@ Compilation (``lower().compile()``) is timed apart from running (best of ``--rep
 writes ``--json OUT``: ``{"meta": {...}, "results": [{batch, env_steps_per_s, env_physics_steps_per_s,
 mjx_physics_steps_per_s, native_physics_steps_per_s, env_over_mjx, mjx_over_native, compile_s,
 mjx_compile_s}, ...]}``. The goal is env_over_mjx >= 1 / 1.3 (the env costs at most 1.3x its physics).
+Compile times include hits of vqloco's persistent compilation cache; run with ``VQLOCO_JAX_CACHE=off`` for
+cold compile times.
 
   python benchmarks/env_step.py --batch 64 256 1024 --json env_step.json
 """

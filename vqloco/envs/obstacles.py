@@ -5,7 +5,11 @@ paper's size), on the ground below the reference root at the apex and turned wit
 there. The obstacles are not physical contact pairs: :func:`robot_touches_obstacles` tests the robot's trunk,
 thigh and calf boxes (separating-axis test, exact for boxes) and foot spheres (closest point, exact) against
 them, from MJX's ``geom_xpos`` / ``geom_xmat``. :func:`boxes_touch_ground` is the fall test: the lowest
-corner of a box at or below ``eps`` above the flat ground (z = 0).
+corner of a box at or below ``eps`` above the flat ground (z = 0); :func:`reference_box_heights` gives the
+same heights for every frame of a motion library (the env tolerates contacts the reference makes itself).
+
+Placement: :func:`make_apex_table` packs per-clip apex times; :func:`make_obstacle_table` places every clip's
+boxes once (non-looping clips); :func:`place_clip_obstacles` places them per cycle for looping clips.
 
 Conventions: a box is (centre [3] m, rotation [3, 3] whose columns are the box axes in world, half-sizes
 [3] m), MuJoCo's box geom. Obstacle axes: x along the heading at the apex, y across, z up.
