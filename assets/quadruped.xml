@@ -10,7 +10,7 @@
   * Joint damping 0.1 N m s/rad as in the URDF. The URDF's Coulomb friction (0.5 N m) is omitted by default:
     in MJX it costs 12 extra constraint rows per step (see README "solver options").
   * Only the foot spheres collide (with the floor). Trunk, thigh and calf boxes are kept (contype 0) so that
-    falls and jump-obstacle contacts are detected geometrically (vqloco.robot.lowest_point_of_boxes).
+    falls and jump-obstacle contacts are detected geometrically (vqloco.envs.obstacles.box_lowest_z).
   * Torque actuators with ctrlrange +-20 N m (the upper bound of the randomized limit); the per-env limit is
     applied by the PD controller's clip.
 -->
