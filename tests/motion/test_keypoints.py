@@ -159,3 +159,52 @@ def test_debounce_and_runs():
   # run and kept. Then runs: the interior 1-frame run at index 9 is dropped.
   np.testing.assert_array_equal(kp_lib.debounce(flags, 2), [1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0])
   assert kp_lib.find_runs(flags, True) == [(0, 2), (3, 6), (9, 10)]
+
+
+# ------------------------------------------------------------------------------------------- lying frames
+
+
+def test_lying_segments_hand_computed():
+  # 560 frames at 60 fps, pelvis 0.47 m, toes on the floor. Low (pelvis 0.1 m < 0.3 m):
+  #   [100, 200): 1.67 s > 1 s -> lying, padded by 0.3 s = 18 frames: [82, 218);
+  #   [300, 330): 0.5 s -> a dip, kept;
+  #   [400, 440) and [460, 500): 0.67 s each, 20 frames (0.33 s < 0.6 s) apart -> joined into [400, 500),
+  #   1.67 s -> lying [382, 518).
+  # Kept: [0, 82) (1.37 s), [218, 382) (2.7 s); [518, 560) is 0.7 s < min_segment 1 s -> dropped.
+  pos = standing_positions(560)
+  pelvis = REQUIRED.index("pelvis")
+  pos[:, pelvis, 2] = 0.47
+  for start, stop in [(100, 200), (300, 330), (400, 440), (460, 500)]:
+    pos[start:stop, pelvis, 2] = 0.1
+  clip = make_clip(pos)
+  lying = kp_lib.lying_frames(clip)
+  np.testing.assert_array_equal(np.flatnonzero(np.diff(lying.astype(int))) + 1, [82, 218, 382, 518])
+  assert kp_lib.non_lying_segments(clip) == [(0, 82), (218, 382)]
+  pieces = kp_lib.split_lying(clip)
+  assert [(p.name, frames) for p, frames in pieces] == [("toy_seg0", (0, 82)), ("toy_seg1", (218, 382))]
+  np.testing.assert_array_equal(pieces[1][0].positions, pos[218:382])
+  assert pieces[1][0].source == clip.source  # errors still name the file
+  # A clip without lying frames comes back whole and keeps its name, however short.
+  short = make_clip(standing_positions(30))
+  assert [(p.name, f) for p, f in kp_lib.split_lying(short)] == [("toy", (0, 30))]
+  # A stricter rule (2 s) finds no lying segment at all.
+  assert kp_lib.non_lying_segments(clip, kp_lib.LyingConfig(min_duration=2.0)) == [(0, 560)]
+
+
+@pytest.mark.data
+def test_lying_segments_match_the_trim_points(shared_data):
+  """The kept segments of the real clips against the trim points of dog_clips_info.txt (frames).
+
+  Our segments start within 15 frames (0.25 s) of each listed trim start (measured: 0-13 frames) and keep
+  every frame up to each listed trim end (ours end 4-41 frames later: the listed ends are cut early).
+  """
+  trims = {"walk00": (90, None), "walk01": (290, None), "walk02": (394, None), "walk04": (232, None),
+           "run00": (397, None), "walk05": (200, 545), "run04": (487, 716), "walk06": (170, 392),
+           "turn00": (326, 747), "run01": (0, None), "walk03": (0, None)}  # fmt: skip
+  for name, (start, stop) in trims.items():
+    clip = kp_lib.read_dog_mocap(shared_data / "dog_mocap" / f"dog_{name}_joint_pos.txt")
+    segments = kp_lib.non_lying_segments(clip)
+    assert len(segments) == 1, (name, segments)
+    ours = segments[0]
+    assert abs(ours[0] - start) <= 15, (name, ours)
+    assert ours[1] >= (stop or clip.num_frames), (name, ours)

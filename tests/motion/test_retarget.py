@@ -3,6 +3,7 @@ the quality report by hand, the synthetic library and the real dog clips end to 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -201,23 +202,34 @@ def test_synthetic_jumps_and_sprint_on_the_robot(synthetic_results):
 
 @pytest.mark.data
 def test_real_dog_clips(shared_data):
-  """Real mocap: a trot cycle, a 4 m/s gallop and a walk-to-trot take (548 frames, no lying frames).
+  """Real mocap: a trot cycle, a 4 m/s gallop, a walk-to-trot take and walk04 (lying until frame ~213).
 
   Thresholds: stance targets are pinned, so skating is what the IK fails to hold (< 5 mm/s; measured
   0.3-1.7 mm/s); targets are within the robot's reach, so the mean foot error is the solver's residual
   (< 2 mm; measured 0.03-0.07 mm); footfall agreement per foot and frame >= 0.9 (measured 0.96-0.99).
+  Knees: a standing or walking robot holds its knee hinges 0.15-0.3 m above the floor; only the folded
+  poses of a lying dog push them down (walk04 untrimmed: 199 mm into the floor). With the lying frames
+  dropped no knee may go below the floor (bound 1 mm; measured 0 on every trimmed dog_mocap clip).
   """
-  files = [shared_data / "dog_mocap" / f"{n}_joint_pos.txt" for n in ("dog_trot", "dog_run01", "dog_walk03")]
+  names = ("dog_trot", "dog_run01", "dog_walk03", "dog_walk04")
+  files = [shared_data / "dog_mocap" / f"{n}_joint_pos.txt" for n in names]
   clips, report = rt.retarget_files(files)
-  assert [c.name for c in clips] == ["dog_trot", "dog_run01", "dog_walk03"]
+  assert [c.name for c in clips] == ["dog_trot", "dog_run01", "dog_walk03", "dog_walk04_seg0"]
+  # walk04: low until 213 (pelvis < 0.3 m for 3.5 s), dropped with 18 frames (0.3 s) of padding.
+  assert report["dog_walk04_seg0"]["source_frames"] == [232, 548] and clips[-1].num_frames == 316
+  assert report["dog_trot"]["source_frames"] == [0, 33]  # 0.55 s, no lying frames: whole
   for name, r in report.items():
     assert r["foot_error_mm_mean"] < 2.0, (name, r)
     assert r["skate_mm_per_s"] < 5.0, (name, r)
     assert r["joint_limit_violations"] == 0, (name, r)
     assert r["footfall_agreement"] >= 0.9, (name, r)
     assert r["penetration_mm"] < 1.0, (name, r)
+    assert r["knee_penetration_mm"] < 1.0, (name, r)
   assert 0.8 < report["dog_run01"]["scaling"]["leg_ratio"] < 0.9  # 0.3235 m / ~0.38 m
   assert report["dog_run01"]["root_speed_mps"][1] > 3.5  # the gallop stays fast on the robot
+  _, whole = rt.retarget_files(files[-1:], drop_lying=False)
+  assert whole["dog_walk04"]["source_frames"] == [0, 548]
+  assert whole["dog_walk04"]["knee_penetration_mm"] > 100.0  # the lying robot's knees in the floor
 
 
 def test_min_hip_height_raises_the_root(retargeter):
@@ -246,6 +258,14 @@ def test_retarget_files_npz_and_report(tmp_path, retargeter):
   assert json.loads(out.read_text())["stand"]["frames"] == 120
   with pytest.raises(ValueError, match="no input files"):
     rt.retarget_files([])
+  # A dog with its pelvis 0.25 m above the floor for 2 s is lying throughout: npz input keeps it by default
+  # (lying frames are dropped by default for dog_mocap files only), dropping leaves nothing: a clear error.
+  low = dataclasses.replace(kp, positions=kp.positions - np.isin(kp.keypoint_names, ["pelvis"])[:, None] * [0, 0, 0.25])
+  kp_lib.save_keypoint_npz(low, tmp_path / "lying.npz")
+  clips, report = rt.retarget_files([tmp_path / "lying.npz"], robot=retargeter.robot)
+  assert [c.name for c in clips] == ["stand"] and report["stand"]["source_frames"] == [0, 120]
+  with pytest.raises(ValueError, match="lying.npz.* lying segment"):
+    rt.retarget_files([tmp_path / "lying.npz"], robot=retargeter.robot, drop_lying=True)
 
 
 def test_builtin_library_builds_fast_caches_and_plots(tmp_path, monkeypatch, robot):

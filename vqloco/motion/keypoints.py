@@ -350,3 +350,78 @@ def find_runs(flags: np.ndarray, value: bool) -> list[tuple[int, int]]:
   padded = np.concatenate([[False], flags == value, [False]]).astype(np.int8)
   edges = np.flatnonzero(np.diff(padded))
   return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+# ------------------------------------------------------------------------------------------- lying frames
+
+
+@dataclasses.dataclass(frozen=True)
+class LyingConfig:
+  """Which frames of a clip are "lying" (dropped before retargeting, see :func:`non_lying_segments`).
+
+  Rule: a frame is *low* when the pelvis keypoint is less than ``height`` above the floor (the lowest toe
+  resting height, :func:`toe_resting_heights`). Low runs less than ``merge_gap`` apart are joined (a dog
+  hovering about the threshold while it sits or lies down). A joined run lasting longer than
+  ``min_duration`` is a lying segment; it is widened by ``pad`` on each side (getting down and up, while the
+  legs are still folded under the body). What is left is split into segments; pieces shorter than
+  ``min_segment`` are dropped. Shorter low runs (a dip, a brief crouch) are kept.
+
+  Attributes:
+    height: pelvis height below which a frame is low, m. 0.3 m is the data README's "lying" for the
+      dog_mocap dog (pelvis 0.45-0.48 m when standing); set it for another animal.
+    merge_gap: low runs separated by less than this are joined, s.
+    min_duration: shortest (joined) low run treated as lying, s.
+    pad: frames this close to a lying segment are dropped too, s (0.3 s puts the segment starts within
+      about 0.1 s of the trim points of dog_clips_info.txt).
+    min_segment: shortest kept segment, s.
+  """
+
+  height: float = 0.3
+  merge_gap: float = 0.6
+  min_duration: float = 1.0
+  pad: float = 0.3
+  min_segment: float = 1.0
+
+
+def lying_frames(clip: KeypointClip, config: LyingConfig = LyingConfig(), contact: ContactConfig = ContactConfig()) -> np.ndarray:
+  """[T] bool frames inside (padded) lying segments of ``clip`` (rule: :class:`LyingConfig`)."""
+  floor = float(toe_resting_heights(clip, contact).min())
+  low = clip.keypoint("pelvis")[:, 2] - floor < config.height
+  for start, stop in find_runs(low, False):
+    if 0 < start and stop < len(low) and (stop - start) / clip.fps < config.merge_gap:
+      low[start:stop] = True
+  pad = int(round(config.pad * clip.fps))
+  lying = np.zeros(clip.num_frames, bool)
+  for start, stop in find_runs(low, True):
+    if (stop - start) / clip.fps > config.min_duration:
+      lying[max(start - pad, 0) : stop + pad] = True
+  return lying
+
+
+def non_lying_segments(
+    clip: KeypointClip, config: LyingConfig = LyingConfig(), contact: ContactConfig = ContactConfig()
+) -> list[tuple[int, int]]:
+  """[start, stop) frame ranges of ``clip`` outside its lying segments: the whole clip when it has none
+  (however short), else the pieces left between them that last at least ``min_segment``."""
+  lying = lying_frames(clip, config, contact)
+  if not lying.any():
+    return [(0, clip.num_frames)]
+  shortest = max(config.min_segment * clip.fps, MIN_FRAMES)
+  return [(start, stop) for start, stop in find_runs(lying, False) if stop - start >= shortest]
+
+
+def split_lying(
+    clip: KeypointClip, config: LyingConfig = LyingConfig(), contact: ContactConfig = ContactConfig()
+) -> list[tuple[KeypointClip, tuple[int, int]]]:
+  """``clip`` without its lying segments: [(piece, (start, stop) in ``clip``'s frames)].
+
+  A clip without lying frames comes back whole and unrenamed; otherwise its kept pieces are named
+  ``<name>_seg0``, ``<name>_seg1``, ... (possibly none: a clip that is all lying).
+  """
+  segments = non_lying_segments(clip, config, contact)
+  if segments == [(0, clip.num_frames)]:
+    return [(clip, (0, clip.num_frames))]
+  return [
+      (dataclasses.replace(clip.trimmed(start, stop), name=f"{clip.name}_seg{k}"), (start, stop))
+      for k, (start, stop) in enumerate(segments)
+  ]

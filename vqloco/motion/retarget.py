@@ -1,6 +1,7 @@
 """Retargeting animal keypoints to the robot: scaled root motion, pinned foot targets, batched IK, report.
 
-Pipeline (one :class:`~vqloco.motion.keypoints.KeypointClip` -> one robot ``MotionClip``):
+Pipeline (one :class:`~vqloco.motion.keypoints.KeypointClip` -> one robot ``MotionClip``; :func:`retarget_files`
+first splits dog_mocap clips into their non-lying segments, :func:`~vqloco.motion.keypoints.split_lying`):
 
 1. **Root.** The animal's trunk frame comes from its leg roots, pelvis and neck
    (:func:`~vqloco.motion.keypoints.compute_body_frames`: heading from the body axis, roll and pitch from
@@ -448,12 +449,37 @@ def _unique_names(clips: Sequence[kp_lib.KeypointClip]) -> list[str]:
   return names
 
 
+def _source_pieces(
+    sources: Sequence[kp_lib.KeypointClip],
+    formats: Sequence[str],
+    drop_lying: bool | None,
+    lying: kp_lib.LyingConfig,
+    contact: kp_lib.ContactConfig,
+) -> list[tuple[kp_lib.KeypointClip, tuple[int, int]]]:
+  """The clips to retarget with their source frame ranges: sources split by keypoints.split_lying where
+  lying frames are dropped (``drop_lying``; None: for dog_mocap files only), else whole."""
+  pieces = []
+  for kp, fmt in zip(sources, formats):
+    if fmt == "dog_mocap" if drop_lying is None else drop_lying:
+      pieces += kp_lib.split_lying(kp, lying, contact)
+    else:
+      pieces.append((kp, (0, kp.num_frames)))
+  if not pieces:
+    raise ValueError(
+        f"retarget_files: every frame of {[kp.source for kp in sources]} is in a lying segment "
+        f"({lying}); pass drop_lying=False to retarget them anyway"
+    )
+  return pieces
+
+
 def retarget_files(
     inputs: Sequence[str | os.PathLike],
     format: str | None = None,  # noqa: A002
     config: RetargetConfig | None = None,
     robot: robot_lib.RobotModel | None = None,
     shared_scaling: bool = True,
+    drop_lying: bool | None = None,
+    lying: kp_lib.LyingConfig = kp_lib.LyingConfig(),
 ) -> tuple[list[clip_lib.MotionClip], dict]:
   """Reads keypoint files and retargets them.
 
@@ -464,20 +490,32 @@ def retarget_files(
     robot: the target robot (default vqloco.robot.make_robot()).
     shared_scaling: estimate one Scaling from all inputs pooled (one animal; keeps speeds and heights
       consistent across clips) instead of one per clip.
+    drop_lying: split each clip into its non-lying segments (rule: keypoints.LyingConfig; a lying dog
+      folds its legs in ways the robot's knees cannot, which puts them 8-20 cm into the floor); pieces
+      of a split clip are named ``<clip>_seg0``, ``<clip>_seg1``, ... and clips that are all lying are left
+      out. None (default): on for dog_mocap files, off for keypoint .npz files.
+    lying: the lying rule.
 
   Returns:
-    (clips, report): report maps each clip name to its :func:`compute_report` dict.
+    (clips, report): report maps each clip name to its :func:`compute_report` dict plus
+    ``source_frames`` [start, stop), the clip's frames in its source file.
+
+  Raises:
+    ValueError: no inputs, or nothing left after dropping lying frames.
   """
   if not inputs:
     raise ValueError("retarget_files: no input files given")
   sources = [kp_lib.read_keypoints(p, format) for p in inputs]
+  formats = [format or kp_lib.detect_format(p) for p in inputs]
   retargeter = make_retargeter(robot, config)
-  shared = estimate_scaling(sources, retargeter.legs, retargeter.config) if shared_scaling else None
+  pieces = _source_pieces(sources, formats, drop_lying, lying, retargeter.config.contact)
+  clips_in = [kp for kp, _ in pieces]
+  shared = estimate_scaling(clips_in, retargeter.legs, retargeter.config) if shared_scaling else None
   clips, report = [], {}
-  for kp, name in zip(sources, _unique_names(sources)):
+  for (kp, frames), name in zip(pieces, _unique_names(clips_in)):
     result = retarget_clip(retargeter, kp, scaling=shared, name=name)
     clips.append(result.clip)
-    report[name] = result.report
+    report[name] = {**result.report, "source_frames": [int(frames[0]), int(frames[1])]}
   return clips, report
 
 
