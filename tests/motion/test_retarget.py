@@ -166,7 +166,7 @@ def test_report_hand_computed(retargeter):
 def synthetic_results(retargeter):
   sources = syn.generate_library(seed=0)
   scaling = rt.estimate_scaling(sources, retargeter.legs, retargeter.config)
-  wanted = ("jump_running", "jump_standing", "sprint_turns", "walk_square")
+  wanted = ("jump_running", "jump_standing", "jump_long", "jump_circle", "sprint_turns", "walk_square", "sit")
   results = {kp.name: rt.retarget_clip(retargeter, kp, scaling=scaling) for kp in sources if kp.name in wanted}
   return scaling, results
 
@@ -181,14 +181,15 @@ def test_scaling_of_the_synthetic_dog(synthetic_results, retargeter):
 
 def test_synthetic_jumps_and_sprint_on_the_robot(synthetic_results):
   _, results = synthetic_results
-  for name in ("jump_running", "jump_standing"):
+  for name, count in {"jump_running": 6, "jump_standing": 6, "jump_long": 5, "jump_circle": 5}.items():
     res = results[name]
     z = res.clip.root_pos[:, 2]
     apexes = labels.detect_jump_apexes(res.clip)
-    assert len(apexes) == (4 if name == "jump_running" else 3)
-    assert np.all((z[apexes] > 0.5) & (z[apexes] < 0.62)), z[apexes]  # issue: apex ~0.5-0.6 m
+    assert len(apexes) == count, (name, z[apexes])
+    assert np.all((z[apexes] > 0.5) & (z[apexes] < 0.6)), (name, z[apexes])  # issue: apex ~0.5-0.6 m
     flight = res.targets.flight
     inner = flight[1:-1] & flight[:-2] & flight[2:]
+    assert inner.sum() >= count * 20, name  # ~0.4 s flights
     np.testing.assert_allclose(np.diff(z, 2)[inner] * 3600, -9.81, atol=1e-6)  # ballistic with true g
   speed, _ = labels.compute_root_speed(results["sprint_turns"].clip)
   assert 3.7 < speed.max() < 4.4, speed.max()  # "peaking near 4 m/s"
@@ -198,6 +199,50 @@ def test_synthetic_jumps_and_sprint_on_the_robot(synthetic_results):
     assert r["skate_mm_per_s"] < 1.0 and r["penetration_mm"] < 0.1 and r["footfall_agreement"] > 0.98, (name, r)
     assert r["knee_penetration_mm"] == 0.0, (name, r)
     np.testing.assert_array_equal(res.clip.gait, syn.generate_clip(name).gait)  # generator's labels
+
+
+def lowest_box_corners(robot, clip) -> dict[str, np.ndarray]:
+  """Per box geom (trunk, thighs, calves) its lowest corner height over the clip's frames [T], m (MuJoCo C)."""
+  model, data = robot.model, mujoco.MjData(robot.model)
+  boxes = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+  signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+  out = {model.geom(g).name: np.empty(clip.num_frames) for g in boxes}
+  for t in range(clip.num_frames):
+    data.qpos[robot.root_qpos_adr : robot.root_qpos_adr + 3] = clip.root_pos[t]
+    data.qpos[robot.root_qpos_adr + 3 : robot.root_qpos_adr + 7] = clip.root_quat[t]
+    data.qpos[robot.joint_qpos_adr] = clip.joint_pos[t]
+    mujoco.mj_kinematics(model, data)
+    for g in boxes:
+      corners = data.geom_xpos[g] + (signs * model.geom_size[g]) @ data.geom_xmat[g].reshape(3, 3).T
+      out[model.geom(g).name][t] = corners[:, 2].min()
+  return out
+
+
+def test_synthetic_sit_on_the_robot(synthetic_results, retargeter, robot):
+  """The sit is deep (the paper's stage 2 asks for 0.1 m) and physically possible for this robot.
+
+  The robot's knees bend backwards, so a hip can only come down to ~0.14 m with its foot under it (knee on
+  the floor, calf flat); lower hips need the foot behind the hip and the knee up. The sit therefore has
+  the hind hips at ~0.06 m, hind knees folded to ~-2.3 rad with the paws behind the hips, the trunk pitched
+  nose-up ~33 deg and the front legs reaching forward (knee ~-1.1 rad, home -1.7; the dog's front leg
+  scaled by the leg ratio is 0.40 m against the robot's 0.45 m, so it cannot be straighter).
+  """
+  clip = synthetic_results[1]["sit"].clip
+  sitting = clip.gait == syn.GAIT_INDEX["sit"]
+  z = clip.root_pos[:, 2]
+  assert 0.15 < z[sitting].min() < 0.18, z[sitting].min()  # measured 0.162 m (was 0.229 m)
+  held = sitting & (z < z[sitting].min() + 0.01)
+  w, x, y, zq = clip.root_quat[held].T
+  pitch = np.arcsin(2 * (x * zq - w * y))  # height of the trunk's x axis: nose up > 0
+  assert np.all((pitch > 0.5) & (pitch < 0.7)), pitch  # measured 0.58 rad
+  q = clip.joint_pos[held]
+  assert np.all(q[:, [8, 11]] < -2.2) and np.all(q[:, [2, 5]] > -1.2), q.mean(0)  # hind folded, fronts extended
+  lo, hi = retargeter.legs.lower, retargeter.legs.upper
+  assert np.minimum(clip.joint_pos - lo, hi - clip.joint_pos).min() > 0.2  # measured 0.245 rad to a limit
+  knees = ik.knee_heights(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+  assert knees[sitting].min() > 0.05, knees[sitting].min()  # measured 0.063 m
+  for name, low in lowest_box_corners(robot, clip).items():
+    assert low.min() > 0.015, (name, low.min())  # no box in the floor: measured trunk 0.038, calves 0.019 m
 
 
 @pytest.mark.data
@@ -233,7 +278,7 @@ def test_real_dog_clips(shared_data):
 
 
 def test_min_hip_height_raises_the_root(retargeter):
-  # The synthetic sit lowers the hind hips to ~0.13 m; with a 0.2 m floor for the hips the root rises.
+  # The synthetic sit lowers the hind hips to ~0.06 m; with a 0.2 m floor for the hips the root rises.
   kp = syn.generate_clip("sit")
   scaling = rt.estimate_scaling([kp], retargeter.legs, retargeter.config)
   plain = rt.compute_foot_targets(kp, retargeter.legs, scaling, retargeter.config)
@@ -273,10 +318,12 @@ def test_builtin_library_builds_fast_caches_and_plots(tmp_path, monkeypatch, rob
   start = time.perf_counter()
   clips = builtin.builtin_clips(robot=robot)
   build_s = time.perf_counter() - start
-  assert build_s < 60.0, build_s  # issue: under a minute on 2 cores (measured ~6 s after JAX start-up)
+  assert build_s < 60.0, build_s  # issue: under a minute on 2 cores (measured 2-3 s after JAX start-up)
   assert len(clips) == 2 * len(syn.RECIPES) and clips[-1].name == "sit_mirror"
   minutes = labels.gait_minutes(clips)
-  assert all(m > 0.1 for m in minutes.values()) and 4.0 < sum(minutes.values()) < 6.5, minutes
+  # Measured: stand 1.35, walk 2.30, run 1.76, jump 0.65, sit 0.43 minutes; 6.5 in all.
+  assert all(m > 0.4 for m in minutes.values()) and 6.0 < sum(minutes.values()) < 7.0, minutes
+  assert 0.6 < minutes["jump"] < 1.0, minutes
   start = time.perf_counter()
   again = builtin.builtin_clips(robot=robot)
   assert time.perf_counter() - start < build_s / 3 and [c.name for c in again] == [c.name for c in clips]

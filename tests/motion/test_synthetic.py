@@ -52,25 +52,56 @@ def test_library_covers_every_gait(library):
   seconds = sum(np.bincount(c.gait, minlength=5) for c in library.values()) / syn.FPS
   assert np.all(seconds > 5.0), seconds  # stand, walk, run, jump, sit all present
   total = sum(c.duration for c in library.values())
-  assert 100 < total < 200  # "a few minutes" with the mirrors: ~2.5 min of dog motion here
+  assert 180 < total < 220, total  # measured 3.3 min of dog motion (6.5 min of robot clips with mirrors)
+  jump_s = seconds[3]
+  assert 18 < jump_s < 30, jump_s  # 22 jumps, ~1 s each (0.6-1 min with mirrors); measured 19.2 s
   for clip in library.values():
     assert clip.keypoint_names == kp_lib.DOG_MOCAP_KEYPOINTS and clip.fps == 60.0
 
 
+JUMPS = {"jump_running": 6, "jump_standing": 6, "jump_long": 5, "jump_circle": 5}
+
+
 def test_jumps_are_ballistic(library):
-  for name in ("jump_running", "jump_standing"):
+  for name, count in JUMPS.items():
     clip = library[name]
     airborne = ~kp_lib.detect_toe_contacts(clip).any(axis=1)
+    runs = [(a, b) for a, b in kp_lib.find_runs(airborne, True)]
+    flights = [(a, b) for a, b in runs if b - a >= 12]  # jumps (~0.4 s), not a trot's suspension
+    assert len(flights) == count, (name, [b - a for a, b in runs])
+    # After landing the gait resumes without a hop: every other airborne run is a trot suspension (the
+    # jump_long gait at 1.8-2 m/s) or a frame or two at touch-down.
+    assert max([b - a for a, b in runs if b - a < 12] or [0]) <= 4, (name, [b - a for a, b in runs])
     flight = np.zeros_like(airborne)
-    for start, stop in kp_lib.find_runs(airborne, True):
-      flight[start:stop] = stop - start >= 12  # jumps (0.4 s), not a gait's brief suspension
+    for start, stop in flights:
+      flight[start:stop] = True
     inner = flight[1:-1] & flight[:-2] & flight[2:]
-    assert inner.sum() >= 3 * 18  # three or more flights of ~0.4 s
     # Second difference of the leg-root centre height: z'' = -g in flight (exact for a parabola).
     accel = np.diff(centre(clip)[:, 2], 2) * syn.FPS**2
     np.testing.assert_allclose(accel[inner], -syn.GRAVITY, atol=1e-6)
     rise = centre(clip)[:, 2].max() - SKELETON.height
-    assert 0.2 < rise < 0.32, rise
+    assert 0.2 < rise < 0.3, (name, rise)
+
+
+def test_sit_pose_hand_computed(library):
+  pose = syn.SitPose()
+  # Front roots: x = 0.231 cos 0.6 = 0.19065, z = 0.205 + 0.231 sin 0.6 = 0.33543; the toe 0.98 * 0.5061 =
+  # 0.49598 m away on the floor: sqrt(0.49598^2 - 0.33543^2) = 0.36535 m ahead; 0.19065 + 0.36535 - 0.231
+  # (standing) = 0.32500.
+  # Hind: -0.19065 - 0.235 + 0.231 = -0.19465.
+  np.testing.assert_allclose(pose.toe_offsets(SKELETON)[:, 0], [0.325, 0.325, -0.19465, -0.19465], atol=2e-5)
+  clip = library["sit"]
+  sitting = clip.gait == syn.GAIT_INDEX["sit"]
+  c, roots = centre(clip), clip.keypoints(kp_lib.LEG_ROOT_KEYPOINTS)
+  held = sitting & (c[:, 2] < c[sitting, 2].min() + 1e-9)
+  assert held.sum() > 2 * 60  # two sits, each held >= 2 s
+  # The recipe draws height 0.2-0.21 m and pitch 0.56-0.64 rad: hind roots 0.2 - 0.231 sin 0.64 = 0.062 m
+  # at the lowest, front roots 0.2 + 0.231 sin 0.56 = 0.323 m or more.
+  assert 0.2 - 1e-9 < c[held, 2].min() < 0.21
+  assert np.all(roots[held][:, 2:, 2] > 0.06) and np.all(roots[held][:, 2:, 2] < 0.085)
+  assert np.all(roots[held][:, :2, 2] > 0.32)
+  toes = clip.keypoints(kp_lib.TOE_KEYPOINTS)
+  assert np.all(toes[held][..., 2] < 1e-9)  # all four paws planted while sitting
 
 
 def test_planted_toes_do_not_slide_and_stay_in_reach(library):

@@ -20,7 +20,10 @@ Gait model (dog units: metres, seconds; h = leg-root height, g = 9.81 m/s^2):
 * Stance feet stay where they touched down: each footprint is the leg's standing position at
   mid-stance. Swing toes blend from the world path between footprints into a body-fixed tucked pose.
 * Jumps: crouch and push with all feet down, ballistic flight of the leg-root centre (z'' = -g), landing
-  with all feet down.
+  with all feet down (running jumps: a gathering step first; the landing is short enough, and the stride
+  clock set, for the gait to resume without a hop). 22 jumps over four recipes.
+* Sit (:class:`SitPose`): the hind paws step back and the front paws forward, the trunk sinks and pitches
+  nose-up ~0.6 rad; on the robot: trunk ~0.16 m high, hind legs folded, front legs reaching forward.
 
 The skeleton's layout is the dog_mocap dog's, scaled by ``DogSkeleton.scale`` (1.05: Labrador-sized, leg
 roots ~0.41 m high, 0.46 m apart); its leg-to-body proportions (span / leg-root height ~1.14) differ
@@ -128,7 +131,9 @@ def duty_factor(speed: np.ndarray) -> np.ndarray:
 class Motion(NamedTuple):
   """Body motion of a clip, per frame: centre [T, 3] m, yaw/pitch/roll [T] rad (pitch nose-up > 0),
   speed [T] m/s, phase [T] strides, forced [T, 4] contacts (-1: by gait phase, 0: off, 1: down),
-  tuck [T, 4, 3] extra body-frame toe lift at mid-swing, m, gait [T] int labels."""
+  tuck [T, 4, 3] extra body-frame toe lift at mid-swing, m, gait [T] int labels, toe_offset [T, 4, 3]
+  heading-frame shift of each toe's standing position (footprints), m, step_lift [T] > 0 where swing toes
+  step straight between footprints, lifted by this much, m (posture steps; 0: the gait swing)."""
 
   centre: np.ndarray
   yaw: np.ndarray
@@ -139,6 +144,8 @@ class Motion(NamedTuple):
   forced: np.ndarray
   tuck: np.ndarray
   gait: np.ndarray
+  toe_offset: np.ndarray
+  step_lift: np.ndarray
 
 
 def _motion(n: int, state: Motion, **fields) -> Motion:
@@ -147,15 +154,14 @@ def _motion(n: int, state: Motion, **fields) -> Motion:
   out = {k: np.repeat(np.asarray(last[k])[None], n, axis=0) for k in Motion._fields}
   out["forced"] = np.full((n, 4), -1)
   out["tuck"] = np.zeros((n, 4, 3))
+  out["step_lift"] = np.zeros(n)
   out.update(fields)
   return Motion(**out)
 
 
 def _start(skeleton: DogSkeleton) -> Motion:
-  z = np.zeros(1)
-  return Motion(
-      np.array([[0.0, 0.0, skeleton.height]]), z, z, z, z, z, np.ones((1, 4)), np.zeros((1, 4, 3)), z.astype(int)
-  )
+  z, feet = np.zeros(1), np.zeros((1, 4, 3))
+  return Motion(np.array([[0.0, 0.0, skeleton.height]]), z, z, z, z, z, np.ones((1, 4)), feet, z.astype(int), feet, z)
 
 
 def stand(state: Motion, duration: float, rng: np.random.Generator) -> Motion:
@@ -246,8 +252,8 @@ def jump(
   xy = state.centre[-1, :2] + np.outer(step, [np.cos(yaw), np.sin(yaw)])
   forced = np.ones((n, 4))
   forced[n_push : n_push + n_fly] = 0
-  if speed > 0.05:  # a running jump starts with a gathering step (fronts, then hinds): fresh footprints
-    forced[:4, :2], forced[4:8, 2:] = 0, 0
+  if speed > 0.05:  # a running jump starts with a gathering step (fronts, then hinds): fresh footprints;
+    forced[:4, :2], forced[:4, 2:], forced[4:8, 2:] = 0, -1, 0  # hinds keep their gait until they step
   pitch = np.zeros(n)
   pitch[:n_push] = 0.1 * _ramp(np.arange(n_push), a, n_push)
   pitch[n_push : n_push + n_fly] = 0.1 - 0.2 * np.arange(n_fly) / n_fly
@@ -256,27 +262,96 @@ def jump(
   tuck[n_push : n_push + n_fly] = np.array([[0.1, 0, 0.16], [0.1, 0, 0.16], [-0.1, 0, 0.14], [-0.1, 0, 0.14]])
   return _motion(
       n, state, centre=np.concatenate([xy, z[:, None]], -1), speed=np.full(n, speed), pitch=pitch,
-      phase=state.phase[-1] + np.cumsum(stride_frequency(np.full(n, speed), h)) / FPS,
-      forced=forced, tuck=tuck, gait=np.full(n, GAIT_INDEX["jump"]), roll=np.zeros(n),
+      phase=_jump_phase(float(state.phase[-1]), speed, h, n), forced=forced, tuck=tuck,
+      gait=np.full(n, GAIT_INDEX["jump"]), roll=np.zeros(n),
   )  # fmt: skip
 
 
-def sit(state: Motion, skeleton: DogSkeleton, down: float = 1.2, hold: float = 3.0, up: float = 1.2, hind_height: float = 0.17) -> Motion:
-  """Sit down (the trunk pitches up about the front leg roots until the hind roots are ``hind_height``
-  above the floor), hold, and stand up; all feet stay planted."""
-  span = 2 * skeleton.half_span * skeleton.scale
-  angle = np.arcsin((skeleton.height - hind_height) / span)
+def _jump_phase(start: float, speed: float, height: float, n: int, settle: int = 8) -> np.ndarray:
+  """[n] gait phase through a jump, strides: the stride clock runs on, and after the gathering step
+  (``settle`` frames) it is advanced so that the landing ends with FR 0.15 strides before touch-down:
+  the legs the gait has in swing then land at once and the planted ones lift, instead of all four lifting
+  together a few frames after landing (a hop)."""
+  phase = start + np.cumsum(stride_frequency(np.full(n, speed), height)) / FPS
+  offsets = gait_weights(np.array([speed]))[0] @ np.stack([WALK_OFFSETS, TROT_OFFSETS, GALLOP_OFFSETS])
+  advance = np.mod(offsets[0] - 0.15 - phase[-1], 1.0) if speed > 0.05 else 0.0
+  return phase + advance * _ramp(np.arange(n), settle, n - 1)
+
+
+@dataclasses.dataclass(frozen=True)
+class SitPose:
+  """The held pose of :func:`sit` (dog units: m, rad).
+
+  The leg-root centre sinks to ``height`` and the trunk pitches nose-up by ``pitch``; the front legs
+  reach forward nearly straight and the hind legs fold with the paws just behind the rump. Sized so that
+  the retargeted robot sits with its trunk at ~0.16 m (its backward-bending knees allow no lower hips
+  with the feet under them, see tests/motion/test_retarget.py).
+
+  Attributes:
+    height: leg-root centre height above the floor.
+    pitch: trunk pitch, nose up.
+    shift: forward move of the leg-root centre.
+    front_reach: front toe distance from its leg root, as a fraction of the front leg's length.
+    hind_behind: hind toes behind the hind leg roots (heading frame).
+  """
+
+  height: float = 0.205
+  pitch: float = 0.6
+  shift: float = 0.06
+  front_reach: float = 0.98
+  hind_behind: float = 0.235
+
+  def toe_offsets(self, skeleton: DogSkeleton) -> np.ndarray:
+    """[4, 3] heading-frame toe positions of the pose minus the standing ones, about the (moved) centre, m."""
+    roots = skeleton.leg_roots()
+    root_x = roots[:, 0] * np.cos(self.pitch)
+    root_z = self.height + roots[:, 0] * np.sin(self.pitch)
+    front = self.front_reach * skeleton.scale * sum(skeleton.front_bones)
+    reach = np.sqrt(np.maximum(front**2 - root_z[:2] ** 2, 0.0))
+    out = np.zeros((4, 3))
+    out[:, 0] = root_x + np.concatenate([reach, [-self.hind_behind] * 2]) - skeleton.neutral_toes()[:, 0]
+    return out
+
+
+# Fractions of the sit-down time in which each leg steps to its sitting footprint (HR, HL back first, while
+# the hips are still high; then FR, FL forward); the body moves from SIT_BODY_START on. Standing up
+# replays sitting down backwards.
+SIT_STEPS = {2: (0.02, 0.2), 3: (0.22, 0.4), 0: (0.42, 0.64), 1: (0.66, 0.88)}
+SIT_BODY_START = 0.1
+
+
+def _sit_frames(state: Motion, u: np.ndarray, pose: SitPose, skeleton: DogSkeleton) -> Motion:
+  """Frames of the sitting motion at progress ``u`` [n] (0: standing as ``state``, 1: sitting)."""
+  n, yaw = len(u), float(state.yaw[-1])
+  heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+  s = _smoothstep01((u - SIT_BODY_START) / (1 - SIT_BODY_START))
+  start = state.centre[-1]
+  centre = start + np.outer(s, pose.shift * heading + [0.0, 0.0, pose.height - start[2]])
+  forced, steps = np.ones((n, 4)), np.zeros((n, 4))
+  for leg, (a, b) in SIT_STEPS.items():
+    forced[(u > a) & (u < b), leg] = 0
+    steps[:, leg] = _smoothstep01((u - a) / (b - a))
+  return _motion(
+      n, state, centre=centre, pitch=pose.pitch * s, speed=np.zeros(n), roll=np.zeros(n), forced=forced,
+      toe_offset=steps[..., None] * pose.toe_offsets(skeleton), step_lift=np.full(n, 0.06),
+      gait=np.full(n, GAIT_INDEX["sit"]),
+  )  # fmt: skip
+
+
+def _smoothstep01(x: np.ndarray) -> np.ndarray:
+  x = np.clip(x, 0.0, 1.0)
+  return x * x * (3 - 2 * x)
+
+
+def sit(
+    state: Motion, skeleton: DogSkeleton, down: float = 1.8, hold: float = 3.0, up: float = 1.6,
+    pose: SitPose = SitPose(),
+) -> Motion:  # fmt: skip
+  """Sit down into ``pose`` (the hind paws step back, the front paws forward, the trunk sinks and pitches
+  up), hold it with all feet planted, and stand up again (the same steps backwards)."""
   n_down, n_hold, n_up = (int(round(d * FPS)) for d in (down, hold, up))
   u = np.concatenate([np.arange(1, n_down + 1) / n_down, np.ones(n_hold), 1 - np.arange(1, n_up + 1) / n_up])
-  pitch = angle * u * u * (3 - 2 * u)
-  yaw = float(state.yaw[-1])
-  front = state.centre[-1] + span / 2 * np.array([np.cos(yaw), np.sin(yaw), 0.0])
-  axis = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], -1)
-  n = len(u)
-  return _motion(
-      n, state, centre=front - span / 2 * axis, pitch=pitch, speed=np.zeros(n), roll=np.zeros(n),
-      forced=np.ones((n, 4)), gait=np.full(n, GAIT_INDEX["sit"]),
-  )  # fmt: skip
+  return _sit_frames(state, u, pose, skeleton)
 
 
 def concatenate(blocks: Sequence[Motion]) -> Motion:
@@ -309,7 +384,8 @@ def contacts(motion: Motion, skeleton: DogSkeleton) -> np.ndarray:
 
 def _footprints(motion: Motion, down: np.ndarray, skeleton: DogSkeleton) -> np.ndarray:
   """[T, 4, 3] toe positions of stance frames (zeros elsewhere): each stance run planted on the floor
-  where the leg's standing position is half a nominal stance after touch-down (or mid-run if shorter)."""
+  where the leg's standing position (plus ``motion.toe_offset``) is half a nominal stance after
+  touch-down (or mid-run if shorter, or if the run starts forced down)."""
   heading = _rotations(motion.yaw, 0 * motion.yaw, 0 * motion.yaw)
   neutral = skeleton.neutral_toes()
   freq = stride_frequency(motion.speed, skeleton.height)
@@ -317,8 +393,10 @@ def _footprints(motion: Motion, down: np.ndarray, skeleton: DogSkeleton) -> np.n
   toes = np.zeros((len(down), 4, 3))
   for i in range(4):
     for start, stop in kp_lib.find_runs(down[:, i], True):
-      ref = int(min((start + stop - 1) / 2, start + half_stance[start]))
-      toes[start:stop, i] = (motion.centre[ref] + heading[ref] @ neutral[i]) * np.array([1.0, 1.0, 0.0])
+      mid = (start + stop - 1) / 2  # forced runs (jump push and landing, sitting) are planted mid-run
+      ref = int(mid if motion.forced[start, i] > 0 else min(mid, start + half_stance[start]))
+      standing = motion.centre[ref] + heading[ref] @ (neutral[i] + motion.toe_offset[ref, i])
+      toes[start:stop, i] = standing * np.array([1.0, 1.0, 0.0])
   return toes
 
 
@@ -329,7 +407,7 @@ def plan_steps(motion: Motion, skeleton: DogSkeleton, max_offset: float = 0.2, r
   footprints [T, 4, 3])."""
   down = contacts(motion, skeleton)
   heading = _rotations(motion.yaw, 0 * motion.yaw, 0 * motion.yaw)
-  standing = motion.centre[:, None] + np.einsum("tij,kj->tki", heading, skeleton.neutral_toes())
+  standing = motion.centre[:, None] + np.einsum("tij,tkj->tki", heading, skeleton.neutral_toes() + motion.toe_offset)
   for _ in range(rounds):
     prints = _footprints(motion, down, skeleton)
     far = down & (np.linalg.norm((prints - standing)[..., :2], axis=-1) > max_offset * skeleton.scale)
@@ -345,7 +423,8 @@ def plan_steps(motion: Motion, skeleton: DogSkeleton, max_offset: float = 0.2, r
 def toe_trajectories(motion: Motion, down: np.ndarray, prints: np.ndarray, skeleton: DogSkeleton) -> np.ndarray:
   """[T, 4, 3] toes: planted at their footprints, swinging in between (the world path between
   footprints blended by sin(pi u) into the body-fixed standing pose lifted by a speed-dependent
-  clearance plus ``motion.tuck``, and at least 3 cm sin(pi u) above the floor)."""
+  clearance plus ``motion.tuck``, and at least 3 cm sin(pi u) above the floor; where
+  ``motion.step_lift`` > 0, the world path lifted by step_lift sin(pi u))."""
   rot = _rotations(motion.yaw, motion.pitch, motion.roll)
   clearance = gait_weights(motion.speed) @ np.array([0.05, 0.07, 0.10])
   lifted = skeleton.neutral_toes() + motion.tuck + clearance[:, None, None] * np.array([0.0, 0.0, 1.0])
@@ -358,6 +437,8 @@ def toe_trajectories(motion: Motion, down: np.ndarray, prints: np.ndarray, skele
       ground = (1 - s) * prints[start - 1, i] + s * prints[stop, i]
       w = np.sin(np.pi * u)
       toes[start:stop, i] = (1 - w) * ground + w * body_toes[start:stop, i]
+      posture = motion.step_lift[start:stop] > 0
+      toes[start:stop, i][posture] = ground[posture] + (motion.step_lift[start:stop, None] * w * [0, 0, 1])[posture]
       toes[start:stop, i, 2] = np.maximum(toes[start:stop, i, 2], 0.03 * w[:, 0])  # off the floor
   return toes
 
@@ -445,19 +526,12 @@ def _build(recipe: str, rng: np.random.Generator, sk: DogSkeleton) -> list[Motio
     run = (u(18.0, 22.0), 0.0, top)
     turns = [(np.pi * radius, turn / radius, 2.6), (np.pi * radius, -turn / radius, 2.6)]
     add(path(m[-1], [run, turns[0], run, turns[1], run], sk, accel=(3.0, 4.0)))
-  elif recipe == "jump_running":
-    v = u(1.3, 1.6)
-    for _ in range(4):
-      add(path(m[-1], [(u(3.0, 4.0), 0.0, v)], sk, end_speed=v))
-      add(jump(m[-1], sk, rise=u(0.19, 0.23)))
-    add(path(m[-1], [(3.0, 0.0, v)], sk))
-  elif recipe == "jump_standing":
-    for rise in (u(0.18, 0.21), u(0.22, 0.25), u(0.19, 0.23)):
-      add(jump(m[-1], sk, rise=rise, crouch=0.12, push=0.3))
-      add(stand(m[-1], 1.5, rng))
+  elif recipe.startswith("jump_"):
+    _add_jumps(recipe, m, rng, sk, turn)
   elif recipe == "sit":
     for _ in range(2):
-      add(sit(m[-1], sk, down=u(1.0, 1.4), hold=u(2.0, 3.5), up=u(1.0, 1.4)))
+      pose = SitPose(height=u(0.2, 0.21), pitch=u(0.56, 0.64))
+      add(sit(m[-1], sk, down=u(1.6, 2.0), hold=u(2.0, 3.5), up=u(1.4, 1.8), pose=pose))
       add(stand(m[-1], 0.8, rng))
       add(path(m[-1], [(u(1.5, 2.5), 0.0, 1.0)], sk))
   else:
@@ -466,9 +540,32 @@ def _build(recipe: str, rng: np.random.Generator, sk: DogSkeleton) -> list[Motio
   return m
 
 
+def _add_jumps(recipe: str, m: list[Motion], rng: np.random.Generator, sk: DogSkeleton, turn: float) -> None:
+  """Appends a jump recipe's blocks to ``m``: six standing jumps (jump_standing), or running jumps with
+  run-ups in between: six at a walk-trot (jump_running), five at a trot with a quicker push (jump_long),
+  five along a circle (jump_circle). Rises 0.18-0.25 m (robot apex ~0.5-0.6 m)."""
+  u = rng.uniform
+  if recipe == "jump_standing":  # like the paper's Fig. 7 clip: a jump every ~2.3 s
+    for _ in range(6):
+      m.append(jump(m[-1], sk, rise=u(0.18, 0.25), crouch=0.12, push=0.3))
+      m.append(stand(m[-1], u(1.0, 1.5), rng))
+    return
+  v, count, run_up, kappa = {
+      "jump_running": (u(1.3, 1.6), 6, (2.0, 2.8), 0.0),
+      "jump_long": (u(1.8, 2.0), 5, (2.6, 3.2), 0.0),
+      "jump_circle": (u(1.3, 1.5), 5, (2.0, 2.6), turn / u(2.6, 3.2)),
+  }[recipe]
+  push = 0.2 if recipe == "jump_long" else 0.25
+  land = 0.3 / v  # landing feet end <= 0.15 m behind their standing place: the gait resumes without a hop
+  for _ in range(count):
+    m.append(path(m[-1], [(u(*run_up), kappa, v)], sk, end_speed=v))
+    m.append(jump(m[-1], sk, rise=u(0.19, 0.23), push=push, land=land))
+  m.append(path(m[-1], [(3.0, kappa, v)], sk))
+
+
 RECIPES: tuple[str, ...] = (
     "stand", "walk_straight", "walk_circle", "walk_square", "trot_straight", "trot_circle",
-    "trot_square", "sprint_turns", "jump_running", "jump_standing", "sit",
+    "trot_square", "sprint_turns", "jump_running", "jump_standing", "jump_long", "jump_circle", "sit",
 )  # fmt: skip
 
 
@@ -484,5 +581,5 @@ def generate_clip(recipe: str, seed: int = 0, skeleton: DogSkeleton = DogSkeleto
 def generate_library(
     seed: int = 0, recipes: Sequence[str] = RECIPES, skeleton: DogSkeleton = DogSkeleton()
 ) -> list[kp_lib.KeypointClip]:
-  """Synthetic clips of every recipe (about 2 minutes of dog motion for the default recipes)."""
+  """Synthetic clips of every recipe (about 3.3 minutes of dog motion for the default recipes)."""
   return [generate_clip(r, seed, skeleton) for r in recipes]
