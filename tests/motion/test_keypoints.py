@@ -183,7 +183,7 @@ def test_lying_segments_hand_computed():
   pieces = kp_lib.split_lying(clip)
   assert [(p.name, frames) for p, frames in pieces] == [("toy_seg0", (0, 82)), ("toy_seg1", (218, 382))]
   np.testing.assert_array_equal(pieces[1][0].positions, pos[218:382])
-  assert pieces[1][0].source == clip.source  # errors still name the file
+  assert pieces[1][0].source == "test:toy[218:382]"  # errors still name the file; the range finds it again
   # A clip without lying frames comes back whole and keeps its name, however short.
   short = make_clip(standing_positions(30))
   assert [(p.name, f) for p, f in kp_lib.split_lying(short)] == [("toy", (0, 30))]
@@ -208,3 +208,14 @@ def test_lying_segments_match_the_trim_points(shared_data):
     ours = segments[0]
     assert abs(ours[0] - start) <= 15, (name, ours)
     assert ours[1] >= (stop or clip.num_frames), (name, ours)
+
+
+def test_read_keypoint_source_reads_pieces(tmp_path):
+  clip = make_clip(standing_positions(10) + np.arange(10)[:, None, None] * [0.01, 0.0, 0.0])
+  kp_lib.save_keypoint_npz(clip, tmp_path / "dog.npz")
+  piece = kp_lib.read_keypoint_source(f"{tmp_path / 'dog.npz'}[2:5]")
+  assert piece.num_frames == 3 and piece.source == f"{tmp_path / 'dog.npz'}[2:5]"
+  np.testing.assert_allclose(piece.positions, clip.positions[2:5], atol=1e-6)  # float32 in the file
+  assert kp_lib.read_keypoint_source(str(tmp_path / "dog.npz")).num_frames == 10
+  with pytest.raises(FileNotFoundError, match="nope.npz"):
+    kp_lib.read_keypoint_source(f"{tmp_path / 'nope.npz'}[2:5]")

@@ -263,6 +263,9 @@ def test_real_dog_clips(shared_data):
   # walk04: low until 213 (pelvis < 0.3 m for 3.5 s), dropped with 18 frames (0.3 s) of padding.
   assert report["dog_walk04_seg0"]["source_frames"] == [232, 548] and clips[-1].num_frames == 316
   assert report["dog_trot"]["source_frames"] == [0, 33]  # 0.55 s, no lying frames: whole
+  source, mirrored = plot.find_source(clips[-1])  # the plots find the piece of the file again
+  assert not mirrored and source.num_frames == 316 and clips[-1].source.endswith("dog_walk04_joint_pos.txt[232:548]")
+  np.testing.assert_array_equal(source.positions, kp_lib.read_dog_mocap(files[-1]).positions[232:548])
   for name, r in report.items():
     assert r["foot_error_mm_mean"] < 2.0, (name, r)
     assert r["skate_mm_per_s"] < 5.0, (name, r)

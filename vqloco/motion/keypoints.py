@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -416,12 +417,28 @@ def split_lying(
   """``clip`` without its lying segments: [(piece, (start, stop) in ``clip``'s frames)].
 
   A clip without lying frames comes back whole and unrenamed; otherwise its kept pieces are named
-  ``<name>_seg0``, ``<name>_seg1``, ... (possibly none: a clip that is all lying).
+  ``<name>_seg0``, ``<name>_seg1``, ... (possibly none: a clip that is all lying), with the source
+  ``<source>[start:stop]`` (:func:`read_keypoint_source` reads it back).
   """
   segments = non_lying_segments(clip, config, contact)
   if segments == [(0, clip.num_frames)]:
     return [(clip, (0, clip.num_frames))]
   return [
-      (dataclasses.replace(clip.trimmed(start, stop), name=f"{clip.name}_seg{k}"), (start, stop))
+      (
+          dataclasses.replace(
+              clip.trimmed(start, stop), name=f"{clip.name}_seg{k}", source=f"{clip.source}[{start}:{stop}]"
+          ),
+          (start, stop),
+      )
       for k, (start, stop) in enumerate(segments)
   ]
+
+
+def read_keypoint_source(source: str, format: str | None = None) -> KeypointClip:  # noqa: A002
+  """Reads a clip from a ``KeypointClip.source`` string: a keypoint file, or ``<file>[start:stop]`` for a
+  piece of one (:func:`split_lying`)."""
+  match = re.fullmatch(r"(.*)\[(\d+):(\d+)\]", source)
+  if match is None:
+    return read_keypoints(source, format)
+  clip = read_keypoints(match.group(1), format)
+  return dataclasses.replace(clip.trimmed(int(match.group(2)), int(match.group(3))), source=source)

@@ -5,7 +5,8 @@
   height over time and seen from above, the joint curves (hip red, thigh blue, knee green as in the
   paper's Fig. 5), and the root height and speed with the gait labels.
 
-The source of a clip is found from ``MotionClip.source``: a keypoint file that still exists, or a
+The source of a clip is found from ``MotionClip.source``: a keypoint file that still exists (or a
+``<file>[start:stop]`` piece of one, as retarget_files names the non-lying segments), or a
 ``synthetic:<recipe>:seed<k>`` clip, which is regenerated; mirrored clips are mirrored back.
 """
 
@@ -72,8 +73,8 @@ def find_source(clip: clip_lib.MotionClip) -> tuple[kp_lib.KeypointClip | None, 
   match = re.fullmatch(r"synthetic:(\w+):seed(-?\d+)", source)
   if match and match.group(1) in synthetic.RECIPES:
     return synthetic.generate_clip(match.group(1), int(match.group(2))), mirrored
-  if Path(source).is_file():
-    return kp_lib.read_keypoints(source), mirrored
+  if Path(re.sub(r"\[\d+:\d+\]$", "", source)).is_file():  # a file, or a piece of one (file[start:stop])
+    return kp_lib.read_keypoint_source(source), mirrored
   return None, mirrored
 
 
