@@ -73,12 +73,17 @@ from vqloco.motion.keypoints import (
     REQUIRED_KEYPOINTS,
     ContactConfig,
     KeypointClip,
+    LyingConfig,
     compute_body_frames,
     detect_toe_contacts,
     load_keypoint_npz,
+    lying_frames,
+    non_lying_segments,
     read_dog_mocap,
+    read_keypoint_source,
     read_keypoints,
     save_keypoint_npz,
+    split_lying,
 )
 from vqloco.motion.ik import IKConfig, IKWeights, make_ik_solver
 from vqloco.motion.retarget import (
@@ -95,6 +100,6 @@ from vqloco.motion.retarget import (
     retarget_files,
     write_report,
 )
-from vqloco.motion.synthetic import RECIPES, DogSkeleton, generate_clip, generate_library
+from vqloco.motion.synthetic import RECIPES, DogSkeleton, SitPose, generate_clip, generate_library
 from vqloco.motion.mirror import make_joint_mirror, mirror_clip, with_mirrors
 from vqloco.motion.builtin import builtin_clips, builtin_library, builtin_report

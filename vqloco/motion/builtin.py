@@ -2,9 +2,11 @@
 
 The real dog data may not be copied into the project, so vqloco generates its own default: the
 procedural Labrador of :mod:`vqloco.motion.synthetic` (every recipe: stand, walk, trot, sprint with sharp
-turns, running and standing jumps, sit) retargeted to the robot by :mod:`vqloco.motion.retarget` with one
-scaling for the whole skeleton, gait labels from the generator, plus the left-right mirror of every clip
-(:mod:`vqloco.motion.mirror`). About 5 minutes of robot motion; building it takes a few seconds.
+turns, 22 running, long, circling and standing jumps, a deep sit) retargeted to the robot by
+:mod:`vqloco.motion.retarget` with one scaling for the whole skeleton, gait labels from the generator,
+plus the left-right mirror of every clip (:mod:`vqloco.motion.mirror`). 6.5 minutes of robot motion
+(stand 1.35, walk 2.30, run 1.76, jump 0.65, sit 0.43 min; 26 clips, 3.6 MB as .npz); building it takes
+2-3 s on 2 cores after JAX start-up.
 
 The clips are cached on first use in ``$VQLOCO_CACHE`` (default ``~/.cache/vqloco``) under
 ``builtin/<key>.npz`` with the retargeting report beside it (``<key>.json``). The key hashes the seed,
