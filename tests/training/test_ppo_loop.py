@@ -227,6 +227,26 @@ def test_typed_state_fields_and_state_layout_match_the_info_layout():
   np.testing.assert_allclose(losses[1], losses[0], rtol=1e-5)
 
 
+def test_ema_codebook_and_dead_code_reinit_in_the_loop():
+  cfg = training.TrainConfig().with_overrides(["num_envs=8", "unroll_length=8", "num_minibatches=2",
+                                               "update_epochs=2", "ema=true", "dead_code_reinit=true"]
+                                              + SMALL_NETS)
+  trainer = training.make_train(cfg, ReachEnv(), make_nets(cfg))
+  state = trainer.init(jax.random.PRNGKey(1))
+  start = np.asarray(state.learner.params["codebook"])
+  state, metrics = trainer.step(state)
+  # every code the rollout never chose was re-initialised (K = 16 codes, 64 samples: some are unused)
+  assert float(metrics["vq/reinit_codes"]) == float(metrics["vq/dead_codes"]) > 0
+  codebook = np.asarray(state.learner.params["codebook"])
+  assert not np.allclose(codebook, start)
+  # The codebook is the EMA estimate m_k / N~_k (re-initialised codes restart at N = 1, m = c), which an
+  # Adam step on the (disabled) codebook loss would not produce.
+  ema = jax.device_get(state.learner.ema)
+  total = ema.cluster_size.sum()
+  smoothed = (ema.cluster_size + cfg.vq.ema_eps) / (total + 16 * cfg.vq.ema_eps) * total
+  np.testing.assert_allclose(codebook, ema.embed_sum / smoothed[:, None], rtol=1e-3, atol=1e-5)
+
+
 def test_adaptive_learning_rate_rule():
   ppo = training.PPOConfig(desired_kl=0.01, min_learning_rate=1e-5, max_learning_rate=1e-2)
   lr = jnp.asarray(1e-3)

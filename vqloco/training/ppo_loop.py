@@ -26,6 +26,14 @@ identical by averaging gradients and summing statistics over ``AXIS``. Randomnes
 *global* env index, so the rollout does not depend on the device count; the
 minibatches are assigned from global env ids too (:func:`minibatch_labels`), so a run on D devices
 computes the same updates as on 1 device up to float summation order.
+
+Forced CPU devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` plus vqloco's
+``--xla_cpu_enable_concurrency_optimized_scheduler=false``), measured on the 2-core dev machine with the
+MJX imitation env: 16, 64 and 128 envs (up to 64 per device) run; 256 envs (128 per device) compile and
+then never finish the first iteration (0 % CPU), also with ``--xla_cpu_multi_thread_eigen=false``,
+``JAX_CPU_ENABLE_ASYNC_DISPATCH=false`` or gloo collectives. The toy env of the tests runs at 256. So
+keep forced-CPU-device runs at <= 64 envs per device (make_train warns above); real accelerators are
+unaffected by this XLA:CPU limitation.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ from vqloco.training.config import PPOConfig, TrainConfig, validate_devices
 
 AXIS = "devices"
 REQUIRED_INFO = ("truncation", "final_obs")
+CPU_MAX_ENVS_PER_DEVICE = 64  # largest per-device batch seen to run on forced CPU devices (module docstring)
 
 
 class Transition(NamedTuple):
@@ -144,7 +153,9 @@ def minibatch_step(
   return carry.replace(params=params, opt_state=opt_state, ema=ema), metrics
 
 
-def minibatch_labels(key: jax.Array, env_ids: jnp.ndarray, unroll_length: int, num_minibatches: int):
+def minibatch_labels(
+    key: jax.Array, env_ids: jnp.ndarray, unroll_length: int, num_minibatches: int
+) -> jnp.ndarray:
   """[T, B] minibatch label of every sample, a function of the key and the *global* env ids only.
 
   Env i sends its steps sigma_i(t) (a random permutation of 0..T-1) to minibatch (sigma_i(t) + i T) mod M.
@@ -439,6 +450,12 @@ def make_train(
     devices = jax.devices()[:count]
   validate_devices(config.ppo, len(devices))
   check_env(env, nets)
+  local_envs = config.ppo.num_envs // len(devices)
+  if len(devices) > 1 and devices[0].platform == "cpu" and local_envs > CPU_MAX_ENVS_PER_DEVICE:
+    warnings.warn(
+        f"{local_envs} envs per forced CPU device: MJX runs of 128 per device deadlocked in XLA:CPU on "
+        f"2 cores (see vqloco.training.ppo_loop); <= {CPU_MAX_ENVS_PER_DEVICE} per device ran", stacklevel=2,
+    )
   if len(devices) > 1 and hasattr(env, "update_sampler") and not _sampler_accepts_axis(env):
     warnings.warn(
         f"{type(env).__name__}.update_sampler takes no axis_name: on {len(devices)} devices each device's "
