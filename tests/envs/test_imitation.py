@@ -363,6 +363,20 @@ def test_prioritized_sampler_updates_from_finished_episodes(env, fns, first):
         f"p {(score / score.sum()).round(3).tolist()}")
 
 
+def test_sampler_update_sums_tallies_over_the_device_axis(env, fns, first):
+  """Split over 2 'devices' (a named vmap axis), every device gets the statistics of the whole batch."""
+  data = first.pipeline_state
+  moved = _like(first, pipeline_state=data.replace(qpos=data.qpos.at[:, 0].add(1.5)))
+  failed = fns["step"](moved, jnp.zeros((NUM_ENVS, 12)))
+  whole = fns["update"](failed)
+  halves = jax.tree.map(lambda x: x.reshape((2, NUM_ENVS // 2) + x.shape[1:]), failed)
+  split = jax.jit(jax.vmap(lambda s: env.update_sampler(s, axis_name="devices"), axis_name="devices"))(halves)
+  for device in range(2):
+    np.testing.assert_allclose(split.sampler.normalized_return[device, 0], whole.sampler.normalized_return[0],
+                               rtol=1e-6)
+    np.testing.assert_array_equal(split.sampler.episodes[device, 0], whole.sampler.episodes[0])
+
+
 def test_random_actions_300_steps_one_compile_no_nan(env, fns, first):
   key = jax.random.PRNGKey(1)
   state, dones, finite = first, 0.0, True

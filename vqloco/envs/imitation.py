@@ -480,12 +480,16 @@ class ImitationEnv(brax_env.Env):
 
   # ----------------------------------------------------------------------------------------- sampler
 
-  def update_sampler(self, state: ImitationState) -> ImitationState:
+  def update_sampler(self, state: ImitationState, axis_name: str | None = None) -> ImitationState:
     """Merges a batch's finished-episode tallies into the sampler statistics (state batched [B]).
 
-    Jittable; call between rollouts. Every env gets the same new statistics and an empty tally.
+    Jittable; call between rollouts. Every env gets the same new statistics and an empty tally. Under
+    data parallelism pass the device axis: tallies are summed over it so every device's sampler sees the
+    episodes of all devices and the scores stay identical everywhere.
     """
     tally = sampler_lib.merge_tallies(state.tally)
+    if axis_name is not None:
+      tally = jax.lax.psum(tally, axis_name)
     current = jax.tree.map(lambda x: x[0], state.sampler)
     new = sampler_lib.update_sampler(self._config.sampler, current, tally)
     batch = state.clip_id.shape[0]
