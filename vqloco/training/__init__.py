@@ -1,4 +1,5 @@
-"""Training: configuration and the pure-functional PPO loop (``make_train(config, env, nets) -> train(key)``)."""
+"""Training: configuration, the pure-functional PPO loop (``make_train(config, env, nets) -> train(key)``),
+atomic checkpoints and metrics logging."""
 
 from vqloco.training.config import (
     LR_SCHEDULES,
@@ -8,6 +9,18 @@ from vqloco.training.config import (
     VQConfig,
     validate_devices,
 )
+from vqloco.training.checkpoint import (
+    Checkpointer,
+    all_steps,
+    config_differences,
+    latest_step,
+    load_extra_json,
+    read_run_config,
+    save_checkpoint,
+    to_json_dict,
+    write_run_config,
+)
+from vqloco.training.logging import MetricsLogger, ProgressBar, ThroughputMeter, read_metrics
 from vqloco.training.ppo_loop import (
     AXIS,
     LearnerState,
@@ -31,4 +44,7 @@ __all__ = [
     "AXIS", "LearnerState", "Trainer", "TrainState", "Transition", "adapt_learning_rate", "check_env",
     "init_train_state", "make_batch", "make_optimizer", "make_train", "minibatch_step", "rollout",
     "sgd_step", "train_step",
+    "Checkpointer", "all_steps", "config_differences", "latest_step", "load_extra_json", "read_run_config",
+    "save_checkpoint", "to_json_dict", "write_run_config",
+    "MetricsLogger", "ProgressBar", "ThroughputMeter", "read_metrics",
 ]
