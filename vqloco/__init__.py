@@ -2,11 +2,24 @@
 
 Importing vqloco sets a safe XLA-CPU default (unless ``XLA_FLAGS`` is set) and enables JAX's persistent
 compilation cache; both must happen before JAX initialises its backend, so import vqloco first.
+It also imports ``mujoco.mjx`` once with its harmless "Failed to import warp" message silenced.
 """
 
 from vqloco import _runtime
 
 _runtime.configure_xla_flags()
 _runtime.configure_compilation_cache()
+# brax imports mujoco.mjx, which prints "Failed to import warp" on machines without warp; import it quietly first.
+_runtime.import_mjx()
 
 __version__ = "0.1.0"
+
+
+def load_policy(run_dir):
+  """Rebuilds a trained stage-1 policy ``policy(obs) -> action`` from a run directory (lazy import).
+
+  See vqloco.training.policy_io.load_policy.
+  """
+  from vqloco.training.policy_io import load_policy as f  # noqa: PLC0415
+
+  return f(run_dir)
