@@ -28,7 +28,6 @@ import json
 import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -36,6 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
+
+from vqloco.fileio import write_text_atomic
 
 CHECKPOINTS_DIR = "checkpoints"
 RUN_CONFIG_FILE = "config.json"
@@ -99,17 +100,7 @@ def _jsonable(value: Any, where: str) -> Any:
 
 def _write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
   """Writes JSON to a temporary file beside ``path`` and renames it over ``path`` (atomic on POSIX)."""
-  text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
-  fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-  try:
-    with os.fdopen(fd, "w") as f:
-      f.write(text)
-      f.flush()
-      os.fsync(f.fileno())
-    os.replace(tmp, path)
-  except BaseException:
-    Path(tmp).unlink(missing_ok=True)
-    raise
+  write_text_atomic(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
 
 def _read_json(path: Path, what: str) -> dict[str, Any]:

@@ -26,13 +26,14 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 import uuid
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
 import numpy as np
+
+from vqloco.fileio import write_text_atomic
 
 METRICS_CSV = "metrics.csv"
 TB_DIR = "tb"
@@ -87,16 +88,7 @@ def _parse_csv(path: Path) -> tuple[list[str], list[list[str]]]:
 
 def _write_csv_atomic(path: Path, keys: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
   lines = [",".join(["step", *keys])] + [",".join(r) for r in rows]
-  fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-  try:
-    with os.fdopen(fd, "w") as f:
-      f.write("\n".join(lines) + "\n")
-      f.flush()
-      os.fsync(f.fileno())
-    os.replace(tmp, path)
-  except BaseException:
-    Path(tmp).unlink(missing_ok=True)
-    raise
+  write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def _truncate(keys: list[str], rows: list[list[str]], last_step: int) -> tuple[list[str], list[list[str]]]:
