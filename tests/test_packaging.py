@@ -33,3 +33,28 @@ def test_wheel_contains_assets(tmp_path):
   wheel = next(tmp_path.glob("vqloco-*.whl"))
   names = zipfile.ZipFile(wheel).namelist()
   assert "vqloco/assets/quadruped.xml" in names and "vqloco/assets/scene.xml" in names
+
+
+def test_atomic_writes_keep_the_old_file_on_error(tmp_path):
+  import numpy as np
+
+  from vqloco import fileio
+
+  target = tmp_path / "lib.npz"
+  fileio.savez_atomic(target, a=np.arange(3))
+  before = target.read_bytes()
+
+  class Boom(Exception):
+    pass
+
+  class Unsaveable:
+    def __array__(self, *args, **kwargs):
+      raise Boom("cannot convert")
+
+  try:
+    fileio.savez_atomic(target, a=Unsaveable())
+  except Boom:
+    pass
+  assert target.read_bytes() == before  # the old file is intact
+  assert [p.name for p in tmp_path.iterdir()] == ["lib.npz"]  # no temporary left behind
+  assert fileio.savez_atomic(tmp_path / "noext", b=np.zeros(1)).name == "noext.npz"

@@ -29,6 +29,7 @@ import numpy as np
 from flax import struct
 
 from vqloco import robot as robot_lib
+from vqloco.fileio import savez_atomic
 from vqloco.motion import kinematics as kin
 
 GAITS: tuple[str, ...] = ("stand", "walk", "run", "jump", "sit")
@@ -339,8 +340,7 @@ def save_clips(
     for entry, w in zip(entries, _check_weights(weights, len(clips))):
       entry["weight"] = float(w)
   metadata = {"format": FILE_FORMAT, "version": FILE_VERSION, "clips": entries}
-  path.parent.mkdir(parents=True, exist_ok=True)
-  np.savez(
+  savez_atomic(
       path,
       metadata=np.array(json.dumps(metadata)),
       num_frames=np.array([c.num_frames for c in clips], dtype=np.int64),

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vqloco.fileio import savez_atomic
 from vqloco.motion.clip import GAITS
 
 LEGS: tuple[str, ...] = ("FR", "FL", "HR", "HL")
@@ -200,7 +201,7 @@ def read_dog_mocap(path: str | os.PathLike, name: str | None = None) -> Keypoint
 def save_keypoint_npz(clip: KeypointClip, path: str | os.PathLike) -> None:
   """Writes ``clip`` in our keypoint ``.npz`` format (module docstring), Z up."""
   extra = {} if clip.gait is None else {"gait": clip.gait.astype(np.int8)}
-  np.savez(
+  savez_atomic(
       path,
       positions=clip.positions.astype(np.float32),
       keypoint_names=np.array(clip.keypoint_names),

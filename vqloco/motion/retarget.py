@@ -40,6 +40,7 @@ import mujoco
 import numpy as np
 
 from vqloco import robot as robot_lib
+from vqloco.fileio import write_text_atomic
 from vqloco.motion import clip as clip_lib
 from vqloco.motion import ik as ik_lib
 from vqloco.motion import keypoints as kp_lib
@@ -522,6 +523,5 @@ def retarget_files(
 def write_report(report: dict, path: str | os.PathLike) -> Path:
   """Writes a retargeting report (clip name -> metrics) as indented JSON; returns the path."""
   path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  path.write_text(json.dumps(report, indent=2) + "\n")
+  write_text_atomic(path, json.dumps(report, indent=2) + "\n")
   return path
