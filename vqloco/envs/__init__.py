@@ -10,6 +10,16 @@ from vqloco.envs.imitation import (
     default_config,
     eval_config,
 )
+from vqloco.envs.gait_activation import (
+    GaitActivationEnv,
+    GaitActivationEnvConfig,
+    GaitActivationState,
+    GaitTerminationConfig,
+    TargetConfig,
+    Targets,
+    default_gait_config,
+    eval_gait_config,
+)
 from vqloco.envs.obstacles import ObstacleConfig
 from vqloco.envs.randomize import RandomizationConfig
 from vqloco.envs.sampler import SamplerConfig, SamplingMode
@@ -31,4 +41,12 @@ __all__ = [
     "RandomizationConfig",
     "SamplerConfig",
     "SamplingMode",
+    "GaitActivationEnv",
+    "GaitActivationEnvConfig",
+    "GaitActivationState",
+    "GaitTerminationConfig",
+    "TargetConfig",
+    "Targets",
+    "default_gait_config",
+    "eval_gait_config",
 ]

@@ -16,8 +16,19 @@ from vqloco.learning.ppo import (
     normalize_advantages,
 )
 from vqloco.learning.vq_loss import compute_vq_loss
+from vqloco.learning.amp import (
+    AMPLossConfig,
+    DiscriminatorBatch,
+    compute_classification_loss,
+    compute_discriminator_loss,
+    compute_gradient_penalty,
+    compute_logit_loss,
+    compute_style_reward,
+)
 
 __all__ = [
     "LossConfig", "PPOBatch", "compute_gae", "compute_policy_loss", "compute_ppo_loss",
     "compute_value_loss", "gaussian_entropy", "gaussian_kl", "normalize_advantages", "compute_vq_loss",
+    "AMPLossConfig", "DiscriminatorBatch", "compute_classification_loss", "compute_discriminator_loss",
+    "compute_gradient_penalty", "compute_logit_loss", "compute_style_reward",
 ]

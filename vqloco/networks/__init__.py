@@ -1,5 +1,10 @@
 """Networks: MLPs with named layers, the vector quantizer and the stage-1 encoder/decoder/value networks."""
 
+from vqloco.networks.discriminator import (
+    DiscriminatorNetworks,
+    init_input_normalizer,
+    make_discriminator_networks,
+)
 from vqloco.networks.mlp import ACTIVATIONS, MLP, get_activation
 from vqloco.networks.policy import (
     ActionSample,
@@ -38,4 +43,5 @@ __all__ = [
     "EMAState", "Quantized", "code_counts", "codebook_metrics", "dead_code_mask", "ema_update",
     "init_codebook", "init_ema_state", "lookup_codes", "nearest_code", "perplexity", "quantize",
     "reinit_dead_codes", "reset_ema_codes", "squared_distances", "straight_through",
+    "DiscriminatorNetworks", "init_input_normalizer", "make_discriminator_networks",
 ]

@@ -15,6 +15,25 @@ from vqloco.rewards.imitation import (
     features_from_state,
     scale_rewards,
 )
+from vqloco.rewards.context import (
+    CONTEXT_FACTOR_NAMES,
+    CONTEXT_REWARD_NAMES,
+    ContextRewardConfig,
+    compute_context_factors,
+    compute_context_reward,
+    compute_context_terms,
+    compute_direction_factor,
+    compute_speed_error,
+)
+from vqloco.rewards.adversarial import (
+    ADVERSARIAL_REWARD_NAMES,
+    AdversarialRewardConfig,
+    DiscriminatorObjective,
+    compute_adversarial_reward,
+    compute_adversarial_terms,
+    compute_least_squares_reward,
+    compute_sigmoid_ce_reward,
+)
 
 __all__ = [
     "REWARD_NAMES",
@@ -30,4 +49,19 @@ __all__ = [
     "features_from_reference",
     "features_from_state",
     "scale_rewards",
+    "CONTEXT_FACTOR_NAMES",
+    "CONTEXT_REWARD_NAMES",
+    "ContextRewardConfig",
+    "compute_context_factors",
+    "compute_context_reward",
+    "compute_context_terms",
+    "compute_direction_factor",
+    "compute_speed_error",
+    "ADVERSARIAL_REWARD_NAMES",
+    "AdversarialRewardConfig",
+    "DiscriminatorObjective",
+    "compute_adversarial_reward",
+    "compute_adversarial_terms",
+    "compute_least_squares_reward",
+    "compute_sigmoid_ce_reward",
 ]
