@@ -51,7 +51,8 @@ def test_square_path():
   # Mid-side (2.5 s per 2 m side): 0.8 m/s heading 0, 90, 180, 270 deg; the height stays walk/run (0.3 m).
   for t, heading in ((2.25, 0.0), (4.75, 0.5 * math.pi), (7.25, math.pi), (9.75, 1.5 * math.pi)):
     i = _at(cmd, t)
-    assert cmd.speed[i] == pytest.approx(0.8, abs=1e-6) and cmd.direction[i] == pytest.approx(heading, abs=1e-6)
+    assert cmd.speed[i] == pytest.approx(0.8, abs=1e-6)
+    assert cmd.direction[i] == pytest.approx(heading, abs=1e-6)
   assert np.all(cmd.height == 0.3) and set(cmd.height_class_names) == {"walk_run"}
   # Still at the start (direction: the initial 0) and at the end (the last direction, 270 deg, held).
   assert cmd.speed[_at(cmd, 0.5)] == 0.0 and cmd.direction[_at(cmd, 0.5)] == 0.0
@@ -98,7 +99,8 @@ def test_noisy_markers_keep_the_commands():
   noisy = commands.stick_commands(commands.scripted_markers("square", noise_std=0.005, seed=1))
   clean = commands.load_stick_commands("square")
   np.testing.assert_array_equal(noisy.height_class, clean.height_class)
-  sides = np.concatenate([np.arange(_at(clean, t - 0.8), _at(clean, t + 0.8)) for t in (2.25, 4.75, 7.25, 9.75)])
+  mid_sides = (2.25, 4.75, 7.25, 9.75)
+  sides = np.concatenate([np.arange(_at(clean, t - 0.8), _at(clean, t + 0.8)) for t in mid_sides])
   assert np.max(np.abs(noisy.speed[sides] - 0.8)) < 0.15
 
 

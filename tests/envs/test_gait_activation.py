@@ -75,6 +75,13 @@ def test_observation_sizes_and_layout(env, first, robot):
                              atol=1e-6)
   np.testing.assert_allclose(proprio[:, :, 27:30], np.broadcast_to([0, 0, -1.0], (NUM_ENVS, 3, 3)), atol=1e-6)
   np.testing.assert_array_equal(first.obs["state"][:, 90:], 0.0)
+  # ... built exactly as stage 1 builds the first 126 values of its policy observation.
+  stage1 = observations.assemble_observation(first.proprio_history[0], first.action_history[0] + 0.5,
+                                             jnp.zeros((4, 21)), jnp.zeros(47))["state"]
+  env0 = jax.tree.map(lambda x: x[0], first)
+  ours = env._observe(env0.pipeline_state, env0.targets, env0.proprio_history, env0.action_history + 0.5,
+                      env0.domain)
+  np.testing.assert_array_equal(ours["state"], stage1[:126])
   # sᶜ at rest: velocity 0, home height 0.3235 m, target velocity v_d (cos, sin)(θ_d − yaw), target height.
   t = first.targets
   rel = np.asarray(t.direction) - _yaw(first)
@@ -83,7 +90,8 @@ def test_observation_sizes_and_layout(env, first, robot):
   np.testing.assert_allclose(first.obs["context"], expected, atol=1e-5)
   # The critic sees sᵖ, sᶜ and stage 1's privileged block (its clock = hold time left / 4 s).
   critic = np.asarray(first.obs["privileged_state"])
-  np.testing.assert_array_equal(critic[:, :132], np.concatenate([first.obs["state"], first.obs["context"]], 1))
+  np.testing.assert_array_equal(critic[:, :132],
+                                np.concatenate([first.obs["state"], first.obs["context"]], -1))
   np.testing.assert_allclose(critic[:, 132 + 3], 0.3235, atol=1e-6)  # root height
   np.testing.assert_allclose(critic[:, 132 + 4], np.asarray(t.steps_left) / 120, atol=1e-6)
   assert critic.shape[1] == 132 + observations.PRIVILEGED_EXTRA_SIZE
@@ -114,8 +122,8 @@ def _rollout(fns, state, steps: int, key: jax.Array, noise: float, home: jnp.nda
     if home is not None:
       action = action + _stand_action(state.obs, home)
     state = fns["step"](state, action)
-    record.append({"done": np.asarray(state.done), "resampled": np.asarray(state.metrics["targets/resampled"]),
-                   "direction": np.asarray(state.targets.direction), "obs": state.obs,
+    record.append({"done": np.asarray(state.done), "direction": np.asarray(state.targets.direction),
+                   "resampled": np.asarray(state.metrics["targets/resampled"]), "obs": state.obs,
                    "reward": np.asarray(state.reward)})
   return state, record
 
@@ -177,7 +185,8 @@ def test_external_targets_follow_a_stick_command(env, fns, first):
     np.testing.assert_allclose(state.targets.command(), np.broadcast_to(command[t], (NUM_ENVS, 3)))
     assert np.all(np.asarray(state.targets.external))
     # The policy sees the new target at once: target speed and height in sᶜ.
-    np.testing.assert_allclose(np.linalg.norm(state.obs["context"][:, 3:5], axis=-1), command[t, 1], atol=1e-5)
+    target_speed = np.linalg.norm(state.obs["context"][:, 3:5], axis=-1)
+    np.testing.assert_allclose(target_speed, command[t, 1], atol=1e-5)
     np.testing.assert_allclose(state.obs["context"][:, 5], command[t, 2], atol=1e-6)
     np.testing.assert_allclose(state.obs["privileged_state"][:, 132 + 4], 1.0)  # no re-sample coming
     state = fns["step"](state, jnp.zeros((NUM_ENVS, 12)))

@@ -26,7 +26,8 @@ def nets():
 def test_discriminator_shapes_and_names(nets):
   params = nets.init(jax.random.PRNGKey(0))
   assert set(params) == {"hidden_0", "hidden_1", "output"}
-  assert params["hidden_0"]["kernel"].shape == (P + A, 256) and params["hidden_1"]["kernel"].shape == (256, 256)
+  assert params["hidden_0"]["kernel"].shape == (P + A, 256)
+  assert params["hidden_1"]["kernel"].shape == (256, 256)
   assert params["output"]["kernel"].shape == (256, 1)
   logits = nets.apply(params, None, jnp.zeros((5, 7, P)), jnp.zeros((5, 7, A)))
   assert logits.shape == (5, 7)
@@ -36,16 +37,18 @@ def test_discriminator_shapes_and_names(nets):
 
 def test_classification_loss_hand_computed():
   zero = jnp.zeros(4)
+
+  def loss(objective, real, fake):
+    return float(learning.compute_classification_loss(objective, real, fake))
+
   # BCE: ½ (−log σ(0) − log(1 − σ(0))) = ½ (log 2 + log 2) = log 2 = 0.693147.
-  assert float(learning.compute_classification_loss("sigmoid_ce", zero, zero)) == pytest.approx(math.log(2), rel=1e-6)
+  assert loss("sigmoid_ce", zero, zero) == pytest.approx(math.log(2), rel=1e-6)
   # BCE of sure answers d_real = 10, d_fake = −10: ½ (softplus(−10) + softplus(−10)) = 4.5398e-5.
-  assert float(learning.compute_classification_loss("sigmoid_ce", zero + 10, zero - 10)) == pytest.approx(
-      4.5398e-5, rel=1e-3
-  )
+  assert loss("sigmoid_ce", zero + 10, zero - 10) == pytest.approx(4.5398e-5, rel=1e-3)
   # Least squares: (0 − 1)² + (0 + 1)² = 2; at the targets ±1: 0; real 0.5, fake 0: 0.25 + 1 = 1.25.
-  assert float(learning.compute_classification_loss("least_squares", zero, zero)) == pytest.approx(2.0)
-  assert float(learning.compute_classification_loss("least_squares", zero + 1, zero - 1)) == pytest.approx(0.0)
-  assert float(learning.compute_classification_loss("least_squares", zero + 0.5, zero)) == pytest.approx(1.25)
+  assert loss("least_squares", zero, zero) == pytest.approx(2.0)
+  assert loss("least_squares", zero + 1, zero - 1) == pytest.approx(0.0)
+  assert loss("least_squares", zero + 0.5, zero) == pytest.approx(1.25)
 
 
 def _finite_difference_penalty(apply_inputs, params, x: np.ndarray, eps: float) -> np.ndarray:
@@ -54,8 +57,8 @@ def _finite_difference_penalty(apply_inputs, params, x: np.ndarray, eps: float) 
   offsets = eps * np.eye(dim, dtype=np.float32)
   plus = (x[:, None, :] + offsets[None]).reshape(-1, dim)
   minus = (x[:, None, :] - offsets[None]).reshape(-1, dim)
-  grads = (np.asarray(apply_inputs(params, jnp.asarray(plus))) - np.asarray(apply_inputs(params, jnp.asarray(minus))))
-  grads = grads.reshape(n, dim) / (2 * eps)
+  d_plus, d_minus = (np.asarray(apply_inputs(params, jnp.asarray(x))) for x in (plus, minus))
+  grads = (d_plus - d_minus).reshape(n, dim) / (2 * eps)
   return np.sum(grads**2, axis=-1)
 
 
@@ -94,11 +97,12 @@ def test_loss_adds_up_the_terms(nets):
     loss, m = learning.compute_discriminator_loss(params, None, batch, nets=nets, config=config)
     expected = m["amp/classification"] + coef * m["amp/grad_penalty"] + 0.05 * m["amp/logit_loss"]
     assert float(loss) == pytest.approx(float(expected), rel=1e-6)
-    assert float(m["amp/logit_loss"]) == pytest.approx(float(jnp.sum(params["output"]["kernel"] ** 2)), rel=1e-6)
+    kernel_sq = float(jnp.sum(params["output"]["kernel"] ** 2))
+    assert float(m["amp/logit_loss"]) == pytest.approx(kernel_sq, rel=1e-6)
     # The penalty is differentiable in the parameters (second-order autodiff through the input gradient).
-    grads = jax.grad(lambda p: learning.compute_discriminator_loss(p, None, batch, nets=nets, config=config)[0])(
-        params
-    )
+    grads = jax.grad(
+        lambda p: learning.compute_discriminator_loss(p, None, batch, nets=nets, config=config)[0]
+    )(params)
     assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grads))
     assert float(jnp.abs(grads["hidden_0"]["kernel"]).sum()) > 0
   with pytest.raises(ValueError, match="objective"):
@@ -140,7 +144,8 @@ def test_discriminator_separates_real_from_fake(nets, objective):
       nets=nets, config=reward_config))) for kind in ("real", "fake")}
   print(f"{objective}: held-out accuracy real {float(m['amp/real_accuracy']):.3f} fake "
         f"{float(m['amp/fake_accuracy']):.3f}, logits {float(m['amp/real_logit']):.2f} / "
-        f"{float(m['amp/fake_logit']):.2f}, grad penalty {float(m['amp/grad_penalty']):.4f}, style reward {style}")
+        f"{float(m['amp/fake_logit']):.2f}, grad penalty {float(m['amp/grad_penalty']):.4f}, "
+        f"style reward {style}")
   # Bayes accuracy of the two cues combined is Φ(√(4² + 1²) / 2) = Φ(2.06) = 0.980 (measured after 300 steps:
   # 0.96 for both objectives); ask for 0.93 on 4096 fresh pairs of each kind.
   assert float(m["amp/real_accuracy"]) > 0.93 and float(m["amp/fake_accuracy"]) > 0.93

@@ -19,7 +19,8 @@ def _sigmoid_ce(logits, **config):
 
 def test_sigmoid_ce_hand_computed():
   # d = 0: D = 0.5, −log(0.5) = 0.693147; d = 2: 1 − σ(2) = 0.119203, −log = 2.126928;
-  # d = −3: 1 − σ(−3) = 0.952574, −log = 0.048587; d = 20: 1 − D = 2.06e-9 < 1e-4, clamped to −log(1e-4) = 9.210340.
+  # d = −3: 1 − σ(−3) = 0.952574, −log = 0.048587; d = 20: 1 − D = 2.06e-9 < 1e-4, clamped to
+  # −log(1e-4) = 9.210340.
   np.testing.assert_allclose(_sigmoid_ce([0.0, 2.0, -3.0, 20.0]), [0.693147, 2.126928, 0.048587, 9.210340],
                              rtol=1e-5)
 

@@ -1,4 +1,5 @@
-"""The context reward r_c = exp(cos(θ − θᵈ) − 1) · exp(−|v − vᵈ|) · exp(−|h − hᵈ|) against hand-computed values."""
+"""The context reward r_c = exp(cos(θ − θᵈ) − 1) · exp(−|v − vᵈ|) · exp(−|h − hᵈ|) against hand-computed
+values."""
 
 from __future__ import annotations
 

@@ -89,16 +89,12 @@ class TargetConfig:
   random_initial_heading: bool = True
 
   def __post_init__(self):
-    for name in ("direction_range", "speed_range", "resample_interval_s"):
+    for name, low in (("direction_range", -math.inf), ("speed_range", 0.0), ("resample_interval_s", 1e-9)):
       lo, hi = getattr(self, name)
-      if not lo <= hi:
-        raise ValueError(f"TargetConfig.{name} must be (lo, hi) with lo <= hi, got {(lo, hi)}")
-    if self.speed_range[0] < 0:
-      raise ValueError(f"TargetConfig.speed_range must be non-negative m/s, got {self.speed_range}")
-    if not self.resample_interval_s[0] > 0:
-      raise ValueError(f"TargetConfig.resample_interval_s must be > 0 s, got {self.resample_interval_s}")
+      if not low <= lo <= hi:
+        raise ValueError(f"TargetConfig.{name} must be (lo, hi) with {low} <= lo <= hi, got {(lo, hi)}")
     probs = np.asarray(self.height_probabilities, dtype=np.float64)
-    if not self.heights or len(probs) != len(self.heights) or np.any(probs < 0) or abs(probs.sum() - 1) > 1e-6:
+    if len(probs) != len(self.heights) or len(probs) == 0 or np.any(probs < 0) or abs(probs.sum() - 1) > 1e-6:
       raise ValueError(
           f"TargetConfig.height_probabilities must be {len(self.heights)} non-negative numbers summing to 1 "
           f"(one per height in {self.heights}), got {self.height_probabilities}"
@@ -274,12 +270,8 @@ class GaitActivationEnv(brax_env.Env):
   """The stage-2 gait-activation env (see module docstring). Pure: ``reset`` and ``step`` jit and vmap."""
 
   def __init__(self, config: GaitActivationEnvConfig | None = None, physics: base.Physics | None = None):
-    """Builds the env.
-
-    Args:
-      config: env settings (default: :func:`default_gait_config`).
-      physics: MJX physics (default: the flat-ground scene with ``config.pd``); its PD config must match.
-    """
+    """Builds the env from ``config`` (default: :func:`default_gait_config`) and MJX ``physics`` (default: the
+    flat-ground scene with ``config.pd``; its PD config must match)."""
     self._config = config = config or default_gait_config()
     self._physics = physics = physics or base.make_physics(config.pd)
     if physics.pd != config.pd:
@@ -293,10 +285,9 @@ class GaitActivationEnv(brax_env.Env):
     self._nominal_friction = float(robot.model.geom_friction[robot.floor_geom_id, 0])
     self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
     self._home_qpos = jnp.asarray(robot.home_qpos, jnp.float32)
-    dt, term = physics.control_dt, config.termination
-    lo, hi = config.targets.resample_interval_s
-    self._interval_steps = (max(1, int(round(lo / dt))), max(1, int(round(hi / dt))))
-    self._grace_steps = int(round(term.sit_grace_s / dt))
+    dt = physics.control_dt
+    self._interval_steps = tuple(max(1, int(round(s / dt))) for s in config.targets.resample_interval_s)
+    self._grace_steps = int(round(config.termination.sit_grace_s / dt))
 
   @property
   def config(self) -> GaitActivationEnvConfig:
@@ -335,9 +326,10 @@ class GaitActivationEnv(brax_env.Env):
     cfg = self._config.targets
     key_dir, key_speed, key_height, key_hold = jax.random.split(key, 4)
     height_id = jax.random.choice(key_height, len(cfg.heights), p=jnp.asarray(cfg.height_probabilities))
+    (dir_lo, dir_hi), (speed_lo, speed_hi) = cfg.direction_range, cfg.speed_range
     return Targets(
-        direction=jax.random.uniform(key_dir, (), minval=cfg.direction_range[0], maxval=cfg.direction_range[1]),
-        speed=jax.random.uniform(key_speed, (), minval=cfg.speed_range[0], maxval=cfg.speed_range[1]),
+        direction=jax.random.uniform(key_dir, (), minval=dir_lo, maxval=dir_hi),
+        speed=jax.random.uniform(key_speed, (), minval=speed_lo, maxval=speed_hi),
         height=jnp.asarray(cfg.heights, jnp.float32)[height_id],
         steps_left=jax.random.randint(key_hold, (), self._interval_steps[0], self._interval_steps[1] + 1),
         external=jnp.zeros((), bool),
@@ -361,9 +353,8 @@ class GaitActivationEnv(brax_env.Env):
     observation (and ``final_obs``) is recomputed so the policy sees the new targets at once.
     """
     targets = self.external_targets(command)
-    obs = self._observe(
-        state.pipeline_state, targets, state.proprio_history, state.action_history, state.domain
-    )
+    data, history = state.pipeline_state, state.proprio_history
+    obs = self._observe(data, targets, history, state.action_history, state.domain)
     return state.replace(targets=targets, obs=obs, final_obs=obs)
 
   def _update_targets(self, targets: Targets, key: jax.Array) -> tuple[Targets, jnp.ndarray]:

@@ -1,10 +1,10 @@
 """The stage-2 discriminator D(sᵖ, a) (paper Sec. II-C and appendix): an MLP 2×256 ReLU with one output logit.
 
-Input x = [sᵖ, a]: the proprioception [126] (the policy observation ``obs["state"]`` of both envs) and the
-action [12] the policy chose there, optionally normalised by brax running statistics over x [P + A] (AMP's
-observation normaliser). The output is one logit per pair; vqloco.learning.amp trains it and
-vqloco.rewards.adversarial turns it into the style reward. The output layer is named ``output``
-(vqloco.networks.mlp), which is what the logit regulariser penalises.
+Input x = [sᵖ, a]: the proprioception [126] (``obs["state"]`` of the gait-activation env, the first 126
+values of the imitation env's ``obs["state"]``) and the action [12] the policy chose there, optionally
+normalised by brax running statistics over x [P + A] (AMP's observation normaliser). The output is one logit
+per pair; vqloco.learning.amp trains it and vqloco.rewards.adversarial turns it into the style reward. The
+output layer is named ``output`` (vqloco.networks.mlp), which is what the logit regulariser penalises.
 """
 
 from __future__ import annotations
