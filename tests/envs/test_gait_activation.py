@@ -294,3 +294,15 @@ def test_config_validation(env):
     ga.GaitActivationEnvConfig(max_episode_steps=0)
   with pytest.raises(ValueError, match="direction, speed, height"):
     env.external_targets(jnp.zeros(2))
+
+
+def test_brax_api_and_vmap_wrapper(env, first):
+  from brax.envs import base as brax_env
+  from brax.envs.wrappers.training import VmapWrapper
+
+  assert isinstance(env, brax_env.Env) and isinstance(first, brax_env.State)
+  assert env.action_size == 12 and env.backend == "mjx" and env.dt == pytest.approx(1 / 30)
+  state = jax.jit(VmapWrapper(env, batch_size=4).reset)(jax.random.PRNGKey(3))
+  assert state.obs["state"].shape == (4, 126) and state.obs["context"].shape == (4, 6)
+  assert state.info["truncation"].shape == (4,) and state.targets.direction.shape == (4,)
+  assert set(first.metrics) == set(ga.metric_names())
