@@ -463,19 +463,12 @@ class GaitActivationEnv(brax_env.Env):
   def _advance_physics(
       self, state: GaitActivationState, action: jnp.ndarray, key: jax.Array
   ) -> tuple["mjx.Data", randomize.DomainParams]:
-    """One control step of physics under latency, push and randomized model (as in stage 1)."""
-    cfg, physics = self._config, self._physics
-    executed = randomize.delayed_action(state.action_history, action, state.domain.latency_steps)
-    domain = randomize.update_push(cfg.randomization, self.dt, state.domain, state.episode.length, key)
-    xfrc = None
-    if cfg.randomization.enabled:
-      model = randomize.apply_to_model(physics.mjx_model, domain, physics.robot)
-      physics = dataclasses.replace(physics, mjx_model=model)
-      xfrc = randomize.push_xfrc(domain, physics.mjx_model.nbody, physics.robot.trunk_body_id)
-    data = base.step_action(
-        physics, state.pipeline_state, cfg.action_scale * executed, cfg.action_space, domain.pd_params, xfrc
+    """One control step of physics under latency, push and randomized model; kinematics refreshed."""
+    cfg = self._config
+    return randomize.step_randomized(
+        self._physics, cfg.randomization, state.pipeline_state, state.action_history, action, state.domain,
+        state.episode.length, key, action_space=cfg.action_space, action_scale=cfg.action_scale,
     )
-    return mjx.kinematics(physics.mjx_model, data), domain
 
   def _score(
       self, state: GaitActivationState, data: "mjx.Data"

@@ -22,6 +22,7 @@ from flax import struct
 
 from vqloco import robot as robot_lib
 from vqloco._runtime import import_mjx
+from vqloco.envs import base
 from vqloco.envs.base import PDParams
 
 mjx = import_mjx()
@@ -255,3 +256,32 @@ def params_vector(params: DomainParams, pd: robot_lib.PDConfig) -> jnp.ndarray:
 
 
 PARAMS_VECTOR_SIZE = 1 + 3 * robot_lib.NUM_JOINTS + 1 + 1 + 3
+
+
+def step_randomized(
+    physics: "base.Physics",
+    config: RandomizationConfig,
+    data: "mjx.Data",
+    action_history: jnp.ndarray,
+    action: jnp.ndarray,
+    domain: DomainParams,
+    episode_step: jnp.ndarray,
+    key: jax.Array,
+    *,
+    action_space: robot_lib.ActionSpace | str,
+    action_scale: float,
+) -> tuple["mjx.Data", DomainParams]:
+  """One control step of physics under action latency, pushes and the per-env randomized model.
+
+  Shared by every env. Args: ``action_history`` [3, 12] previous actions (for latency), ``action`` [12]
+  the policy's action (scaled by ``action_scale``), ``episode_step`` the control steps done in the episode
+  (push timing), ``key`` for a new push. Returns (data with kinematics refreshed, updated domain params).
+  """
+  executed = delayed_action(action_history, action, domain.latency_steps)
+  domain = update_push(config, physics.control_dt, domain, episode_step, key)
+  xfrc = None
+  if config.enabled:
+    physics = dataclasses.replace(physics, mjx_model=apply_to_model(physics.mjx_model, domain, physics.robot))
+    xfrc = push_xfrc(domain, physics.mjx_model.nbody, physics.robot.trunk_body_id)
+  data = base.step_action(physics, data, action_scale * executed, action_space, domain.pd_params, xfrc)
+  return mjx.kinematics(physics.mjx_model, data), domain
