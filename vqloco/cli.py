@@ -4,6 +4,9 @@
   vqloco motions info PATH... [--plot stats.png]
   vqloco motions plot LIB --clip NAME --out fig.png
   vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
+  vqloco train-imitation [--config FILE] [--set key=value ...] --out RUN_DIR [--clips builtin|PATH ...]
+                         [--minutes M | --iterations N] [--resume] [--eval-every N]
+  vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off]
 """
 
 from __future__ import annotations
@@ -95,6 +98,58 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cmd_train_imitation(args: argparse.Namespace) -> int:
+  from pathlib import Path  # noqa: PLC0415
+
+  from vqloco.training import imitation, policy_io  # noqa: PLC0415
+
+  out = Path(args.out)
+  saved = out / "config.json"
+  if args.resume and saved.is_file() and args.config is None and not args.set:
+    run = policy_io.read_run_config(out)  # continue with the run's own config
+    config, env_config = run.train, run.env
+  else:
+    config, env_config = imitation.load_configs(args.config, args.set)
+  if args.clips is not None:
+    clips = args.clips
+  elif args.resume and saved.is_file():
+    clips = list(policy_io.read_run_config(out).clip_sources)
+  else:
+    clips = "builtin"
+  summary = imitation.train_imitation(
+      config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+      resume=args.resume, env_config=env_config, eval_every=args.eval_every,
+  )
+  m = summary["metrics"]
+  print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
+        f"{summary['walltime_s']:.0f} s) -> {out}")
+  nan = float("nan")
+  print(f"  episode return {m.get('train/episode_return', nan):.3f}, normalized "
+        f"{m.get('episode/normalized_return', nan):.3f}, perplexity {m.get('vq/perplexity', nan):.1f}, "
+        f"env steps/s {m.get('train/env_steps_per_s', nan):.0f}")
+  if summary["eval"]:
+    print(f"  eval normalized return {summary['eval']['eval/normalized_return']:.3f}, success "
+          f"{summary['eval']['eval/success_rate']:.2f}")
+  return 0
+
+
+def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
+  from vqloco.training import evaluate  # noqa: PLC0415
+
+  settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
+  result = evaluate.evaluate_imitation(
+      args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
+  )
+  print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s}")
+  for name in result["meta"]["clips"]:
+    row = result[name]
+    print(f"{name[:28]:28s} {row['gait']:>5s} {row['normalized_return']:7.3f} {row['success_rate']:7.2f} "
+          f"{row['joint_rmse_rad']:10.3f} {row['root_pos_error_m']:10.3f}")
+  print(f"mean normalized return {result['mean_normalized_return']:.3f} ({result['meta']['headline']}); "
+        f"wrote {args.json}")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   sub = parser.add_subparsers(dest="command", required=True)
@@ -123,6 +178,34 @@ def build_parser() -> argparse.ArgumentParser:
   retarget.add_argument("--report", default=None, help="quality report JSON to write")
   retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
   retarget.set_defaults(func=_cmd_retarget)
+
+  train = sub.add_parser("train-imitation", help="train the stage-1 VQ imitation policy")
+  train.add_argument("--config", default=None,
+                     help="JSON or TOML config (TrainConfig sections, optional 'env')")
+  train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config key (num_envs=64, vq.beta=0.5, env.action_scale=0.5); "
+                     "repeatable")
+  train.add_argument("--out", required=True, help="run directory")
+  train.add_argument("--clips", nargs="+", default=None,
+                     help="'builtin' (default), 'builtin:walk_*,trot_*', clip files (.npz, Max .txt) "
+                     "or folders")
+  budget = train.add_mutually_exclusive_group()
+  budget.add_argument("--minutes", type=float, default=None, help="wall-time budget")
+  budget.add_argument("--iterations", type=int, default=None,
+                      help="total iterations (default ppo.num_iterations)")
+  train.add_argument("--resume", action="store_true",
+                     help="continue the run in --out from its latest checkpoint")
+  train.add_argument("--eval-every", type=int, default=None,
+                     help="iterations between evaluations (default checkpoint_every)")
+  train.set_defaults(func=_cmd_train_imitation)
+
+  evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")
+  evaluate.add_argument("run_dir", help="run directory of train-imitation")
+  evaluate.add_argument("--json", required=True, help="JSON file to write")
+  evaluate.add_argument("--clips", nargs="+", default=None, help="clips to evaluate (default: the run's own)")
+  evaluate.add_argument("--episodes", type=int, default=4, help="episodes per clip with randomization on")
+  evaluate.add_argument("--randomization", nargs="+", choices=["on", "off"], default=["on", "off"])
+  evaluate.set_defaults(func=_cmd_evaluate_imitation)
   return parser
 
 

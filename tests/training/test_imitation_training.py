@@ -1,0 +1,239 @@
+"""Stage-1 training end to end on a tiny config: train_imitation, resume, load_policy, evaluation, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import vqloco
+from vqloco import cli, networks, training
+from vqloco.envs import imitation as imitation_env
+from vqloco.motion.clip import GAITS
+from vqloco.training import checkpoint, evaluate, imitation, policy_io
+from vqloco.training import logging as logging_lib
+
+CLIPS = "builtin:stand,walk_straight"
+TINY = ["num_envs=2", "unroll_length=4", "num_minibatches=1", "update_epochs=1", "checkpoint_every=2",
+        "latent_size=4", "num_codes=8", "encoder_hidden=16", "decoder_hidden=16", "value_hidden=16"]
+ITERATIONS = 4
+TIMING = ("train/env_steps_per_s", "train/walltime_s")
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+  """Run A: 4 iterations uninterrupted (CLI). Run B: 2 iterations, "killed", then resumed to 4 (API)."""
+  root = tmp_path_factory.mktemp("runs")
+  a, b = root / "a", root / "b"
+  argv = ["train-imitation", "--out", str(a), "--clips", CLIPS, "--iterations", str(ITERATIONS)]
+  assert cli.main(argv + sum((["--set", s] for s in TINY), [])) == 0
+  config = training.TrainConfig().with_overrides(TINY)
+  first = imitation.train_imitation(config, clips=CLIPS, run_dir=b, iterations=2, progress=False)
+  resumed = imitation.train_imitation(config, clips=CLIPS, run_dir=b, iterations=ITERATIONS, resume=True,
+                                      progress=False)
+  return a, b, first, resumed
+
+
+def test_resumed_run_equals_the_uninterrupted_run_bitwise(runs):
+  a, b, first, resumed = runs
+  assert (first["iterations"], resumed["start_iteration"], resumed["iterations"]) == (2, 2, ITERATIONS)
+  state_a, config_a = checkpoint.load_checkpoint(a)
+  state_b, config_b = checkpoint.load_checkpoint(b)
+  assert config_a == config_b
+  leaves_a, leaves_b = jax.tree.leaves(state_a), jax.tree.leaves(state_b)
+  assert len(leaves_a) == len(leaves_b) > 100  # params, optimizer, normaliser, env states, sampler, key
+  for x, y in zip(leaves_a, leaves_b):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  metrics_a, metrics_b = logging_lib.read_metrics(a), logging_lib.read_metrics(b)
+  np.testing.assert_array_equal(metrics_a["step"], [1, 2, 3, 4])
+  assert set(metrics_a) == set(metrics_b)
+  for key in set(metrics_a) - set(TIMING):
+    np.testing.assert_array_equal(metrics_a[key], metrics_b[key], err_msg=key)
+
+
+def test_run_directory_is_self_describing(runs):
+  a, _, _, resumed = runs
+  run = policy_io.read_run_config(a)
+  assert run.train == training.TrainConfig().with_overrides(TINY)
+  assert run.clip_names == ("stand", "walk_straight") and run.clip_sources == (CLIPS,)
+  assert run.network_kwargs["num_codes"] == 8 and run.network_kwargs["proprio_size"] == 126
+  assert run.env.action_space.value == run.train.action_space
+  assert checkpoint.all_steps(a) == [2, 4]  # every checkpoint_every = 2 iterations
+  extra = checkpoint.load_extra_json(a)
+  assert extra["iteration"] == 4 and extra["env_steps"] == 4 * 2 * 4  # iterations x envs x unroll
+  metrics = logging_lib.read_metrics(a)
+  for key in ("train/episode_return", "train/kl", "reward/reward_pose", "vq/perplexity",
+              "eval/normalized_return", "eval/success_rate", "train/env_steps_per_s",
+              "episode/normalized_return"):
+    assert key in metrics, key
+  assert np.isnan(metrics["train/env_steps_per_s"][0])  # iteration 1 includes compilation: no rate logged
+  assert np.all(metrics["train/env_steps_per_s"][1:] > 0)
+  assert np.isnan(metrics["eval/normalized_return"][0]) and np.isfinite(metrics["eval/normalized_return"][1])
+  assert list((a / "tb").iterdir())
+  summary = json.loads((a / imitation.SUMMARY_FILE).read_text())
+  assert summary["iterations"] == 4 and summary["checkpoint_step"] == 4
+  assert resumed["env_steps"] == summary["env_steps"] == 32
+
+
+def test_load_training_state_and_checkpoint_round_trip(runs, tmp_path):
+  a, _, _, _ = runs
+  state, run = policy_io.load_training_state(a), policy_io.read_run_config(a)
+  assert isinstance(state, training.TrainState) and int(state.iteration) == ITERATIONS
+  assert state.env_state.sampler.normalized_return.shape == (2, 2)  # [num_envs, clips]
+  raw, _ = checkpoint.load_checkpoint(a)
+  np.testing.assert_array_equal(np.asarray(state.learner.params["codebook"]),
+                                raw["learner"]["params"]["codebook"])
+  # the typed state saves and restores unchanged
+  checkpoint.save_checkpoint(tmp_path, 7, state, config=run.to_dict())
+  again, _ = checkpoint.load_checkpoint(tmp_path, target=state)
+  for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(again)):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_load_policy_matches_the_networks(runs):
+  a, _, _, _ = runs
+  policy = vqloco.load_policy(a)
+  assert policy.step == ITERATIONS
+  raw, _ = checkpoint.load_checkpoint(a)
+  obs = {k: jnp.asarray(v) for k, v in raw["env_state"]["obs"].items()}  # [2 envs, 210] and [2, 257]
+  action = np.asarray(policy(obs))
+  assert action.shape == (2, 12) and np.all(np.isfinite(action))
+  # the same numbers as the brax-style inference function with the saved params and normaliser
+  make_policy = networks.make_inference_fn(policy.nets)
+  inference = make_policy((policy.normalizer, policy.params), deterministic=True)
+  expected, extras = inference(obs, jax.random.PRNGKey(0))
+  np.testing.assert_allclose(action, np.asarray(expected), rtol=1e-6, atol=1e-6)
+  single = np.asarray(policy({k: v[1] for k, v in obs.items()}))
+  np.testing.assert_allclose(single, action[1], rtol=1e-5, atol=1e-6)
+  _, codes = policy.act(obs)
+  np.testing.assert_array_equal(np.asarray(codes), np.asarray(extras["code_index"]))
+  normalizer_mean = np.asarray(raw["learner"]["normalizer"]["mean"]["proprio"])
+  np.testing.assert_array_equal(np.asarray(policy.normalizer.mean.proprio), normalizer_mean)
+
+
+def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path):
+  a, _, _, _ = runs
+  out = tmp_path / "eval.json"
+  assert cli.main(["evaluate-imitation", str(a), "--json", str(out), "--episodes", "2"]) == 0
+  result = json.loads(out.read_text())
+  names = ["stand", "walk_straight"]
+  assert result["meta"]["clips"] == names and result["meta"]["step"] == ITERATIONS
+  dt = 1.0 / 30.0
+  for name in names:
+    row = result[name]
+    assert row["gait"] in GAITS
+    assert 0.0 <= row["normalized_return"] <= 1.0 and 0.0 <= row["success_rate"] <= 1.0
+    assert row["joint_rmse_rad"] >= 0.0 and row["root_pos_error_m"] >= 0.0
+    assert row["randomization_on"]["episodes"] == 2 and row["randomization_off"]["episodes"] == 1
+    # per-step reward <= r_max = 1, so the return is at most (steps survived) / (clip steps)
+    clip_steps = np.floor(row["duration_s"] / dt + 1e-4)
+    assert row["normalized_return"] <= row["episode_length_s"] / dt / clip_steps + 1e-6
+    if row["success_rate"] < 1.0:  # a fall has a reason
+      assert sum(row["terminations"].values()) > 0
+    used = sum(g["steps"] for g in row["codebook"].values())
+    assert used == round(row["episode_length_s"] / dt)  # every evaluated step chose a code
+  assert result["stand"]["gait"] == "stand" and result["walk_straight"]["gait"] == "walk"
+  np.testing.assert_allclose(result["mean_normalized_return"],
+                             np.mean([result[n]["normalized_return"] for n in names]), rtol=1e-6)
+  # the deterministic evaluation repeats the training loop's eval at the same checkpoint
+  logged = logging_lib.read_metrics(a)["eval/normalized_return"][-1]
+  np.testing.assert_allclose(result["summary"]["off"]["normalized_return"], logged, rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def tiny_env():
+  clips, _ = imitation.resolve_clips(CLIPS)
+  return imitation.make_env(clips, imitation_env.default_config())
+
+
+def test_reset_to_matches_the_env_reset(tiny_env):
+  """reset_to with the clip and time a regular reset drew rebuilds exactly that reset state."""
+  env = tiny_env
+  key = jax.random.PRNGKey(3)
+  keys = jax.random.split(key, 4)
+  states = jax.jit(jax.vmap(env.reset))(keys)
+  rebuilt = jax.jit(jax.vmap(lambda k, c, t: evaluate.reset_to(env, k, c, t)))(
+      keys, states.clip_id, states.clip_time)
+  assert np.any(np.asarray(states.clip_time) > 0)  # random start times
+  for name in ("obs", "final_obs", "proprio_history", "action_history", "obstacles", "episode", "domain",
+               "clip_id", "clip_time"):
+    for x, y in zip(jax.tree.leaves(getattr(states, name)), jax.tree.leaves(getattr(rebuilt, name))):
+      np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-6, atol=1e-6, err_msg=name)
+  for field in ("qpos", "qvel", "geom_xpos"):
+    np.testing.assert_allclose(np.asarray(getattr(rebuilt.pipeline_state, field)),
+                               np.asarray(getattr(states.pipeline_state, field)), rtol=1e-6, atol=1e-6)
+
+
+def test_clip_steps_follow_the_env_clip_end_rule(tiny_env):
+  lib = tiny_env.library
+  steps = evaluate.clip_steps(lib, 1.0 / 30.0)
+  # stand: 376 frames at 60 fps = 6.25 s -> floor(6.25 * 30) = 187;
+  # walk_straight: 825 frames = 13.733 s -> floor(412.0) = 412
+  np.testing.assert_array_equal(steps, [187, 412])
+
+
+def test_env_config_round_trips_through_json():
+  cfg = imitation_env.default_config()
+  cfg = dataclasses.replace(cfg, action_scale=0.5, randomization=cfg.randomization.disabled())
+  back = policy_io.env_config_from_dict(json.loads(json.dumps(policy_io.env_config_to_dict(cfg))))
+  assert back == cfg
+  over = policy_io.with_env_overrides(cfg, ["env.randomization.friction_range=[1.0, 1.5]",
+                                            "env.sampler.mode=uniform", "env.max_episode_steps=90"])
+  assert over.randomization.friction_range == (1.0, 1.5) and over.sampler.mode.value == "uniform"
+  assert over.max_episode_steps == 90
+
+
+def test_config_files_json_and_toml(tmp_path):
+  values = {"seed": 3, "ppo": {"num_envs": 8}, "env": {"action_scale": 0.25}}
+  (tmp_path / "c.json").write_text(json.dumps(values))
+  (tmp_path / "c.toml").write_text("seed = 3\n[ppo]\nnum_envs = 8\n[env]\naction_scale = 0.25\n")
+  for name in ("c.json", "c.toml"):
+    train, env = imitation.load_configs(tmp_path / name, ["unroll_length=8", "env.max_episode_steps=60"])
+    assert (train.seed, train.ppo.num_envs, train.ppo.unroll_length) == (3, 8, 8)
+    assert (env.action_scale, env.max_episode_steps) == (0.25, 60)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "num_envs=-1"], "ppo.num_envs: expected an integer >= 1"),
+    (["--set", "num_envs=3", "--set", "num_minibatches=2", "--set", "unroll_length=1"],
+     "ppo.num_minibatches"),
+    (["--set", "bogus_key=1"], "unknown config key 'bogus_key'"),
+    (["--set", "env.action_scale=fast"], "env.action_scale: expected a number"),
+    (["--set", "env.no_such=1"], "unknown config key env.no_such"),
+    (["--clips", "builtin:nothing_*"], "'nothing_\\*' matches no built-in clip"),
+    (["--iterations", "0"], "iterations must be an int >= 1"),
+])
+def test_bad_config_values_are_clear_errors(tmp_path, capsys, args, message):
+  assert cli.main(["train-imitation", "--out", str(tmp_path / "run")] + args) == 2
+  err = capsys.readouterr().err
+  assert re.search(message, err), err
+
+
+def test_run_directory_misuse_is_a_clear_error(runs, tmp_path, capsys):
+  a, _, _, _ = runs
+  config = training.TrainConfig().with_overrides(TINY)
+  with pytest.raises(FileExistsError, match="already holds a run"):
+    imitation.train_imitation(config, clips=CLIPS, run_dir=a, iterations=1, progress=False)
+  with pytest.raises(ValueError, match=r"config differs in \['train.seed'\]"):
+    imitation.train_imitation(config.with_overrides(["seed=5"]), clips=CLIPS, run_dir=a, resume=True,
+                              iterations=5, progress=False)
+  with pytest.raises(ValueError, match="trained on clips"):
+    imitation.train_imitation(config, clips="builtin:stand", run_dir=a, resume=True, progress=False)
+  with pytest.raises(SystemExit):
+    cli.main(["train-imitation", "--out", str(tmp_path), "--minutes", "1", "--iterations", "2"])
+  assert cli.main(["evaluate-imitation", str(tmp_path / "missing"), "--json", str(tmp_path / "x.json")]) == 2
+  assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.data
+def test_resolve_clips_reads_max_files(shared_data):
+  path = shared_data / "lifelike_max_motions" / "dog_quad_walkrun_007_ret.txt"
+  clips, sources = imitation.resolve_clips([path, "builtin:stand"])
+  assert [c.name for c in clips] == ["dog_quad_walkrun_007_ret", "stand"]
+  assert sources == (str(path.resolve()), "builtin:stand")
+  assert clips[0].fps == 120 and clips[0].duration == pytest.approx(6.6, abs=0.1)  # data README: 6.6 s

@@ -1,0 +1,396 @@
+"""The self-describing run directory of a stage-1 run: its config JSON, the policy and the training state.
+
+``train_imitation`` (vqloco.training.imitation) writes ``run_dir/config.json`` (:class:`RunConfig`)::
+
+    {"format": 1,
+     "train": TrainConfig.to_dict(),            the PPO / VQ / network settings and the seed
+     "env": {...},                              ImitationEnvConfig as nested dicts (env_config_to_dict)
+     "network_kwargs": {...},                   make_vq_policy_networks(**network_kwargs) rebuilds the nets
+     "clips": {"file": "clips.npz", "names": [...], "sources": [...]}}
+
+plus ``clips.npz`` (the motion library it trained on) and ``checkpoints/`` (vqloco.training.checkpoint).
+:func:`load_policy` needs only the config and the latest checkpoint; :func:`load_training_state` also
+rebuilds the env (from the run's clips) to restore the typed ``TrainState``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.training.acme import running_statistics
+
+from vqloco import networks
+from vqloco.envs import imitation as imitation_env
+from vqloco.envs import observations
+from vqloco.training import checkpoint
+from vqloco.training.config import TrainConfig
+
+RUN_FORMAT = 1
+CLIPS_FILE = "clips.npz"
+PathLike = checkpoint.PathLike
+
+
+# ------------------------------------------------------------------------------------------- env config
+
+
+def env_config_to_dict(config: imitation_env.ImitationEnvConfig) -> dict[str, Any]:
+  """The env config as nested JSON-able dicts (enums become their string values)."""
+  def plain(value):
+    if isinstance(value, enum.Enum):
+      return value.value
+    if isinstance(value, dict):
+      return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+      return [plain(v) for v in value]
+    return value
+
+  return plain(checkpoint.to_json_dict(config, name="env"))
+
+
+def env_config_from_dict(
+    values: Mapping[str, Any], base: imitation_env.ImitationEnvConfig | None = None
+) -> imitation_env.ImitationEnvConfig:
+  """Builds an :class:`~vqloco.envs.imitation.ImitationEnvConfig` from (partial) nested dicts.
+
+  Args:
+    values: e.g. ``{"action_scale": 0.5, "randomization": {"enabled": False}}``; keys may also be dotted
+      (``"randomization.enabled"``).
+    base: the config the values replace fields of (default: the paper's).
+
+  Raises:
+    ValueError: an unknown key or a value of the wrong type, naming the dotted ``env.`` key.
+  """
+  base = base or imitation_env.default_config()
+  return _replace_dataclass(base, _nest(values, "env"), "env")
+
+
+def with_env_overrides(
+    config: imitation_env.ImitationEnvConfig, overrides: Iterable[str]
+) -> imitation_env.ImitationEnvConfig:
+  """A copy with ``["env.action_scale=0.5", "env.randomization.enabled=false", ...]`` applied.
+
+  Values parse as JSON when they can (numbers, true/false, lists), else stay strings.
+
+  Raises:
+    ValueError: an item without ``=``, a key not starting with ``env.``, or a bad key/value.
+  """
+  values: dict[str, Any] = {}
+  for item in overrides:
+    if "=" not in item:
+      raise ValueError(f"override {item!r}: expected the form env.key=value")
+    key, text = (s.strip() for s in item.split("=", 1))
+    if not key.startswith("env."):
+      raise ValueError(f"override {item!r}: env overrides start with 'env.'")
+    values[key[len("env."):]] = parse_value(text)
+  return env_config_from_dict(values, config)
+
+
+def parse_value(text: str) -> Any:
+  """JSON when ``text`` parses (numbers, true/false, null, lists), else the raw string."""
+  try:
+    return json.loads(text)
+  except json.JSONDecodeError:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+      return lowered == "true"
+    return text
+
+
+def _nest(values: Mapping[str, Any], where: str) -> dict[str, Any]:
+  if not isinstance(values, Mapping):
+    raise ValueError(f"config {where}: expected a mapping, got {type(values).__name__}")
+  out: dict[str, Any] = {}
+  for key, value in values.items():
+    head, _, rest = str(key).partition(".")
+    if rest:
+      out.setdefault(head, {})
+      if not isinstance(out[head], dict):
+        raise ValueError(f"config {where}.{head}: given both as a value and as a section")
+      out[head][rest] = value
+    elif isinstance(value, Mapping):
+      out.setdefault(head, {}).update(value)
+    else:
+      out[head] = value
+  return {k: _nest(v, f"{where}.{k}") if isinstance(v, dict) else v for k, v in out.items()}
+
+
+def _replace_dataclass(base: Any, values: Mapping[str, Any], where: str) -> Any:
+  hints = typing.get_type_hints(type(base))
+  names = [f.name for f in dataclasses.fields(base)]
+  changes = {}
+  for key, value in values.items():
+    if key not in names:
+      raise ValueError(f"unknown config key {where}.{key}; valid keys: {names}")
+    current = getattr(base, key)
+    if dataclasses.is_dataclass(current):
+      if not isinstance(value, Mapping):
+        raise ValueError(f"config {where}.{key}: expected a mapping of {type(current).__name__} fields")
+      changes[key] = _replace_dataclass(current, value, f"{where}.{key}")
+    else:
+      changes[key] = _coerce(value, hints[key], f"{where}.{key}")
+  try:
+    return dataclasses.replace(base, **changes)
+  except (TypeError, ValueError) as e:
+    raise ValueError(f"config {where}: {e}") from e
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+  """Checks / converts a JSON value to the field type ``hint`` (bool, int, float, str, tuples, unions)."""
+  origin, args = typing.get_origin(hint), typing.get_args(hint)
+  if origin in (typing.Union, types.UnionType):
+    if value is None and type(None) in args:
+      return None
+    if isinstance(value, str) and str in args:
+      return value  # e.g. ActionSpace | str: the dataclass converts it
+    return _coerce(value, next(a for a in args if a is not type(None)), key)
+  if origin is tuple:
+    if not isinstance(value, (list, tuple)):
+      raise ValueError(f"config {key}: expected a list, got {value!r}")
+    inner = args[:1] * len(value) if (len(args) == 2 and args[1] is Ellipsis) else args
+    if len(inner) != len(value):
+      raise ValueError(f"config {key}: expected a list of {len(inner)} values, got {value!r}")
+    return tuple(_coerce(v, t, key) for v, t in zip(value, inner))
+  if isinstance(hint, type) and issubclass(hint, enum.Enum):
+    try:
+      return hint(value)
+    except ValueError:
+      raise ValueError(f"config {key}: expected one of {[m.value for m in hint]}, got {value!r}") from None
+  if hint is bool:
+    if isinstance(value, bool):
+      return value
+    raise ValueError(f"config {key}: expected true or false, got {value!r}")
+  if hint is int:
+    if isinstance(value, int) and not isinstance(value, bool):
+      return value
+    raise ValueError(f"config {key}: expected an integer, got {value!r}")
+  if hint is float:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+      return float(value)
+    raise ValueError(f"config {key}: expected a number, got {value!r}")
+  if hint is str:
+    if isinstance(value, str):
+      return value
+    raise ValueError(f"config {key}: expected a string, got {value!r}")
+  raise ValueError(f"config {key}: unsupported field type {hint}")
+
+
+# ------------------------------------------------------------------------------------------- run config
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+  """Everything needed to rebuild a run's env, networks and policy (``run_dir/config.json``).
+
+  Attributes:
+    train: the training config.
+    env: the env config the run trained with (action space = ``train.action_space``).
+    network_kwargs: ``make_vq_policy_networks`` keyword arguments (JSON-able).
+    clip_names: [C] names of the clips in ``run_dir/clips.npz``.
+    clip_sources: where the clips came from (``builtin[:patterns]``, absolute paths, or ``clips``).
+  """
+
+  train: TrainConfig
+  env: imitation_env.ImitationEnvConfig
+  network_kwargs: dict[str, Any]
+  clip_names: tuple[str, ...]
+  clip_sources: tuple[str, ...]
+
+  def to_dict(self) -> dict[str, Any]:
+    """The JSON layout of the module docstring."""
+    return {
+        "format": RUN_FORMAT,
+        "train": self.train.to_dict(),
+        "env": env_config_to_dict(self.env),
+        "network_kwargs": checkpoint.to_json_dict(self.network_kwargs, name="network_kwargs"),
+        "clips": {"file": CLIPS_FILE, "names": list(self.clip_names), "sources": list(self.clip_sources)},
+    }
+
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any], where: str = "run config") -> "RunConfig":
+    """Parses :meth:`to_dict`'s layout; raises ValueError naming the missing or bad field."""
+    missing = [k for k in ("format", "train", "env", "network_kwargs", "clips") if k not in values]
+    if missing:
+      raise ValueError(f"{where}: missing field(s) {missing} (not a vqloco stage-1 run directory?)")
+    if values["format"] != RUN_FORMAT:
+      raise ValueError(f"{where}: format {values['format']!r}, this vqloco reads format {RUN_FORMAT}")
+    clips = values["clips"]
+    if not isinstance(clips, Mapping) or "names" not in clips:
+      raise ValueError(f"{where}: field 'clips' must be an object with 'names'")
+    return cls(
+        train=TrainConfig.from_dict(values["train"]),
+        env=env_config_from_dict(values["env"]),
+        network_kwargs=dict(values["network_kwargs"]),
+        clip_names=tuple(clips["names"]),
+        clip_sources=tuple(clips.get("sources", ())),
+    )
+
+
+def read_run_config(run_dir: PathLike) -> RunConfig:
+  """Reads ``run_dir/config.json``.
+
+  Raises:
+    FileNotFoundError: the run directory or its config.json is missing.
+    ValueError: the JSON is not a stage-1 run config.
+  """
+  path = Path(run_dir) / checkpoint.RUN_CONFIG_FILE
+  return RunConfig.from_dict(checkpoint.read_run_config(run_dir), where=str(path))
+
+
+def observation_size(config: imitation_env.ImitationEnvConfig) -> dict[str, tuple[int]]:
+  """The env's ``observation_size`` for ``config`` (it depends only on the number of future targets)."""
+  k = len(config.future_offsets_s)
+  return {"state": (observations.policy_obs_size(k),), "privileged_state": (observations.critic_obs_size(k),)}
+
+
+def make_networks(
+    train: TrainConfig, observation_size: Mapping[str, tuple[int]], action_size: int
+) -> networks.VQPolicyNetworks:
+  """The stage-1 networks for an env's ``observation_size``.
+
+  Args:
+    train: the training config (network sizes).
+    observation_size: ``{"state": (P + F,), "privileged_state": (C,)}``.
+    action_size: A.
+  """
+  proprio = observations.PROPRIO_SIZE
+  policy, critic = observation_size["state"][0], observation_size["privileged_state"][0]
+  return networks.make_vq_policy_networks(
+      proprio, policy - proprio, critic, action_size=action_size, **train.network.network_kwargs()
+  )
+
+
+def networks_from_kwargs(kwargs: Mapping[str, Any]) -> networks.VQPolicyNetworks:
+  """Rebuilds the networks from a run's ``network_kwargs``."""
+  return networks.make_vq_policy_networks(**kwargs)
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+def _path_key(path: tuple) -> tuple[str, ...]:
+  out = []
+  for k in path:
+    for attr in ("key", "name", "idx"):
+      if hasattr(k, attr):
+        out.append(str(getattr(k, attr)))
+        break
+  return tuple(out)
+
+
+def fill_like(template: Any, restored: Any, where: str = "checkpoint") -> Any:
+  """``template``'s pytree structure with the leaves of the untyped nested-dict ``restored``.
+
+  An orbax restore without a target gives dicts keyed by field names (dataclass and NamedTuple fields,
+  dict keys, list indices as strings or ints); this maps them back by path.
+
+  Raises:
+    ValueError: a leaf of ``template`` is missing from ``restored`` or has another shape.
+  """
+  def fetch(path, leaf):
+    node = restored
+    for part in _path_key(path):
+      if isinstance(node, Mapping) and part in node:
+        node = node[part]
+      elif isinstance(node, (list, tuple)) and part.isdigit() and int(part) < len(node):
+        node = node[int(part)]
+      else:
+        raise ValueError(f"{where}: no leaf {'.'.join(_path_key(path))}")
+    if np.shape(node) != np.shape(leaf):
+      raise ValueError(f"{where}: leaf {'.'.join(_path_key(path))} has shape {np.shape(node)}, "
+                       f"expected {np.shape(leaf)}")
+    if not hasattr(leaf, "dtype"):  # a Python scalar leaf (e.g. brax's std_eps)
+      return type(leaf)(np.asarray(node))
+    return jnp.asarray(node, dtype=leaf.dtype)
+
+  return jax.tree_util.tree_map_with_path(fetch, template)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LoadedPolicy:
+  """A trained stage-1 policy: ``policy(obs) -> action`` (deterministic: mean action of the nearest code).
+
+  ``obs`` is the env's observation (``{"state", "privileged_state"}``, any layout
+  ``vqloco.networks.make_observation`` accepts), batched [..., ·] or not; the action is [..., 12].
+
+  Attributes:
+    run: the run's config.
+    step: the checkpoint step (training iteration) the parameters come from.
+    nets: the networks.
+    params: network parameters.
+    normalizer: observation normaliser (brax running statistics) or None.
+  """
+
+  run: RunConfig
+  step: int
+  nets: networks.VQPolicyNetworks
+  params: dict[str, Any]
+  normalizer: Any
+
+  def __post_init__(self):
+    object.__setattr__(self, "_act", jax.jit(self._outputs))
+
+  def _outputs(self, params, normalizer, obs):
+    out = self.nets.apply(params, normalizer, networks.make_observation(obs, self.nets.observation_sizes[0]))
+    return out.mean, out.quantized.index
+
+  def __call__(self, obs: Any) -> jnp.ndarray:
+    """[..., 12] deterministic action (policy units, before the env's ``action_scale``)."""
+    return self._act(self.params, self.normalizer, obs)[0]
+
+  def act(self, obs: Any) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(action [..., 12], selected code index [...] int32)."""
+    return self._act(self.params, self.normalizer, obs)
+
+
+def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
+  """Rebuilds a run's policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint.
+
+  Raises:
+    FileNotFoundError: no run directory, config.json or complete checkpoint.
+    ValueError: a config that is not a stage-1 run's, or a checkpoint without the expected leaves.
+  """
+  run = read_run_config(run_dir)
+  nets = networks_from_kwargs(run.network_kwargs)
+  state, _ = checkpoint.load_checkpoint(run_dir, step)
+  if "learner" not in state:
+    raise ValueError(f"checkpoint of {run_dir} holds no 'learner' (not a stage-1 training state)")
+  learner = state["learner"]
+  params = fill_like(jax.eval_shape(nets.init, jax.random.PRNGKey(0)), learner["params"],
+                     f"{run_dir} params")
+  normalizer = None
+  if learner.get("normalizer") is not None and run.train.ppo.normalize_observations:
+    p, f, c = nets.observation_sizes
+    template = running_statistics.init_state(
+        networks.Observation(jnp.zeros(p), jnp.zeros(f), jnp.zeros(c))
+    )
+    normalizer = fill_like(template, learner["normalizer"], f"{run_dir} normalizer")
+  step = int(np.asarray(state["iteration"])) if step is None else step
+  return LoadedPolicy(run=run, step=step, nets=nets, params=params, normalizer=normalizer)
+
+
+def load_training_state(run_dir: PathLike, step: int | None = None) -> Any:
+  """The typed ``TrainState`` (a pytree) of a run's latest (or ``step``) checkpoint.
+
+  Rebuilds the env from ``run_dir/clips.npz`` to know the state's structure (a few seconds); the run's
+  config is :func:`read_run_config`.
+
+  Raises:
+    FileNotFoundError: no run directory, config, clips file or complete checkpoint.
+    ValueError: the checkpoint does not match the run's structure.
+  """
+  from vqloco.training import imitation  # noqa: PLC0415  (imitation imports this module)
+
+  run = read_run_config(run_dir)
+  env = imitation.make_env(imitation.read_run_clips(run_dir), run.env)
+  nets = networks_from_kwargs(run.network_kwargs)
+  target = imitation.abstract_train_state(run.train, env, nets)
+  return checkpoint.load_checkpoint(run_dir, step, target=target)[0]
