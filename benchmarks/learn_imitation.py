@@ -8,12 +8,14 @@ Two phases, each in one process on this machine:
    ``--max-minutes`` (default 2 x ``--minutes``; skipped when the shared data is absent).
 
 For each phase: the bare env throughput (``jit(scan(vmap(env.step)))`` with Gaussian actions of the initial
-policy's std, same batch and unroll as training, best of 3 after compilation), then
-``train_imitation`` for the budget, then ``evaluate_imitation`` (randomization on and off). Writes to
-``--out`` (default ``benchmarks/results/learn_imitation``): ``<phase>_curve.csv`` and ``<phase>_curve.png``
-(learning curves against wall time), ``<phase>_eval.json``, ``learn_imitation.json`` and the markdown
-table ``learn_imitation.md`` (paste it into benchmarks/RESULTS.md). Run directories go to ``--runs-dir``
-(default ``benchmarks/runs/learn_imitation``, git-ignored: they hold a copy of the clips).
+policy's std, same batch and unroll as training; 5 runs before and 5 after training, since the machine is
+shared), then ``train_imitation`` for the budget, then ``evaluate_imitation`` (randomization on and off).
+The throughput ratio compares the median training rate (train/env_steps_per_s, which leaves compilation,
+evaluation and checkpoints out) with the median bare rate. Writes to ``--out`` (default
+``benchmarks/results/learn_imitation``): ``<phase>_curve.csv`` and ``<phase>_curve.png`` (learning curves
+against wall time), ``<phase>_eval.json``, ``learn_imitation.json`` and the markdown table
+``learn_imitation.md`` (paste it into benchmarks/RESULTS.md). Run directories go to ``--runs-dir`` (default
+``benchmarks/runs/learn_imitation``, git-ignored: they hold a copy of the clips).
 
 Goals (issue 5): training env steps/s >= 80 % of the bare env; on the built-in trot, normalised imitation
 return >= 0.7 with >= 90 % of episodes finishing without a fall, within 30 minutes.
@@ -48,11 +50,15 @@ CURVE_KEYS = (
     "train/env_steps_per_s", "train/learning_rate", "train/kl", "train/action_std",
 )
 BUILTIN_CLIPS = "builtin:walk_*,trot_*"
+BARE_REPEATS = 5
 MAX_PATTERN = "dog_quad_walkrun_*_ret.txt"
 
 
-def bare_env_rate(env, num_envs: int, unroll: int, action_std: float, repeats: int = 3) -> float:
-  """Control steps/s of ``scan(vmap(env.step))`` over ``unroll`` steps with N(0, std²) actions."""
+def make_bare_env_run(env, num_envs: int, unroll: int, action_std: float):
+  """A timer of ``scan(vmap(env.step))`` over ``unroll`` steps with N(0, std²) actions (compiled here).
+
+  Returns ``rates(repeats) -> [repeats]`` control steps/s of consecutive runs.
+  """
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), num_envs))
 
   def run(s, key):
@@ -63,13 +69,18 @@ def bare_env_rate(env, num_envs: int, unroll: int, action_std: float, repeats: i
     return jax.lax.scan(body, s, jax.random.split(key, unroll))[0]
 
   compiled = jax.jit(run).lower(state, jax.random.PRNGKey(0)).compile()
-  state = jax.block_until_ready(compiled(state, jax.random.PRNGKey(0)))
-  best = float("inf")
-  for i in range(repeats):
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(compiled(state, jax.random.PRNGKey(i + 1)))
-    best = min(best, time.perf_counter() - t0)
-  return num_envs * unroll / best
+  holder = {"state": jax.block_until_ready(compiled(state, jax.random.PRNGKey(0))), "i": 0}
+
+  def rates(repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+      holder["i"] += 1
+      t0 = time.perf_counter()
+      holder["state"] = jax.block_until_ready(compiled(holder["state"], jax.random.PRNGKey(holder["i"])))
+      out.append(num_envs * unroll / (time.perf_counter() - t0))
+    return out
+
+  return rates
 
 
 def write_curves(metrics: dict[str, np.ndarray], csv_path: Path, png_path: Path, bare: float, title: str):
@@ -107,22 +118,29 @@ def write_curves(metrics: dict[str, np.ndarray], csv_path: Path, png_path: Path,
   plt.close(fig)
 
 
-def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path, runs: Path) -> dict:
+def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path, runs: Path,
+              eval_every: int) -> dict:
   """Bare env rate, training, evaluation and outputs of one phase; returns its result record."""
   config, env_config = imitation.load_configs(None, overrides)
   clip_list, _ = imitation.resolve_clips(clips)
   env = imitation.make_env(clip_list, imitation.env_config_for(config, env_config))
   ppo = config.ppo
   print(f"[{name}] {len(clip_list)} clips, {ppo.num_envs} envs x {ppo.unroll_length} steps", flush=True)
-  bare = bare_env_rate(env, ppo.num_envs, ppo.unroll_length, config.network.init_std)
-  print(f"[{name}] bare env: {bare:.0f} env steps/s", flush=True)
+  bare_rates = make_bare_env_run(env, ppo.num_envs, ppo.unroll_length, config.network.init_std)
+  before = bare_rates(BARE_REPEATS)
+  print(f"[{name}] bare env: median {np.median(before):.0f}, best {max(before):.0f} env steps/s", flush=True)
   run_dir = runs / name
   shutil.rmtree(run_dir, ignore_errors=True)
   summary = imitation.train_imitation(config, clips=clips, run_dir=run_dir, minutes=minutes,
-                                      env_config=env_config)
+                                      env_config=env_config, eval_every=eval_every)
+  after = bare_rates(BARE_REPEATS)  # the machine is shared: measure the bare env again after training
+  bare, bare_best = float(np.median(before + after)), float(max(before + after))
   metrics = logging_lib.read_metrics(run_dir)
+  for key in CURVE_KEYS:  # a very short run may lack some (e.g. no rate after a single iteration)
+    metrics.setdefault(key, np.full(len(metrics["step"]), np.nan))
   rates = metrics["train/env_steps_per_s"][np.isfinite(metrics["train/env_steps_per_s"])]
-  train_rate = float(np.median(rates)) if rates.size else float("nan")
+  train_rate = float(np.median(rates)) if rates.size else math.nan
+  train_best = float(np.max(rates)) if rates.size else math.nan
   write_curves(metrics, out / f"{name}_curve.csv", out / f"{name}_curve.png", bare,
                f"{name}: {len(clip_list)} clips, {summary['iterations']} iterations")
   result = evaluate.evaluate_imitation(run_dir, json_path=out / f"{name}_eval.json")
@@ -132,6 +150,8 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
       "phase": name, "clips": [c.name for c in clip_list], "minutes": minutes, "overrides": overrides,
       "iterations": summary["iterations"], "env_steps": summary["env_steps"],
       "bare_env_steps_per_s": bare, "train_env_steps_per_s": train_rate, "ratio": train_rate / bare,
+      "bare_env_steps_per_s_best": bare_best, "train_env_steps_per_s_best": train_best,
+      "ratio_best": train_best / bare_best, "bare_rates_before": before, "bare_rates_after": after,
       "train_normalized_return_first": float(np.nanmean(ret[:k])),
       "train_normalized_return_last": float(np.nanmean(ret[-k:])),
       "eval": {n: result[n] for n in result["meta"]["clips"]},
@@ -153,8 +173,9 @@ def markdown(records: list[dict], meta: dict) -> str:
   for r in records:
     lines += [f"### {r['phase']}: {r['minutes']:g} min, {r['iterations']} iterations, "
               f"{r['env_steps'] / 1e6:.2f} M env steps", "",
-              f"Throughput: training {r['train_env_steps_per_s']:.0f} env steps/s vs bare env "
-              f"{r['bare_env_steps_per_s']:.0f} = **{100 * r['ratio']:.0f} %** (goal >= 80 %). "
+              f"Throughput (medians): training {r['train_env_steps_per_s']:.0f} env steps/s vs bare env "
+              f"{r['bare_env_steps_per_s']:.0f} = **{100 * r['ratio']:.0f} %** (goal >= 80 %; best vs best "
+              f"{100 * r['ratio_best']:.0f} %). "
               f"Normalized return of training episodes {r['train_normalized_return_first']:.3f} -> "
               f"{r['train_normalized_return_last']:.3f}.", "",
               "| clip | gait | return (nominal) | success | joint RMSE rad | root err m | return (rand.) "
@@ -178,6 +199,7 @@ def main():
   parser.add_argument("--max-minutes", type=float, default=None,
                       help="Max phase budget (default 2x --minutes)")
   parser.add_argument("--phases", nargs="+", choices=("builtin", "max"), default=["builtin", "max"])
+  parser.add_argument("--eval-every", type=int, default=20, help="iterations between evaluations")
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
   parser.add_argument("--out", default="benchmarks/results/learn_imitation")
   parser.add_argument("--runs-dir", default="benchmarks/runs/learn_imitation")
@@ -188,7 +210,7 @@ def main():
               devices=[str(d) for d in jax.devices()], overrides=args.set)
   records = []
   if "builtin" in args.phases:
-    records.append(run_phase("builtin", BUILTIN_CLIPS, args.minutes, args.set, out, runs))
+    records.append(run_phase("builtin", BUILTIN_CLIPS, args.minutes, args.set, out, runs, args.eval_every))
   if "max" in args.phases:
     folder = paths.shared_data_dir()
     if folder is None:
@@ -196,7 +218,7 @@ def main():
     else:
       files = sorted((folder / "lifelike_max_motions").glob(MAX_PATTERN))
       minutes = args.max_minutes if args.max_minutes is not None else 2 * args.minutes
-      records.append(run_phase("max", files, minutes, args.set, out, runs))
+      records.append(run_phase("max", files, minutes, args.set, out, runs, args.eval_every))
   (out / "learn_imitation.json").write_text(json.dumps(dict(meta=meta, phases=records), indent=2) + "\n")
   (out / "learn_imitation.md").write_text(markdown(records, meta))
   print(f"wrote {out}/learn_imitation.md")

@@ -106,14 +106,14 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
   out = Path(args.out)
   saved = out / "config.json"
   if args.resume and saved.is_file() and args.config is None and not args.set:
-    run = policy_io.read_run_config(out)  # continue with the run's own config
+    run = policy_io.load_run_config(out)  # continue with the run's own config
     config, env_config = run.train, run.env
   else:
     config, env_config = imitation.load_configs(args.config, args.set)
   if args.clips is not None:
     clips = args.clips
   elif args.resume and saved.is_file():
-    clips = list(policy_io.read_run_config(out).clip_sources)
+    clips = list(policy_io.load_run_config(out).clip_sources)
   else:
     clips = "builtin"
   summary = imitation.train_imitation(

@@ -58,7 +58,7 @@ def test_resumed_run_equals_the_uninterrupted_run_bitwise(runs):
 
 def test_run_directory_is_self_describing(runs):
   a, _, _, resumed = runs
-  run = policy_io.read_run_config(a)
+  run = policy_io.load_run_config(a)
   assert run.train == training.TrainConfig().with_overrides(TINY)
   assert run.clip_names == ("stand", "walk_straight") and run.clip_sources == (CLIPS,)
   assert run.network_kwargs["num_codes"] == 8 and run.network_kwargs["proprio_size"] == 126
@@ -82,7 +82,7 @@ def test_run_directory_is_self_describing(runs):
 
 def test_load_training_state_and_checkpoint_round_trip(runs, tmp_path):
   a, _, _, _ = runs
-  state, run = policy_io.load_training_state(a), policy_io.read_run_config(a)
+  state, run = policy_io.load_training_state(a), policy_io.load_run_config(a)
   assert isinstance(state, training.TrainState) and int(state.iteration) == ITERATIONS
   assert state.env_state.sampler.normalized_return.shape == (2, 2)  # [num_envs, clips]
   raw, _ = checkpoint.load_checkpoint(a)

@@ -110,7 +110,7 @@ def _run_clips(
 ) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
   """A resumed run's own clips (``clips.npz``; ``clips`` must name the same sources), else ``clips``."""
   if resume and (run_dir / checkpoint.RUN_CONFIG_FILE).is_file():
-    saved = policy_io.read_run_config(run_dir)
+    saved = policy_io.load_run_config(run_dir)
     if clip_sources(clips) != saved.clip_sources:
       raise ValueError(f"cannot resume {run_dir}: it trained on clips {list(saved.clip_sources)}, "
                        f"got {list(clip_sources(clips))}")

@@ -234,7 +234,7 @@ class RunConfig:
     )
 
 
-def read_run_config(run_dir: PathLike) -> RunConfig:
+def load_run_config(run_dir: PathLike) -> RunConfig:
   """Reads ``run_dir/config.json``.
 
   Raises:
@@ -358,7 +358,7 @@ def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
     FileNotFoundError: no run directory, config.json or complete checkpoint.
     ValueError: a config that is not a stage-1 run's, or a checkpoint without the expected leaves.
   """
-  run = read_run_config(run_dir)
+  run = load_run_config(run_dir)
   nets = networks_from_kwargs(run.network_kwargs)
   state, _ = checkpoint.load_checkpoint(run_dir, step)
   if "learner" not in state:
@@ -381,7 +381,7 @@ def load_training_state(run_dir: PathLike, step: int | None = None) -> Any:
   """The typed ``TrainState`` (a pytree) of a run's latest (or ``step``) checkpoint.
 
   Rebuilds the env from ``run_dir/clips.npz`` to know the state's structure (a few seconds); the run's
-  config is :func:`read_run_config`.
+  config is :func:`load_run_config`.
 
   Raises:
     FileNotFoundError: no run directory, config, clips file or complete checkpoint.
@@ -389,7 +389,7 @@ def load_training_state(run_dir: PathLike, step: int | None = None) -> Any:
   """
   from vqloco.training import imitation  # noqa: PLC0415  (imitation imports this module)
 
-  run = read_run_config(run_dir)
+  run = load_run_config(run_dir)
   env = imitation.make_env(imitation.read_run_clips(run_dir), run.env)
   nets = networks_from_kwargs(run.network_kwargs)
   target = imitation.abstract_train_state(run.train, env, nets)
