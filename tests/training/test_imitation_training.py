@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -237,3 +238,15 @@ def test_resolve_clips_reads_max_files(shared_data):
   assert [c.name for c in clips] == ["dog_quad_walkrun_007_ret", "stand"]
   assert sources == (str(path.resolve()), "builtin:stand")
   assert clips[0].fps == 120 and clips[0].duration == pytest.approx(6.6, abs=0.1)  # data README: 6.6 s
+
+
+def test_cli_resume_continues_with_the_run_config_and_clips(runs, tmp_path, capsys):
+  _, b, _, _ = runs
+  copy = tmp_path / "b"
+  shutil.copytree(b, copy)
+  # no --config, --set or --clips: the run's own config and clips are used
+  assert cli.main(["train-imitation", "--out", str(copy), "--resume", "--iterations", "5"]) == 0
+  assert "trained 5 iterations" in capsys.readouterr().out
+  assert checkpoint.latest_step(copy) == 5
+  assert logging_lib.read_metrics(copy)["step"].tolist() == [1, 2, 3, 4, 5]
+  assert policy_io.load_run_config(copy) == policy_io.load_run_config(b)

@@ -198,8 +198,17 @@ def clip_gait(library: MotionLibrary, clip: int) -> str:
   return GAITS[int(np.bincount(labels, minlength=len(GAITS)).argmax())]
 
 
-def summarize(result: EpisodeResult, clip_ids: np.ndarray, num_clips: int) -> list[dict[str, Any]]:
-  """Per clip (index order) means over its episodes of the module docstring's metrics."""
+def summarize(
+    result: EpisodeResult, clip_ids: np.ndarray, num_clips: int, control_dt: float
+) -> list[dict[str, Any]]:
+  """Per clip (index order) means over its episodes of the module docstring's metrics.
+
+  Args:
+    result: the rollout's episodes [B].
+    clip_ids: [B] clip of every episode.
+    num_clips: C.
+    control_dt: control step, s.
+  """
   res = jax.tree.map(np.asarray, result)
   rows = []
   for c in range(num_clips):
@@ -210,11 +219,10 @@ def summarize(result: EpisodeResult, clip_ids: np.ndarray, num_clips: int) -> li
         "success_rate": float(np.mean(res.success[m])),
         "joint_rmse_rad": float(np.sqrt(np.sum(res.joint_sq_error[m]) / np.sum(length))),
         "root_pos_error_m": float(np.sum(res.root_pos_error[m]) / np.sum(length)),
-        "episode_length_s": None,  # filled by the caller (needs the control step)
+        "episode_length_s": float(np.mean(res.length[m])) * control_dt,
         "episodes": int(np.sum(m)),
         "terminations": {x: float(np.mean(res.reasons[m, i])) for i, x in enumerate(REASONS)},
         "codebook": codebook_usage(res.code_counts[m].sum(axis=0)),
-        "_steps": float(np.mean(res.length[m])),
     })
   return rows
 
@@ -245,10 +253,7 @@ class Evaluator:
     """Per-clip metric dicts (clip index order)."""
     result = self.rollout(params, normalizer, jnp.asarray(self.clip_ids, jnp.int32),
                           jax.random.PRNGKey(self.seed))
-    rows = summarize(jax.device_get(result), self.clip_ids, self.env.library.num_clips)
-    for row in rows:
-      row["episode_length_s"] = row.pop("_steps") * self.env.dt
-    return rows
+    return summarize(jax.device_get(result), self.clip_ids, self.env.library.num_clips, self.env.dt)
 
 
 def make_evaluator(
