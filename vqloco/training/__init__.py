@@ -21,6 +21,10 @@ from vqloco.training.checkpoint import (
     write_run_config,
 )
 from vqloco.training.logging import MetricsLogger, ProgressBar, ThroughputMeter, read_metrics
+from vqloco.training.policy_io import LoadedPolicy, RunConfig, load_policy, load_run_config, load_training_state
+from vqloco.training.policy_io import load_training_state as load_checkpoint
+from vqloco.training.imitation import load_configs, resolve_clips, train_imitation
+from vqloco.training.evaluate import Evaluator, evaluate_imitation, make_evaluator
 from vqloco.training.ppo_loop import (
     AXIS,
     LearnerState,
@@ -47,4 +51,6 @@ __all__ = [
     "Checkpointer", "all_steps", "config_differences", "latest_step", "load_extra_json", "read_run_config",
     "save_checkpoint", "to_json_dict", "write_run_config",
     "MetricsLogger", "ProgressBar", "ThroughputMeter", "read_metrics",
+    "LoadedPolicy", "RunConfig", "load_policy", "load_run_config", "load_training_state", "load_checkpoint",
+    "load_configs", "resolve_clips", "train_imitation", "Evaluator", "evaluate_imitation", "make_evaluator",
 ]
