@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax.envs import base as brax_env
 from flax import struct
 
 from vqloco import robot as robot_lib
@@ -143,3 +144,26 @@ def step_action(
 def home_qpos(physics: Physics) -> np.ndarray:
   """[nq] qpos of the home keyframe."""
   return physics.robot.home_qpos.copy()
+
+
+class RobotEnv(brax_env.Env):
+  """Brax-API properties every vqloco env shares; subclasses set ``self._physics`` in ``__init__``."""
+
+  _physics: Physics
+
+  @property
+  def physics(self) -> Physics:
+    return self._physics
+
+  @property
+  def dt(self) -> float:
+    """Control step, s."""
+    return self._physics.control_dt
+
+  @property
+  def action_size(self) -> int:
+    return robot_lib.NUM_JOINTS
+
+  @property
+  def backend(self) -> str:
+    return "mjx"

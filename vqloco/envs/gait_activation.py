@@ -266,7 +266,7 @@ def _select(pred: jnp.ndarray, on_true, on_false):
   return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
 
-class GaitActivationEnv(brax_env.Env):
+class GaitActivationEnv(base.RobotEnv):
   """The stage-2 gait-activation env (see module docstring). Pure: ``reset`` and ``step`` jit and vmap."""
 
   def __init__(self, config: GaitActivationEnvConfig | None = None, physics: base.Physics | None = None):
@@ -292,23 +292,6 @@ class GaitActivationEnv(brax_env.Env):
   @property
   def config(self) -> GaitActivationEnvConfig:
     return self._config
-
-  @property
-  def physics(self) -> base.Physics:
-    return self._physics
-
-  @property
-  def dt(self) -> float:
-    """Control step, s."""
-    return self._physics.control_dt
-
-  @property
-  def action_size(self) -> int:
-    return robot_lib.NUM_JOINTS
-
-  @property
-  def backend(self) -> str:
-    return "mjx"
 
   @property
   def observation_size(self) -> dict[str, tuple[int]]:

@@ -186,7 +186,7 @@ def _select(pred: jnp.ndarray, on_true, on_false):
   return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
 
-class ImitationEnv(brax_env.Env):
+class ImitationEnv(base.RobotEnv):
   """The stage-1 motion-imitation env (see module docstring). Pure: ``reset`` and ``step`` jit and vmap."""
 
   def __init__(
@@ -238,25 +238,8 @@ class ImitationEnv(brax_env.Env):
     return self._lib
 
   @property
-  def physics(self) -> base.Physics:
-    return self._physics
-
-  @property
   def apexes(self) -> obstacles_lib.ApexTable:
     return self._apexes
-
-  @property
-  def dt(self) -> float:
-    """Control step, s."""
-    return self._physics.control_dt
-
-  @property
-  def action_size(self) -> int:
-    return robot_lib.NUM_JOINTS
-
-  @property
-  def backend(self) -> str:
-    return "mjx"
 
   @property
   def observation_size(self) -> dict[str, tuple[int]]:
