@@ -123,6 +123,27 @@ def test_action_space_targets():
     robot_lib.compute_pd_targets("torque", a, q, qd, dt)
 
 
+def test_home_pose_prior_targets():
+  q = jnp.array([0.1] * 12)
+  qd = jnp.array([2.0] * 12)
+  home = jnp.array([0.4] * 12)
+  dt = 1 / 30
+  zero = jnp.zeros(12)
+  # κ = 1 and a zero action: every space holds the home pose, q* = q₀.
+  for space in ("delta_q", "delta_qdot", "absolute"):
+    qt, _ = robot_lib.compute_pd_targets(space, zero, q, qd, dt, prior_gain=1.0, home_q=home)
+    np.testing.assert_allclose(qt, 0.4, rtol=1e-6)
+  _, qdt = robot_lib.compute_pd_targets("delta_qdot", zero, q, qd, dt, prior_gain=1.0, home_q=home)
+  np.testing.assert_allclose(qdt, (0.4 - 0.1) * 30, rtol=1e-5)  # q̇* = (q₀ − q)/Δt
+  # κ = 0.5, a = 0.5 in Δq̇: q̇* = q̇ + a + 0.5((q₀ − q)/Δt − q̇) = 2 + 0.5 + 0.5(9 − 2) = 6.0.
+  a = jnp.array([0.5] * 12)
+  qt, qdt = robot_lib.compute_pd_targets("delta_qdot", a, q, qd, dt, prior_gain=0.5, home_q=home)
+  np.testing.assert_allclose(qdt, 6.0, rtol=1e-5)
+  np.testing.assert_allclose(qt, 0.1 + 6.0 / 30, rtol=1e-5)
+  with pytest.raises(ValueError, match="home_q"):
+    robot_lib.compute_pd_targets("delta_q", a, q, qd, dt, prior_gain=1.0)
+
+
 def test_pd_torque_and_clipping():
   q_target = jnp.array([1.0, -1.0, 0.01])
   q, qd, qd_target = jnp.zeros(3), jnp.array([0.0, 0.0, 1.0]), jnp.zeros(3)

@@ -10,6 +10,11 @@ Action spaces (paper Sec. II-B), all producing PD targets held over one control 
 * ``delta_qdot`` (II):    q̇* = q̇ + a,          q* = q + q̇*·Δt     (the paper's choice, Δt = control step)
 * ``absolute``:           q* = a,               q̇* = 0
 
+Optional *home-pose prior* (beyond the paper, ``prior_gain`` κ, default 0 = the paper's spaces): the policy
+action becomes a residual over κ times the action that holds the home pose q₀ — a + κ((q₀ − q)/Δt − q̇) in
+Δq̇, a + κ(q₀ − q) in Δq, a + κ q₀ in absolute — so at κ = 1 a zero action is a PD hold of the home pose in
+every space instead of a collapse (a zero Δq̇ keeps the current joint velocity: the robot falls in 0.2 s).
+
 The PD torque τ = Kp (q* − q) + Kd (q̇* − q̇) is recomputed from the current q, q̇ at every physics substep
 and clipped to the per-env torque limit.
 """
@@ -191,6 +196,8 @@ def compute_pd_targets(
     q: jnp.ndarray,
     qd: jnp.ndarray,
     control_dt: float,
+    prior_gain: float = 0.0,
+    home_q: jnp.ndarray | None = None,
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
   """Turns an action into PD targets (q*, q̇*), held over the coming control step.
 
@@ -200,17 +207,35 @@ def compute_pd_targets(
     q: [..., 12] joint angles at the start of the control step, rad.
     qd: [..., 12] joint velocities at the start of the control step, rad/s.
     control_dt: Δt of the Δq̇ space, s.
+    prior_gain: κ of the home-pose prior (module docstring); 0 disables it.
+    home_q: [12] the prior's home joint angles, rad (needed when ``prior_gain`` is not 0).
 
   Returns:
     (q_target [..., 12] rad, qd_target [..., 12] rad/s).
   """
   space = ActionSpace(action_space)
+  if prior_gain:
+    if home_q is None:
+      raise ValueError("compute_pd_targets: prior_gain != 0 needs home_q")
+    action = action + prior_gain * compute_hold_action(space, q, qd, home_q, control_dt)
   if space is ActionSpace.DELTA_Q:
     return q + action, jnp.zeros_like(qd)
   if space is ActionSpace.DELTA_QDOT:
     qd_target = qd + action
     return q + qd_target * control_dt, qd_target
   return action, jnp.zeros_like(qd)
+
+
+def compute_hold_action(
+    action_space: ActionSpace | str, q: jnp.ndarray, qd: jnp.ndarray, home_q: jnp.ndarray, control_dt: float
+) -> jnp.ndarray:
+  """[..., 12] the action that makes the PD targets q* = q₀ (and q̇* = (q₀ − q)/Δt in Δq̇)."""
+  space = ActionSpace(action_space)
+  if space is ActionSpace.DELTA_QDOT:
+    return (home_q - q) / control_dt - qd
+  if space is ActionSpace.DELTA_Q:
+    return home_q - q
+  return jnp.broadcast_to(home_q, q.shape)
 
 
 def compute_pd_torque(

@@ -133,11 +133,16 @@ def step_action(
     action_space: robot_lib.ActionSpace | str,
     pd_params: PDParams,
     xfrc_applied: jnp.ndarray | None = None,
+    prior_gain: float = 0.0,
 ) -> "mjx.Data":
-  """One control step from a policy action in ``action_space`` (see vqloco.robot)."""
+  """One control step from a policy action in ``action_space`` (see vqloco.robot; ``prior_gain`` is the
+  home-pose prior κ)."""
   q = data.qpos[physics.robot.joint_qpos_adr]
   qd = data.qvel[physics.robot.joint_qvel_adr]
-  q_target, qd_target = robot_lib.compute_pd_targets(action_space, action, q, qd, physics.control_dt)
+  home_q = jnp.asarray(physics.robot.home_joint_angles, jnp.float32)
+  q_target, qd_target = robot_lib.compute_pd_targets(
+      action_space, action, q, qd, physics.control_dt, prior_gain=prior_gain, home_q=home_q
+  )
   return step_pd(physics, data, q_target, qd_target, pd_params, xfrc_applied)
 
 

@@ -134,6 +134,8 @@ class GaitActivationEnvConfig:
   Attributes:
     action_space: vqloco.robot.ActionSpace (must match the frozen stage-1 decoder's).
     action_scale: the policy action is multiplied by this before the PD targets are formed.
+    action_prior_gain: κ of the home-pose prior (vqloco.robot; 0 = the paper's action spaces): the scaled
+      action is a residual over κ times the action that holds the home pose.
     pd: PD gains and the control step.
     max_episode_steps: episode step limit (a truncation), control steps.
     targets, reward, termination, randomization: the parts' configs.
@@ -141,6 +143,7 @@ class GaitActivationEnvConfig:
 
   action_space: robot_lib.ActionSpace | str = robot_lib.ActionSpace.DELTA_QDOT
   action_scale: float = 1.0
+  action_prior_gain: float = 0.0
   pd: robot_lib.PDConfig = dataclasses.field(default_factory=robot_lib.PDConfig)
   max_episode_steps: int = 300
   targets: TargetConfig = dataclasses.field(default_factory=TargetConfig)
@@ -451,6 +454,7 @@ class GaitActivationEnv(base.RobotEnv):
     return randomize.step_randomized(
         self._physics, cfg.randomization, state.pipeline_state, state.action_history, action, state.domain,
         state.episode.length, key, action_space=cfg.action_space, action_scale=cfg.action_scale,
+        prior_gain=cfg.action_prior_gain,
     )
 
   def _score(

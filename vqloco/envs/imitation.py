@@ -83,6 +83,8 @@ class ImitationEnvConfig:
   Attributes:
     action_space: vqloco.robot.ActionSpace (the paper's Δq̇ by default).
     action_scale: the policy action is multiplied by this before the PD targets are formed.
+    action_prior_gain: κ of the home-pose prior (vqloco.robot; 0 = the paper's action spaces): the scaled
+      action is a residual over κ times the action that holds the home pose.
     pd: PD gains and the control step.
     max_episode_steps: episode step limit (a truncation), control steps.
     future_offsets_s: times of the future targets ahead of the current clip time, s.
@@ -91,6 +93,7 @@ class ImitationEnvConfig:
 
   action_space: robot_lib.ActionSpace | str = robot_lib.ActionSpace.DELTA_QDOT
   action_scale: float = 1.0
+  action_prior_gain: float = 0.0
   pd: robot_lib.PDConfig = dataclasses.field(default_factory=robot_lib.PDConfig)
   max_episode_steps: int = 300
   future_offsets_s: tuple[float, ...] = observations.FUTURE_OFFSETS_S
@@ -390,6 +393,7 @@ class ImitationEnv(base.RobotEnv):
     return randomize.step_randomized(
         self._physics, cfg.randomization, state.pipeline_state, state.action_history, action, state.domain,
         state.episode.length, key, action_space=cfg.action_space, action_scale=cfg.action_scale,
+        prior_gain=cfg.action_prior_gain,
     )
 
   def _score(

@@ -270,12 +270,14 @@ def step_randomized(
     *,
     action_space: robot_lib.ActionSpace | str,
     action_scale: float,
+    prior_gain: float = 0.0,
 ) -> tuple["mjx.Data", DomainParams]:
   """One control step of physics under action latency, pushes and the per-env randomized model.
 
   Shared by every env. Args: ``action_history`` [3, 12] previous actions (for latency), ``action`` [12]
   the policy's action (scaled by ``action_scale``), ``episode_step`` the control steps done in the episode
-  (push timing), ``key`` for a new push. Returns (data with kinematics refreshed, updated domain params).
+  (push timing), ``key`` for a new push, ``prior_gain`` the home-pose prior κ (vqloco.robot). Returns
+  (data with kinematics refreshed, updated domain params).
   """
   executed = delayed_action(action_history, action, domain.latency_steps)
   domain = update_push(config, physics.control_dt, domain, episode_step, key)
@@ -283,5 +285,6 @@ def step_randomized(
   if config.enabled:
     physics = dataclasses.replace(physics, mjx_model=apply_to_model(physics.mjx_model, domain, physics.robot))
     xfrc = push_xfrc(domain, physics.mjx_model.nbody, physics.robot.trunk_body_id)
-  data = base.step_action(physics, data, action_scale * executed, action_space, domain.pd_params, xfrc)
+  data = base.step_action(physics, data, action_scale * executed, action_space, domain.pd_params, xfrc,
+                          prior_gain=prior_gain)
   return mjx.kinematics(physics.mjx_model, data), domain
