@@ -14,6 +14,7 @@ decoder does with a hand-picked code sequence.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -152,13 +153,10 @@ def collect_codes(
   run = _as_run(run)
   if max_seconds is not None and not max_seconds > 0:
     raise ValueError(f"max_seconds must be > 0, got {max_seconds}")
-  config = run.policy.run.env
-  env = evaluate.make_eval_env(run.library, config, randomization=False,
-                               physics=imitation.make_physics(config))
-  steps = int(evaluate.clip_steps(run.library, env.dt).max())
+  steps = int(evaluate.clip_steps(run.library, run.control_dt).max())
   if max_seconds is not None:
-    steps = min(steps, max(1, int(round(max_seconds / env.dt))))
-  rollout = make_code_rollout(env, run.policy.nets, steps)
+    steps = min(steps, max(1, int(round(max_seconds / run.control_dt))))
+  env, rollout = _code_rollout(run, steps)
   clip_ids = jnp.arange(run.library.num_clips, dtype=jnp.int32)
   codes, gaits, valid = jax.device_get(
       rollout(run.policy.params, run.policy.normalizer, clip_ids, jax.random.PRNGKey(seed)))
@@ -255,9 +253,7 @@ def rollout_code_sequence(
                      f"dtype {codes.dtype}")
   if codes.min() < 0 or codes.max() >= run.num_codes:
     raise ValueError(f"codes must lie in [0, {run.num_codes}), got range [{codes.min()}, {codes.max()}]")
-  config = decoder_env_config(run.policy.run.env, codes.size)
-  env = gait_env.GaitActivationEnv(config)
-  rollout = make_decoder_rollout(env, run.policy.nets)
+  env, rollout = _decoder_rollout(run, codes.size)
   qpos, actions, fallen = jax.device_get(rollout(run.policy.params, run.policy.normalizer,
                                                  jnp.asarray(codes, jnp.int32), jnp.float32(heading)))
   robot = env.physics.robot
@@ -266,6 +262,23 @@ def rollout_code_sequence(
   return CodeRollout(codes=codes.astype(np.int64), qpos=qpos, joint_pos=qpos[:, robot.joint_qpos_adr],
                      root_pos=qpos[:, r : r + 3], actions=np.asarray(actions), fallen=np.asarray(fallen),
                      control_dt=env.dt)
+
+
+# Compiled rollouts are kept per loaded run (by identity) and length, so repeated calls do not recompile.
+
+
+@functools.lru_cache(maxsize=8)
+def _code_rollout(run: AnalysisRun, num_steps: int) -> tuple[imitation_env.ImitationEnv, Callable]:
+  config = run.policy.run.env
+  env = evaluate.make_eval_env(run.library, config, randomization=False,
+                               physics=imitation.make_physics(config))
+  return env, make_code_rollout(env, run.policy.nets, num_steps)
+
+
+@functools.lru_cache(maxsize=8)
+def _decoder_rollout(run: AnalysisRun, num_steps: int) -> tuple[gait_env.GaitActivationEnv, Callable]:
+  env = gait_env.GaitActivationEnv(decoder_env_config(run.policy.run.env, num_steps))
+  return env, make_decoder_rollout(env, run.policy.nets)
 
 
 def render_rollout(rollout: CodeRollout, width: int = 320, height: int = 240) -> np.ndarray | None:
