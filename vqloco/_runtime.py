@@ -6,13 +6,19 @@
 * Persistent compilation cache: compile time dominates CPU runs, so compiled programs are cached on disk
   (``$VQLOCO_JAX_CACHE`` or ``~/.cache/vqloco/jax``; set ``VQLOCO_JAX_CACHE=off`` to disable).
 * ``import mujoco.mjx`` prints a harmless "Failed to import warp" twice; :func:`import_mjx` hides it.
+* ``MUJOCO_GL``: MuJoCo picks its OpenGL backend when ``mujoco`` is first imported, and its Linux default
+  (GLFW) needs a display. On a Linux machine with no display and no ``MUJOCO_GL`` set, we choose headless
+  software rendering: ``egl`` when libEGL loads, else ``osmesa`` when libOSMesa loads (see README
+  "Rendering"). A user's own ``MUJOCO_GL`` is never touched.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import io
 import os
+import platform
 import sys
 from pathlib import Path
 
@@ -49,6 +55,45 @@ def configure_compilation_cache() -> None:
   jax.config.update("jax_compilation_cache_dir", str(cache_dir))
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+# Headless OpenGL backends in order of preference: (MUJOCO_GL value, shared libraries that provide it).
+HEADLESS_GL_BACKENDS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("egl", ("libEGL.so.1", "libEGL.so")),
+    ("osmesa", ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")),
+)
+
+
+def _loads(libraries: tuple[str, ...]) -> bool:
+  for name in libraries:
+    try:
+      ctypes.CDLL(name)
+      return True
+    except OSError:
+      continue
+  return False
+
+
+def default_mujoco_gl() -> str | None:
+  """The headless ``MUJOCO_GL`` backend this machine can load (``"egl"``, ``"osmesa"``), or None."""
+  for backend, libraries in HEADLESS_GL_BACKENDS:
+    if _loads(libraries):
+      return backend
+  return None
+
+
+def configure_mujoco_gl() -> None:
+  """Sets ``MUJOCO_GL`` to a headless backend on Linux without a display, unless the user set it.
+
+  Does nothing once ``mujoco`` is imported (its backend is already chosen) or when no backend loads.
+  """
+  if "MUJOCO_GL" in os.environ or "mujoco" in sys.modules or platform.system() != "Linux":
+    return
+  if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+    return
+  backend = default_mujoco_gl()
+  if backend is not None:
+    os.environ["MUJOCO_GL"] = backend
 
 
 def import_mjx():

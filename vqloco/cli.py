@@ -7,6 +7,7 @@
   vqloco train-imitation [--config FILE] [--set key=value ...] --out RUN_DIR [--clips builtin|PATH ...]
                          [--minutes M | --iterations N] [--resume] [--eval-every N]
   vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off]
+  vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
 """
 
 from __future__ import annotations
@@ -150,6 +151,26 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+  from vqloco import render  # noqa: PLC0415
+
+  style = render.RenderStyle(ghost_layout=args.ghost, shadows=not args.no_shadows)
+  try:
+    result = render.render_imitation(
+        args.run_dir, args.clip, args.out, seconds=args.seconds, gif=args.gif,
+        early_termination=args.early_termination, width=args.width, height=args.height, style=style,
+    )
+  except render.RenderingUnavailableError as err:
+    print(f"vqloco: error: {err}", file=sys.stderr)
+    return 2
+  print(f"rendered {result['frames']} frames ({result['seconds']:.2f} s, ended: {result['ended']}) of "
+        f"{result['clip']} at checkpoint {result['checkpoint_step']}: joint RMSE "
+        f"{result['joint_rmse_rad']:.3f} rad, root error {result['root_pos_error_m']:.3f} m")
+  for path in result["paths"]:
+    print(f"wrote {path}")
+  return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   sub = parser.add_subparsers(dest="command", required=True)
@@ -206,6 +227,21 @@ def build_parser() -> argparse.ArgumentParser:
   evaluate.add_argument("--episodes", type=int, default=4, help="episodes per clip with randomization on")
   evaluate.add_argument("--randomization", nargs="+", choices=["on", "off"], default=["on", "off"])
   evaluate.set_defaults(func=_cmd_evaluate_imitation)
+
+  rend = sub.add_parser("render", help="video of a stage-1 policy (dark) against its reference (ghost)")
+  rend.add_argument("run_dir", help="run directory of train-imitation")
+  rend.add_argument("--clip", required=True, help="name of one of the run's clips")
+  rend.add_argument("--out", required=True, help="video to write (.mp4 or .gif)")
+  rend.add_argument("--seconds", type=float, default=3.0, help="video length (at most the clip's)")
+  rend.add_argument("--gif", action="store_true", help="also write a GIF beside the .mp4")
+  rend.add_argument("--width", type=int, default=640)
+  rend.add_argument("--height", type=int, default=480)
+  rend.add_argument("--ghost", choices=["overlay", "beside"], default="overlay",
+                    help="reference ghost on the robot or beside it")
+  rend.add_argument("--early-termination", action="store_true",
+                    help="stop at the env's early termination (default: show falls too)")
+  rend.add_argument("--no-shadows", action="store_true", help="faster software rendering")
+  rend.set_defaults(func=_cmd_render)
   return parser
 
 
