@@ -1,0 +1,205 @@
+"""Demonstrations for the stage-2 discriminator: (s^p, a) pairs of the trained stage-1 tracker.
+
+:func:`record_demos` rolls the stage-1 policy deterministically (mean action of the nearest code) over its
+own motion library in the stage-1 env: every clip starts at its first frame, ``episodes_per_clip`` times
+(different domain parameters and pushes when ``randomization`` is on), for up to ``seconds_per_clip`` s or
+until the episode ends. A step (s^p_t, a_t) is kept only while the episode is alive and when it does not
+end in a fall (the step that terminates is dropped), so the demos never show falling.
+
+File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pickled objects)::
+
+    proprio     [N, P] float32   s^p_t (raw, unnormalised; P = 126)
+    action      [N, A] float32   a_t, the policy's action before the env's action scale (A = 12)
+    gait        [N]    int32     gait label of the reference at t (index into ``gait_names``)
+    clip_id     [N]    int32     index into ``clip_names``
+    clip_names  [C]    str
+    gait_names  [G]    str       vqloco.motion.clip.GAITS
+    meta        []     str       JSON: stage-1 run, checkpoint step, seconds_per_clip, randomization, ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vqloco import fileio
+from vqloco.envs import imitation as imitation_env
+from vqloco.motion.clip import GAITS
+from vqloco.motion.sampling import sample_reference
+from vqloco.networks import policy as policy_lib
+from vqloco.training import evaluate, policy_io
+
+DEMO_KEYS: tuple[str, ...] = ("proprio", "action", "gait", "clip_id", "clip_names", "gait_names", "meta")
+
+
+@dataclasses.dataclass(frozen=True)
+class Demos:
+  """A loaded demonstrations file (module docstring for the fields' shapes)."""
+
+  proprio: np.ndarray
+  action: np.ndarray
+  gait: np.ndarray
+  clip_id: np.ndarray
+  clip_names: tuple[str, ...]
+  gait_names: tuple[str, ...]
+  meta: dict[str, Any]
+
+  def __len__(self) -> int:
+    return int(self.proprio.shape[0])
+
+  def steps_per_gait(self) -> dict[str, int]:
+    counts = np.bincount(self.gait, minlength=len(self.gait_names))
+    return {name: int(c) for name, c in zip(self.gait_names, counts)}
+
+
+def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolicyNetworks, num_steps: int):
+  """Jitted ``(params, normalizer, clip_ids [B], key) -> (proprio [T, B, P], action, gait, keep [T, B])``."""
+  lib = env.library
+  proprio_size = nets.observation_sizes[0]
+
+  def run(params, normalizer, clip_ids, key):
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(clip_ids.shape[0]))
+    state = jax.vmap(lambda k, c: evaluate.reset_to(env, k, c, jnp.zeros(())))(keys, clip_ids)
+
+    def step(carry, _):
+      state, alive = carry
+      obs = policy_lib.make_observation(state.obs, proprio_size)
+      action = nets.apply(params, normalizer, obs).mean
+      gait = sample_reference(lib, state.clip_id, state.clip_time).gait
+      nxt = jax.vmap(env.step)(state, action)
+      done = nxt.done > 0
+      fell = done & ~(nxt.truncation > 0)
+      return (nxt, alive & ~done), (obs.proprio, action, gait.astype(jnp.int32), alive & ~fell)
+
+    _, out = jax.lax.scan(step, (state, jnp.ones(clip_ids.shape, bool)), None, length=num_steps)
+    return out
+
+  return jax.jit(run)
+
+
+def record_demos(
+    stage1_run: str | Path,
+    out_path: str | Path,
+    *,
+    seconds_per_clip: float = 10.0,
+    randomization: bool = False,
+    episodes_per_clip: int = 1,
+    seed: int = 0,
+) -> dict[str, Any]:
+  """Records the stage-1 tracker's (s^p, a) pairs to ``out_path`` (module docstring).
+
+  Args:
+    stage1_run: a stage-1 run directory (vqloco.training.imitation.train_imitation).
+    out_path: the ``.npz`` to write (atomically).
+    seconds_per_clip: longest rollout per episode, s (shorter clips end at their end).
+    randomization: domain randomization and pushes on.
+    episodes_per_clip: episodes per clip (only useful with randomization).
+    seed: PRNG seed of the resets.
+
+  Returns:
+    ``{"path", "pairs", "steps_per_gait", "steps_per_clip"}``.
+
+  Raises:
+    FileNotFoundError: no stage-1 run there.
+    ValueError: non-positive seconds or episodes, or no step survived.
+  """
+  from vqloco.training import imitation  # noqa: PLC0415  (imitation imports evaluate, as we do)
+
+  if not seconds_per_clip > 0 or episodes_per_clip < 1:
+    raise ValueError(f"record_demos needs seconds_per_clip > 0 and episodes_per_clip >= 1, got "
+                     f"{seconds_per_clip} and {episodes_per_clip}")
+  policy = policy_io.load_policy(stage1_run)
+  clips = imitation.read_run_clips(stage1_run)
+  config = policy.run.env
+  num_steps = max(1, int(math.ceil(seconds_per_clip / config.pd.control_dt - 1e-6)))
+  env = evaluate.make_eval_env(imitation.make_library(clips, imitation.make_physics(config).robot), config,
+                               randomization)
+  env = imitation_env.ImitationEnv(env.library, dataclasses.replace(env.config, max_episode_steps=num_steps),
+                                   env.physics)
+  clip_ids = jnp.repeat(jnp.arange(len(clips), dtype=jnp.int32), episodes_per_clip)
+  rollout = _make_demo_rollout(env, policy.nets, num_steps)
+  proprio, action, gait, keep = jax.device_get(
+      rollout(policy.params, policy.normalizer, clip_ids, jax.random.PRNGKey(seed)))
+  keep = np.asarray(keep)
+  if not keep.any():
+    raise ValueError(f"record_demos: the stage-1 policy of {stage1_run} fell at the first step of every clip")
+  ids = np.broadcast_to(np.asarray(clip_ids)[None], keep.shape)
+  meta = {"stage1_run": str(Path(stage1_run).resolve()), "stage1_step": policy.step,
+          "seconds_per_clip": seconds_per_clip, "randomization": randomization,
+          "episodes_per_clip": episodes_per_clip, "seed": seed, "control_dt": config.pd.control_dt}
+  path = fileio.savez_atomic(
+      out_path, proprio=np.asarray(proprio)[keep].astype(np.float32),
+      action=np.asarray(action)[keep].astype(np.float32), gait=np.asarray(gait)[keep].astype(np.int32),
+      clip_id=ids[keep].astype(np.int32), clip_names=np.asarray([c.name for c in clips]),
+      gait_names=np.asarray(GAITS), meta=np.asarray(json.dumps(meta)),
+  )
+  demos = load_demos(path)
+  per_clip = np.bincount(demos.clip_id, minlength=len(clips))
+  return {"path": str(path), "pairs": len(demos), "steps_per_gait": demos.steps_per_gait(),
+          "steps_per_clip": {c.name: int(n) for c, n in zip(clips, per_clip)}}
+
+
+def _fail(path: Path, what: str) -> None:
+  raise ValueError(f"demos file {path}: {what}")
+
+
+def load_demos(path: str | Path, proprio_size: int | None = None, action_size: int | None = None) -> Demos:
+  """Reads and validates a demos file (module docstring).
+
+  Args:
+    path: the ``.npz``.
+    proprio_size, action_size: when given, the sizes P and A the file must have.
+
+  Raises:
+    FileNotFoundError: no such file.
+    ValueError: not an npz, missing keys, wrong shapes or dtypes, non-finite values, labels out of range,
+      or sizes other than ``proprio_size`` / ``action_size``; the message names the file and the field.
+  """
+  path = Path(path)
+  if not path.is_file():
+    raise FileNotFoundError(f"demos file not found: {path}")
+  try:
+    with np.load(path, allow_pickle=False) as data:
+      files = list(data.files)
+      arrays = {k: data[k] for k in DEMO_KEYS if k in files}
+  except Exception as err:  # noqa: BLE001  (zipfile.BadZipFile, a plain .npy, pickled objects, ...)
+    raise ValueError(f"demos file {path}: not a readable .npz of arrays ({type(err).__name__}: {err})") from err
+  missing = [k for k in DEMO_KEYS if k not in files]
+  if missing:
+    _fail(path, f"missing array(s) {missing}; it has {files} (write it with record_demos)")
+  return _validate(path, arrays, proprio_size, action_size)
+
+
+def _validate(path: Path, a: dict[str, np.ndarray], proprio_size: int | None, action_size: int | None) -> Demos:
+  proprio, action, gait, clip_id = a["proprio"], a["action"], a["gait"], a["clip_id"]
+  if proprio.ndim != 2 or proprio.shape[0] == 0:
+    _fail(path, f"'proprio' must be [N >= 1, P], got shape {proprio.shape}")
+  n = proprio.shape[0]
+  if action.ndim != 2 or action.shape[0] != n:
+    _fail(path, f"'action' must be [N={n}, A], got shape {action.shape}")
+  for name, arr in (("gait", gait), ("clip_id", clip_id)):
+    if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
+      _fail(path, f"'{name}' must be an integer array [N={n}], got {arr.dtype} {arr.shape}")
+  for name, size in (("proprio", proprio_size), ("action", action_size)):
+    if size is not None and a[name].shape[1] != size:
+      _fail(path, f"'{name}' has {a[name].shape[1]} columns, the networks expect {size}")
+  if not (np.all(np.isfinite(proprio)) and np.all(np.isfinite(action))):
+    _fail(path, "'proprio' / 'action' hold non-finite values")
+  clip_names, gait_names = tuple(str(x) for x in a["clip_names"]), tuple(str(x) for x in a["gait_names"])
+  if np.any(gait < 0) or np.any(gait >= len(gait_names)):
+    _fail(path, f"'gait' labels must be in [0, {len(gait_names)}) (gait_names {gait_names})")
+  if np.any(clip_id < 0) or np.any(clip_id >= len(clip_names)):
+    _fail(path, f"'clip_id' must be in [0, {len(clip_names)}) (clip_names)")
+  try:
+    meta = json.loads(str(a["meta"]))
+  except json.JSONDecodeError as err:
+    raise ValueError(f"demos file {path}: 'meta' is not JSON ({err})") from err
+  return Demos(proprio=proprio.astype(np.float32), action=action.astype(np.float32), gait=gait.astype(np.int32),
+               clip_id=clip_id.astype(np.int32), clip_names=clip_names, gait_names=gait_names, meta=meta)

@@ -1,0 +1,307 @@
+"""Stage-2 training: gait activation with the frozen stage-1 decoder and an adversarial reward (paper Sec. II-C).
+
+:func:`train_gait_activation` loads the stage-1 run (its networks, parameters and normaliser; the codebook,
+decoder and s^p statistics become the constant :class:`~vqloco.networks.context.FrozenDecoder`), the demos
+file (vqloco.training.demos), builds the gait env (vqloco.envs.gait_activation, actuation copied from the
+stage-1 run), the context encoder / value (vqloco.networks.context) and the discriminator, and runs the
+stage-1 host loop (vqloco.training.imitation) around the jitted iteration of vqloco.training.gait_loop:
+progress bar, ``metrics.csv`` + TensorBoard, atomic orbax checkpoints of the whole state (params,
+optimizer, discriminator and its optimizer, normalisers, frozen decoder, env states, PRNG key, iteration)
+with the run config JSON. ``resume=True`` continues from the latest checkpoint; the result equals an
+uninterrupted run's (bitwise on CPU).
+
+Run directory::
+
+    config.json     {"format": 1, "kind": "gait_activation", "train", "env", "network_kwargs",
+                     "discriminator_kwargs", "stage1": {"run_dir", "step", "network_kwargs"},
+                     "demos": {"path", "pairs"}}
+    checkpoints/    vqloco.training.checkpoint
+    metrics.csv, tb/, summary.json
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+from pathlib import Path
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+from brax.training.acme import running_statistics
+
+from vqloco import fileio
+from vqloco.envs import gait_activation as gait_env
+from vqloco.networks import context as context_lib
+from vqloco.networks import discriminator as disc_lib
+from vqloco.training import checkpoint, demos as demos_lib, imitation, policy_io
+from vqloco.training import logging as logging_lib
+from vqloco.training.gait_config import GaitTrainConfig, check_env_matches_stage1, gait_env_config_from_dict
+from vqloco.training.gait_config import gait_env_config_from_stage1
+from vqloco.training.gait_loop import DemoPairs, make_gait_train
+
+RUN_KIND = "gait_activation"
+PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
+                 "vq/perplexity", "train/env_steps_per_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitRunConfig:
+  """``run_dir/config.json`` of a stage-2 run (module docstring)."""
+
+  train: GaitTrainConfig
+  env: gait_env.GaitActivationEnvConfig
+  network_kwargs: dict[str, Any]
+  discriminator_kwargs: dict[str, Any]
+  stage1: dict[str, Any]
+  demos: dict[str, Any]
+
+  def to_dict(self) -> dict[str, Any]:
+    return {"format": policy_io.RUN_FORMAT, "kind": RUN_KIND, "train": self.train.to_dict(),
+            "env": policy_io.env_config_to_dict(self.env),
+            "network_kwargs": checkpoint.to_json_dict(self.network_kwargs),
+            "discriminator_kwargs": checkpoint.to_json_dict(self.discriminator_kwargs),
+            "stage1": checkpoint.to_json_dict(self.stage1), "demos": checkpoint.to_json_dict(self.demos)}
+
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any], where: str = "gait run config") -> "GaitRunConfig":
+    """Parses :meth:`to_dict`'s layout; raises ValueError naming what is missing."""
+    if values.get("kind") != RUN_KIND:
+      raise ValueError(f"{where}: kind {values.get('kind')!r}, expected {RUN_KIND!r} (not a train-gait run)")
+    fields = ("train", "env", "network_kwargs", "discriminator_kwargs", "stage1", "demos")
+    missing = [k for k in fields if k not in values]
+    if missing:
+      raise ValueError(f"{where}: missing field(s) {missing}")
+    return cls(train=GaitTrainConfig.from_dict(values["train"]), env=gait_env_config_from_dict(values["env"]),
+               network_kwargs=dict(values["network_kwargs"]),
+               discriminator_kwargs=dict(values["discriminator_kwargs"]), stage1=dict(values["stage1"]),
+               demos=dict(values["demos"]))
+
+  @property
+  def stage1_nets(self):
+    return policy_io.networks_from_kwargs(self.stage1["network_kwargs"])
+
+
+def load_gait_run_config(run_dir: str | Path) -> GaitRunConfig:
+  """Reads a stage-2 ``run_dir/config.json`` (FileNotFoundError / ValueError on a missing or bad one)."""
+  return GaitRunConfig.from_dict(checkpoint.read_run_config(run_dir), str(Path(run_dir) / "config.json"))
+
+
+def make_networks(run: GaitRunConfig) -> tuple[context_lib.ContextPolicyNetworks, disc_lib.DiscriminatorNetworks]:
+  """The context / value networks and the discriminator of a run config."""
+  nets = context_lib.make_context_networks(run.stage1_nets, **run.network_kwargs)
+  return nets, disc_lib.make_discriminator_networks(**run.discriminator_kwargs)
+
+
+def _build_run(config: GaitTrainConfig, env: gait_env.GaitActivationEnv, stage1: "_Stage1", demos_path: Path,
+               num_pairs: int) -> GaitRunConfig:
+  p, net = stage1.nets.observation_sizes[0], config.network
+  sizes = env.observation_size
+  if sizes["state"][0] != p:
+    raise ValueError(f"gait env s^p has {sizes['state'][0]} values, the stage-1 networks expect {p}")
+  network_kwargs = dict(context_size=sizes["context"][0], critic_size=sizes["privileged_state"][0],
+                        encoder_hidden=list(net.encoder_hidden), value_hidden=list(net.value_hidden),
+                        activation=net.activation, logits_init_scale=net.logits_init_scale)
+  disc_kwargs = dict(proprio_size=p, action_size=stage1.nets.action_size, hidden_sizes=list(config.amp.hidden))
+  stage1_info = {"run_dir": str(Path(stage1.run_dir).resolve()), "step": stage1.policy.step,
+                 "network_kwargs": stage1.nets.kwargs}
+  return GaitRunConfig(train=config, env=env.config, network_kwargs=network_kwargs,
+                       discriminator_kwargs=disc_kwargs, stage1=stage1_info,
+                       demos={"path": str(demos_path.resolve()), "pairs": num_pairs})
+
+
+@dataclasses.dataclass(frozen=True)
+class _Stage1:
+  run_dir: Path
+  policy: policy_io.LoadedPolicy
+
+  @property
+  def nets(self):
+    return self.policy.nets
+
+
+def frozen_from_policy(policy: policy_io.LoadedPolicy) -> context_lib.FrozenDecoder:
+  """The frozen decoder of a loaded stage-1 policy."""
+  return context_lib.make_frozen_decoder(policy.params, policy.normalizer, policy.nets.observation_sizes[0])
+
+
+def _prepare_run_dir(run_dir: Path, run: GaitRunConfig, resume: bool) -> int | None:
+  has_config = (run_dir / checkpoint.RUN_CONFIG_FILE).is_file()
+  if has_config and not resume:
+    raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
+  if has_config:
+    diff = checkpoint.config_differences(checkpoint.read_run_config(run_dir), run.to_dict())
+    if diff:
+      raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
+    step = checkpoint.latest_step(run_dir)
+    if step is not None:
+      return step
+  run_dir.mkdir(parents=True, exist_ok=True)
+  checkpoint.write_run_config(run_dir, run.to_dict())
+  return None
+
+
+class _GaitLoop:
+  """The host-loop bookkeeping vqloco.training.imitation._run_iterations drives (same interface)."""
+
+  def __init__(self, run_dir: Path, run: GaitRunConfig, step_fn, start: int, extra: dict | None, progress: bool,
+               total: int, unit: str):
+    self.run, self.trainer = run, types.SimpleNamespace(step=step_fn)
+    self.steps_per_iteration = run.train.ppo.num_envs * run.train.ppo.unroll_length
+    self.meter = logging_lib.ThroughputMeter(env_steps=start * self.steps_per_iteration,
+                                             walltime_s=float((extra or {}).get("walltime_s", 0.0)))
+    self.logger = logging_lib.MetricsLogger(run_dir, resume_from_step=start or None, overwrite=not start)
+    self.checkpointer = checkpoint.Checkpointer(run_dir)
+    self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS, unit=unit,
+                                       disable=None if progress else True)
+    self.saved_step: int | None = None
+
+  def env_steps(self, iteration: int) -> int:
+    return iteration * self.steps_per_iteration
+
+  def save(self, state: Any, iteration: int, metrics: dict[str, float]) -> None:
+    if self.saved_step != iteration:
+      extra = {"iteration": iteration, "env_steps": self.env_steps(iteration),
+               "walltime_s": self.meter.walltime_s, "metrics": metrics}
+      self.checkpointer.save(iteration, state, config=self.run.to_dict(), extra_json=extra)
+      self.saved_step = iteration
+
+  def close(self) -> None:
+    self.bar.close()
+    self.logger.close()
+    self.checkpointer.close()
+
+
+def train_gait_activation(
+    config: GaitTrainConfig,
+    stage1_run: str | Path,
+    *,
+    demos: str | Path,
+    run_dir: str | Path,
+    iterations: int | None = None,
+    minutes: float | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    env_config: gait_env.GaitActivationEnvConfig | None = None,
+) -> dict[str, Any]:
+  """Trains the stage-2 context encoder (module docstring) and returns a run summary.
+
+  Args:
+    config: training config (``ppo.num_iterations`` is the default budget).
+    stage1_run: the stage-1 run directory whose decoder and codebook are frozen.
+    demos: the demos ``.npz`` of :func:`vqloco.training.demos.record_demos`.
+    run_dir: the stage-2 run directory (created; must not hold a run unless ``resume``).
+    iterations: stop after this many iterations in total; minutes: after this much wall time in this call.
+    resume: continue from the latest checkpoint (same config, stage-1 run and demos required).
+    progress: show the progress bar.
+    env_config: gait env settings (default: the paper's with the stage-1 run's actuation and randomization).
+
+  Returns:
+    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics"}``,
+    also written to ``run_dir/summary.json``.
+
+  Raises:
+    FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
+    FileNotFoundError: missing stage-1 run or demos file.
+    ValueError: bad budget, config, demos, or a resume with a different config.
+  """
+  iterations, seconds = imitation._budget(config, iterations, minutes)  # noqa: SLF001
+  run_dir = Path(run_dir)
+  stage1 = _Stage1(Path(stage1_run), policy_io.load_policy(stage1_run))
+  env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
+  check_env_matches_stage1(env_cfg, stage1.policy.run.env)
+  p, a = stage1.nets.observation_sizes[0], stage1.nets.action_size
+  demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
+  env = gait_env.GaitActivationEnv(env_cfg)
+  run = _build_run(config, env, stage1, Path(demos), len(demo_data))
+  start_step = _prepare_run_dir(run_dir, run, resume)
+  nets, disc_nets = make_networks(run)
+  trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
+  pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action)))
+  extra = None
+  if start_step is None:
+    state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
+  else:
+    target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
+    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict())
+    start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+  total = int(seconds) if seconds is not None else iterations
+  loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,
+                   "s" if seconds else "it")
+  try:
+    state, iteration, metrics = imitation._run_iterations(  # noqa: SLF001
+        loop, state, start, iterations, seconds, 0, config.checkpoint_every)
+    loop.save(state, iteration, metrics)
+  finally:
+    loop.close()
+  summary = {"run_dir": str(run_dir), "iterations": iteration, "start_iteration": start,
+             "env_steps": loop.env_steps(iteration), "walltime_s": loop.meter.walltime_s,
+             "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics}
+  fileio.write_text_atomic(run_dir / imitation.SUMMARY_FILE,
+                           json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n")
+  return summary
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LoadedGaitPolicy:
+  """A trained stage-2 policy: ``act(obs, key, deterministic) -> (action [..., 12], code index [...])``.
+
+  ``obs`` is the gait env's observation dict, batched or not. Deterministic = the most likely code.
+
+  Attributes:
+    run: the run config; step: the checkpoint step; nets: the stage-2 networks; params, normalizer: the
+    context encoder / value parameters and observation statistics; frozen: the frozen stage-1 decoder.
+  """
+
+  run: GaitRunConfig
+  step: int
+  nets: context_lib.ContextPolicyNetworks
+  params: dict
+  normalizer: Any
+  frozen: context_lib.FrozenDecoder
+
+  def __post_init__(self):
+    object.__setattr__(self, "_act", jax.jit(self._sample, static_argnums=4))
+
+  def _sample(self, params, normalizer, obs, key, deterministic):
+    sample = context_lib.sample_codes(self.nets, params, normalizer, self.frozen,
+                                      context_lib.make_gait_observation(obs), key, deterministic)
+    return sample.action, sample.index
+
+  def act(self, obs: Any, key: jax.Array | None = None, deterministic: bool = True):
+    """(action [..., 12], code index [...]) for gait env observations."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    return self._act(self.params, self.normalizer, obs, key, bool(deterministic))
+
+
+def load_gait_policy(run_dir: str | Path, step: int | None = None) -> LoadedGaitPolicy:
+  """Rebuilds a stage-2 policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint alone.
+
+  Raises:
+    FileNotFoundError: missing run directory, config or checkpoint.
+    ValueError: not a stage-2 run, or a checkpoint without the expected leaves.
+  """
+  run = load_gait_run_config(run_dir)
+  nets, _ = make_networks(run)
+  state, _ = checkpoint.load_checkpoint(run_dir, step)
+  if "learner" not in state or "frozen" not in state:
+    raise ValueError(f"checkpoint of {run_dir} is not a stage-2 training state (no learner / frozen)")
+  learner = state["learner"]
+  params = policy_io.fill_like(jax.eval_shape(nets.init, jax.random.PRNGKey(0)), learner["params"],
+                               f"{run_dir} params")
+  p, x, c = nets.observation_sizes
+  normalizer = None
+  if learner.get("normalizer") is not None and run.train.ppo.normalize_observations:
+    template = running_statistics.init_state(
+        context_lib.GaitObservation(jnp.zeros(p), jnp.zeros(x), jnp.zeros(c)))
+    normalizer = policy_io.fill_like(template, learner["normalizer"], f"{run_dir} normalizer")
+  stage1_params = jax.eval_shape(nets.stage1.init, jax.random.PRNGKey(0))
+  template = context_lib.make_frozen_decoder(stage1_params, None, p)
+  frozen = policy_io.fill_like(template, state["frozen"], f"{run_dir} frozen decoder")
+  step = int(jax.device_get(state["iteration"])) if step is None else step
+  return LoadedGaitPolicy(run=run, step=step, nets=nets, params=params, normalizer=normalizer, frozen=frozen)
+

@@ -1,0 +1,294 @@
+"""Stage-2 (gait activation) training configuration: frozen dataclasses, ``key=value`` overrides, and the
+gait env config derived from the stage-1 run.
+
+    cfg = GaitTrainConfig.from_dict({"ppo": {"num_envs": 64}, "amp": {"scale_adversarial": 0.5}})
+    cfg = cfg.with_overrides(["num_envs=32", "amp.learning_rate=1e-4", "network.encoder_hidden=128,128"])
+
+Keys are dotted paths (``amp.learning_rate``) or, when unambiguous, bare field names, exactly like
+vqloco.training.config.TrainConfig (whose value coercion this module reuses). Env settings (the gait env's
+:class:`~vqloco.envs.gait_activation.GaitActivationEnvConfig`) are separate; ``env.`` overrides go there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import typing
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from vqloco.envs import gait_activation as gait_env
+from vqloco.learning import amp as amp_lib
+from vqloco.learning import ppo as ppo_lib
+from vqloco.rewards import adversarial as adversarial_lib
+from vqloco.training import config as config_lib
+from vqloco.training import policy_io
+from vqloco.training.config import PPOConfig
+
+_require = config_lib._require  # noqa: SLF001  (the shared "config KEY: expected ..." error)
+# Fields copied from the stage-1 env config: the frozen decoder only makes sense with the same actuation.
+SHARED_ENV_FIELDS: tuple[str, ...] = ("action_space", "action_scale", "action_prior_gain", "pd")
+
+
+@dataclasses.dataclass(frozen=True)
+class AMPConfig:
+  """The adversarial part: discriminator D(s^p, a), its training and the reward r = r_c + γ r_g.
+
+  Attributes:
+    scale_adversarial: γ, the weight of r_g (the paper's 1).
+    objective: ``sigmoid_ce`` (default) or ``least_squares`` (vqloco.learning.amp).
+    grad_penalty: w_gp on real samples; None = the objective's default (5 / 10).
+    logit_reg: weight of the squared output kernel.
+    min_one_minus_d: the sigmoid-CE reward clamp 1 − D >= this.
+    learning_rate: Adam step of the discriminator.
+    num_minibatches: discriminator steps per epoch; the rollout's fake pairs are split into them and as many
+      real pairs are drawn from the demos for each.
+    update_epochs: passes of the discriminator over the rollout per iteration.
+    max_grad_norm: global-norm clip of the discriminator gradient.
+    hidden: hidden widths of D (the paper: 256, 256).
+    normalize_inputs: running-statistics normalisation of x = [s^p, a] (real and fake).
+  """
+
+  scale_adversarial: float = 1.0
+  objective: str = adversarial_lib.DiscriminatorObjective.SIGMOID_CE.value
+  grad_penalty: float | None = None
+  logit_reg: float = 0.0
+  min_one_minus_d: float = 1e-4
+  learning_rate: float = 1e-4
+  num_minibatches: int = 4
+  update_epochs: int = 1
+  max_grad_norm: float = 1.0
+  hidden: tuple[int, ...] = (256, 256)
+  normalize_inputs: bool = True
+
+  def __post_init__(self):
+    objectives = tuple(o.value for o in adversarial_lib.DiscriminatorObjective)
+    _require(self.objective in objectives, "amp.objective", f"one of {objectives}", self.objective)
+    _require(self.scale_adversarial >= 0, "amp.scale_adversarial", "a number >= 0", self.scale_adversarial)
+    for name in ("learning_rate", "max_grad_norm"):
+      _require(getattr(self, name) > 0, f"amp.{name}", "a number > 0", getattr(self, name))
+    for name in ("num_minibatches", "update_epochs"):
+      _require(getattr(self, name) >= 1, f"amp.{name}", "an integer >= 1", getattr(self, name))
+    _require(0 < self.min_one_minus_d < 1, "amp.min_one_minus_d", "a number in (0, 1)", self.min_one_minus_d)
+    _require(self.grad_penalty is None or self.grad_penalty >= 0, "amp.grad_penalty", "None or >= 0",
+             self.grad_penalty)
+    _require(self.logit_reg >= 0, "amp.logit_reg", "a number >= 0", self.logit_reg)
+    _require(len(self.hidden) > 0 and all(w >= 1 for w in self.hidden), "amp.hidden", "widths >= 1",
+             self.hidden)
+
+  def loss_config(self) -> amp_lib.AMPLossConfig:
+    return amp_lib.AMPLossConfig(self.objective, self.grad_penalty, self.logit_reg)
+
+  def reward_config(self) -> adversarial_lib.AdversarialRewardConfig:
+    return adversarial_lib.AdversarialRewardConfig(self.objective, self.min_one_minus_d, self.scale_adversarial)
+
+
+@dataclasses.dataclass(frozen=True)
+class ContextNetworkConfig:
+  """Sizes of the context encoder and value MLPs (vqloco.networks.context.make_context_networks)."""
+
+  encoder_hidden: tuple[int, ...] = (256, 256)
+  value_hidden: tuple[int, ...] = (256, 256)
+  activation: str = "relu"
+  logits_init_scale: float = 0.01
+
+  def __post_init__(self):
+    for name in ("encoder_hidden", "value_hidden"):
+      _require(all(w >= 1 for w in getattr(self, name)), f"network.{name}", "widths >= 1", getattr(self, name))
+    _require(self.logits_init_scale > 0, "network.logits_init_scale", "a number > 0", self.logits_init_scale)
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitTrainConfig:
+  """Everything a stage-2 run needs besides the env config, the stage-1 run and the demos.
+
+  Attributes:
+    seed: master PRNG seed.
+    checkpoint_every: iterations between checkpoints (0: only the final one).
+    ppo: PPO settings (vqloco.training.config.PPOConfig; ``entropy_coef`` weighs the categorical entropy).
+    amp: discriminator and adversarial reward.
+    network: context encoder / value sizes.
+  """
+
+  seed: int = 0
+  checkpoint_every: int = 50
+  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+  amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
+  network: ContextNetworkConfig = dataclasses.field(default_factory=ContextNetworkConfig)
+
+  def __post_init__(self):
+    _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
+    _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
+
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any]) -> "GaitTrainConfig":
+    """From nested sections and/or dotted or bare keys."""
+    return cls().with_values(_flatten(values))
+
+  def with_values(self, values: Mapping[str, Any]) -> "GaitTrainConfig":
+    """A copy with (dotted or bare) keys replaced; values coerced to the field types."""
+    return _replace_fields(self, values)
+
+  def with_overrides(self, overrides: Iterable[str]) -> "GaitTrainConfig":
+    """A copy with ``["key=value", ...]`` applied (values parsed as JSON when possible)."""
+    return self.with_values(parse_overrides(overrides))
+
+  def to_dict(self) -> dict[str, Any]:
+    """Nested JSON-able dict; ``from_dict(to_dict())`` round-trips."""
+    return json.loads(json.dumps(dataclasses.asdict(self)))
+
+  def loss_config(self) -> ppo_lib.LossConfig:
+    """PPO coefficients (the VQ terms are unused in stage 2)."""
+    p = self.ppo
+    return ppo_lib.LossConfig(clip_eps=p.clip_eps, value_coef=p.value_coef, entropy_coef=p.entropy_coef,
+                              value_clip_eps=p.value_clip_eps, normalize_advantage=p.normalize_advantage)
+
+
+def parse_overrides(overrides: Iterable[str]) -> dict[str, Any]:
+  """``["a.b=1", ...]`` -> ``{"a.b": 1}`` (JSON values when they parse, else strings)."""
+  values = {}
+  for item in overrides:
+    if "=" not in item:
+      raise ValueError(f"override {item!r}: expected the form key=value")
+    key, text = item.split("=", 1)
+    values[key.strip()] = config_lib._parse_text(text.strip())  # noqa: SLF001
+  return values
+
+
+def _sections() -> dict[str, type]:
+  hints = typing.get_type_hints(GaitTrainConfig)
+  return {name: hint for name, hint in hints.items() if dataclasses.is_dataclass(hint)}
+
+
+def _leaf_types() -> dict[str, Any]:
+  out = {}
+  for name, hint in typing.get_type_hints(GaitTrainConfig).items():
+    if dataclasses.is_dataclass(hint):
+      out.update({f"{name}.{sub}": h for sub, h in typing.get_type_hints(hint).items()})
+    else:
+      out[name] = hint
+  return out
+
+
+def _flatten(values: Mapping[str, Any]) -> dict[str, Any]:
+  if not isinstance(values, Mapping):
+    raise ValueError(f"gait config: expected a mapping, got {type(values).__name__}")
+  out = {}
+  for key, value in values.items():
+    if key in _sections() and isinstance(value, Mapping):
+      out.update({f"{key}.{sub}": v for sub, v in value.items()})
+    else:
+      out[key] = value
+  return out
+
+
+def _full_key(key: str, paths: Sequence[str]) -> str:
+  if key in paths:
+    return key
+  matches = [p for p in paths if p.rsplit(".", 1)[-1] == key]
+  if len(matches) == 1:
+    return matches[0]
+  if matches:
+    raise ValueError(f"gait config key {key!r} is ambiguous: use one of {matches}")
+  close = difflib.get_close_matches(key, list(paths), n=3)
+  raise ValueError(f"unknown gait config key {key!r}" + (f"; did you mean {close}?" if close else "")
+                   + f" Valid keys: {sorted(paths)}")
+
+
+def _replace_fields(config: GaitTrainConfig, values: Mapping[str, Any]) -> GaitTrainConfig:
+  types_ = _leaf_types()
+  top: dict[str, Any] = {}
+  sections: dict[str, dict[str, Any]] = {}
+  for key, value in values.items():
+    path = _full_key(key, list(types_))
+    coerced = config_lib._coerce(value, types_[path], path)  # noqa: SLF001
+    if "." in path:
+      section, name = path.split(".")
+      sections.setdefault(section, {})[name] = coerced
+    else:
+      top[path] = coerced
+  for section, changes in sections.items():
+    top[section] = dataclasses.replace(getattr(config, section), **changes)
+  return dataclasses.replace(config, **top)
+
+
+# ------------------------------------------------------------------------------------------- env config
+
+
+def gait_env_config_from_stage1(
+    stage1_env: Any, base: gait_env.GaitActivationEnvConfig | None = None
+) -> gait_env.GaitActivationEnvConfig:
+  """The gait env config (``base``, default the paper's) with the stage-1 env's actuation fields
+  (:data:`SHARED_ENV_FIELDS`) and randomization, so the frozen decoder drives the robot it was trained on.
+
+  Raises:
+    ValueError: the stage-1 env uses an actuation field the gait env does not have (e.g. a non-zero
+      ``action_prior_gain``), so the decoder's actions would mean something else.
+  """
+  base = base or gait_env.default_gait_config()
+  gait_fields = {f.name for f in dataclasses.fields(base)}
+  changes = {}
+  for name in SHARED_ENV_FIELDS + ("randomization",):
+    if not hasattr(stage1_env, name):
+      continue
+    value = getattr(stage1_env, name)
+    if name in gait_fields:
+      changes[name] = value
+    elif value:
+      raise ValueError(f"stage-1 env config {name}={value!r} is not supported by the gait env "
+                       f"(GaitActivationEnvConfig has no field {name!r}); retrain stage 1 without it")
+  return dataclasses.replace(base, **changes)
+
+
+def check_env_matches_stage1(env: gait_env.GaitActivationEnvConfig, stage1_env: Any) -> None:
+  """Raises ValueError when the gait env's actuation differs from the stage-1 env's (naming the field)."""
+  for name in SHARED_ENV_FIELDS:
+    if hasattr(stage1_env, name) and hasattr(env, name) and getattr(env, name) != getattr(stage1_env, name):
+      raise ValueError(f"gait env {name}={getattr(env, name)!r} differs from the stage-1 run's "
+                       f"{getattr(stage1_env, name)!r}: the frozen decoder needs the same actuation")
+
+
+def gait_env_config_from_dict(
+    values: Mapping[str, Any], base: gait_env.GaitActivationEnvConfig | None = None
+) -> gait_env.GaitActivationEnvConfig:
+  """A gait env config from (partial, nested or dotted) dicts; errors name the ``env.`` key."""
+  base = base or gait_env.default_gait_config()
+  return policy_io._replace_dataclass(base, policy_io._nest(values, "env"), "env")  # noqa: SLF001
+
+
+def load_gait_configs(
+    config_file: str | Path | None, overrides: Sequence[str], stage1_env: Any
+) -> tuple[GaitTrainConfig, gait_env.GaitActivationEnvConfig]:
+  """(training config, env config) from a JSON/TOML file (GaitTrainConfig sections plus an optional ``env``
+  section) and ``key=value`` overrides (``env.*`` ones go to the env); the env starts from the stage-1 run's
+  actuation (:func:`gait_env_config_from_stage1`).
+
+  Raises:
+    FileNotFoundError: no such config file.
+    ValueError: unreadable file, unknown keys or bad values.
+  """
+  values: dict[str, Any] = {}
+  if config_file is not None:
+    path = Path(config_file)
+    if not path.is_file():
+      raise FileNotFoundError(f"config file not found: {path}")
+    try:
+      if path.suffix == ".toml":
+        import tomllib  # noqa: PLC0415
+
+        values = tomllib.loads(path.read_text())
+      else:
+        values = json.loads(path.read_text())
+    except ValueError as e:
+      raise ValueError(f"config file {path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {e}")
+    if not isinstance(values, dict):
+      raise ValueError(f"config file {path}: expected an object of config sections")
+  values = dict(values)
+  env = gait_env_config_from_dict(values.pop("env", {}), gait_env_config_from_stage1(stage1_env))
+  env_items = [o for o in overrides if o.strip().startswith("env.")]
+  env_values = {k[len("env."):]: v for k, v in parse_overrides(env_items).items()}
+  env = gait_env_config_from_dict(env_values, env)
+  train = GaitTrainConfig.from_dict(values).with_overrides([o for o in overrides if o not in env_items])
+  check_env_matches_stage1(env, stage1_env)
+  return train, env
