@@ -120,3 +120,6 @@ def test_render_is_optional(code_rollout):
   if frames is None:
     pytest.skip("vqloco.render unavailable or no offscreen GL backend here")
   assert frames.shape == (CODES.size + 1, 48, 64, 3) and frames.dtype == np.uint8
+  assert frames.std() > 1.0  # not a blank image
+  with pytest.raises(ValueError, match="frame size"):  # renderer errors other than "no GL" propagate
+    analysis.render_rollout(code_rollout, width=0, height=48)

@@ -283,10 +283,17 @@ def _decoder_rollout(run: AnalysisRun, num_steps: int) -> tuple[gait_env.GaitAct
 
 def render_rollout(rollout: CodeRollout, width: int = 320, height: int = 240) -> np.ndarray | None:
   """uint8 frames [T + 1, H, W, 3] of a code rollout via ``vqloco.render.render_frames``, or None when that
-  module is unavailable or no offscreen GL backend works here."""
+  module is missing or reports that no offscreen OpenGL backend works here.
+
+  Raises:
+    ValueError: from the renderer, e.g. a bad frame size.
+  """
   try:
     from vqloco import render  # noqa: PLC0415  (optional: needs an offscreen GL backend)
-
+  except ImportError:
+    return None
+  unavailable = getattr(render, "RenderingUnavailableError", RuntimeError)
+  try:
     return np.asarray(render.render_frames(rollout.qpos, None, width=width, height=height))
-  except Exception:  # noqa: BLE001  (any failure to import or render means "no rendering here")
+  except unavailable:
     return None
