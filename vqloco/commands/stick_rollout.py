@@ -1,0 +1,114 @@
+"""Roll a trained stage-2 policy along a stick command (paper Sec. III-C) and plot commanded vs achieved.
+
+The command (vqloco.commands.stick: a scripted path or a marker file) gives one target per control step,
+[T, 3] = (θᵈ rad, vᵈ m/s, hᵈ m); the env's targets are set to it before every step
+(vqloco.envs.GaitActivationEnv.set_targets), randomization off, the deterministic policy (most likely code),
+the robot starting at rest facing the first commanded direction. Written to ``out_dir``:
+
+* ``stick_rollout.csv``: per step time s, commanded direction rad / speed m/s / height m, achieved world
+  velocity vx, vy m/s, speed m/s, velocity direction rad, root height m, code index, alive (no fall yet);
+* ``stick_rollout.png``: commanded vs achieved speed, velocity direction and height over time.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from vqloco import fileio
+from vqloco.commands import stick as stick_lib
+from vqloco.training import gait as gait_lib
+from vqloco.training import gait_eval
+
+PATH_ALIASES = {"stop_sit": "stop_and_sit"}
+CSV_COLUMNS = ("time_s", "cmd_direction_rad", "cmd_speed", "cmd_height", "vx", "vy", "speed",
+               "velocity_direction_rad", "height", "code_index", "alive")
+
+
+def resolve_command(source: str | Path, config: stick_lib.StickConfig | None = None) -> stick_lib.StickCommand:
+  """A StickCommand from a scripted path name (``square``, ``stop_sit`` / ``stop_and_sit``, ``run``,
+  ``jump``) or a marker file (CSV ``t, x, y, z``, .npy or .npz)."""
+  return stick_lib.load_stick_commands(PATH_ALIASES.get(str(source), source), config)
+
+
+def rollout_stick(policy: gait_lib.LoadedGaitPolicy, command: stick_lib.StickCommand, seed: int = 0) -> dict[str, np.ndarray]:
+  """Runs ``policy`` along ``command``; returns the CSV columns (module docstring) as [T] arrays."""
+  commands = command.as_array()[:, None, :]  # [T, 1, 3]
+  env = gait_eval.make_eval_env(policy, commands.shape[0])
+  if len(command) > 1 and abs(float(np.median(np.diff(command.time))) - env.dt) > 1e-6:
+    raise ValueError(f"stick command step {np.median(np.diff(command.time))} s differs from the env's control "
+                     f"step {env.dt} s")
+  rollout = gait_eval.make_command_rollout(policy, env, commands.shape[0])
+  rec = jax.tree.map(lambda x: np.asarray(x)[:, 0], jax.device_get(
+      rollout(commands, commands[0, :, 0], jax.random.PRNGKey(seed))))
+  return {
+      "time_s": command.time - command.time[0], "cmd_direction_rad": command.direction,
+      "cmd_speed": command.speed, "cmd_height": command.height, "vx": rec.velocity[:, 0], "vy": rec.velocity[:, 1],
+      "speed": np.linalg.norm(rec.velocity, axis=-1),
+      "velocity_direction_rad": np.mod(np.arctan2(rec.velocity[:, 1], rec.velocity[:, 0]), 2 * np.pi),
+      "height": rec.height, "code_index": rec.code_index, "alive": rec.alive.astype(np.int32),
+  }
+
+
+def write_csv(columns: dict[str, np.ndarray], path: str | Path) -> None:
+  with fileio.atomic_writer(path, "w") as f:
+    writer = csv.writer(f)
+    writer.writerow(CSV_COLUMNS)
+    for row in zip(*(columns[c] for c in CSV_COLUMNS)):
+      writer.writerow([f"{x:.6g}" if isinstance(x, (float, np.floating)) else int(x) for x in row])
+
+
+def plot_rollout(columns: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+  """Three panels: speed, velocity direction and height, commanded (dashed) vs achieved (solid)."""
+  import matplotlib  # noqa: PLC0415
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # noqa: PLC0415
+
+  t = columns["time_s"]
+  fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+  panels = (("cmd_speed", "speed", "speed m/s"), ("cmd_direction_rad", "velocity_direction_rad", "direction rad"),
+            ("cmd_height", "height", "root height m"))
+  for ax, (cmd, got, label) in zip(axes, panels):
+    ax.plot(t, columns[cmd], "k--", label="commanded")
+    ax.plot(t, np.where(columns["alive"] > 0, columns[got], np.nan), "C0", label="achieved (until a fall)")
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
+  fell = np.nonzero(columns["alive"] == 0)[0]
+  if len(fell):
+    for ax in axes:
+      ax.axvline(t[fell[0]], color="r", alpha=0.5, label="fall")
+  axes[0].legend(loc="upper right")
+  axes[-1].set_xlabel("time s")
+  axes[0].set_title(title)
+  path = Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=110, bbox_inches="tight")
+  plt.close(fig)
+  return path
+
+
+def run_stick(run_dir: str | Path, source: str | Path, out_dir: str | Path, seed: int = 0) -> dict[str, Any]:
+  """Loads the stage-2 run, follows the stick ``source`` and writes CSV + PNG to ``out_dir``.
+
+  Returns:
+    ``{"csv", "png", "steps", "fell_at_s" (None if no fall), "mean_speed_error", "mean_height_error"}``
+    (errors over the alive steps, m/s and m).
+  """
+  policy = gait_lib.load_gait_policy(run_dir)
+  columns = rollout_stick(policy, resolve_command(source), seed)
+  out = Path(out_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  write_csv(columns, out / "stick_rollout.csv")
+  png = plot_rollout(columns, out / "stick_rollout.png", f"stick: {Path(str(source)).name}")
+  alive = columns["alive"] > 0
+  fell = np.nonzero(~alive)[0]
+  mean = lambda x: float(np.mean(x[alive])) if alive.any() else None  # noqa: E731
+  return {"csv": str(out / "stick_rollout.csv"), "png": str(png), "steps": int(len(alive)),
+          "fell_at_s": float(columns["time_s"][fell[0]]) if len(fell) else None,
+          "mean_speed_error": mean(np.abs(columns["speed"] - columns["cmd_speed"])),
+          "mean_height_error": mean(np.abs(columns["height"] - columns["cmd_height"]))}

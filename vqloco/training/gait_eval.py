@@ -1,0 +1,268 @@
+"""Evaluation of a stage-2 (gait activation) policy: the paper's Fig. 9 and gait-switching measurements.
+
+All runs use the deterministic policy (most likely code), randomization off, and external targets
+(vqloco.envs.GaitActivationEnv.set_targets every control step), batched as ONE vmapped rollout:
+
+* ``grid``: target speed 0.5..3.0 m/s (step 0.5) x direction 0..337.5 deg (step 22.5), height 0.3 m, the
+  robot starting at rest facing the target direction; ``reward`` is the velocity tracking reward
+  exp(cos(θ − θᵈ) − 1) · exp(−|v − vᵈ|) (the context reward without its height factor) averaged over the
+  horizon, steps after a fall counting 0;
+* ``mean_context_reward``: the full r_c averaged the same way over the grid;
+* ``height``: per target height (0.1, 0.3, 0.5 m) at ``height_speed`` m/s in four directions, the mean root
+  height after the first ``settle_s`` s (alive steps only; None when all four fell before);
+* ``switch``: a target change at ``switch_s`` (walk→run, run→walk, stand→sit, walk→jump); the switch time is
+  the first time after the change when the measured speed or height is nearer the new target than the value
+  held in the 0.5 s before the change (None when it never is).
+
+:func:`evaluate_gait` writes the JSON, ``grid.csv`` and the polar heat map ``fig9_velocity_tracking.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vqloco import fileio
+from vqloco.envs import gait_activation as gait_env
+from vqloco.networks import context as context_lib
+from vqloco.training import gait as gait_lib
+
+GRID_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+GRID_DIRECTIONS_DEG: tuple[float, ...] = tuple(22.5 * i for i in range(16))
+WALK_HEIGHT = 0.3
+# name: (speed before, height before, speed after, height after, measured quantity)
+SWITCHES: dict[str, tuple[float, float, float, float, str]] = {
+    "walk_to_run": (1.0, 0.3, 2.5, 0.3, "speed"),
+    "run_to_walk": (2.5, 0.3, 1.0, 0.3, "speed"),
+    "stand_to_sit": (0.0, 0.3, 0.0, 0.1, "height"),
+    "walk_to_jump": (1.0, 0.3, 1.0, 0.5, "height"),
+}
+
+
+class StepRecord(NamedTuple):
+  """Per control step of a command rollout, [T, B] each (``code_index`` int32, ``alive`` bool)."""
+
+  velocity: jnp.ndarray  # [T, B, 2] root horizontal velocity, world frame, m/s
+  height: jnp.ndarray  # root height, m
+  tracking: jnp.ndarray  # direction factor x speed factor
+  context_reward: jnp.ndarray  # r_c
+  code_index: jnp.ndarray
+  alive: jnp.ndarray  # no fall yet (this step and all before)
+
+
+def make_eval_env(policy: gait_lib.LoadedGaitPolicy, num_steps: int) -> gait_env.GaitActivationEnv:
+  """The run's gait env with randomization off and no time limit within ``num_steps`` control steps."""
+  config = gait_env.eval_gait_config(policy.run.env)
+  steps = max(config.max_episode_steps, num_steps + 1)
+  return gait_env.GaitActivationEnv(dataclasses.replace(config, max_episode_steps=steps))
+
+
+def make_command_rollout(
+    policy: gait_lib.LoadedGaitPolicy, env: gait_env.GaitActivationEnv, num_steps: int
+) -> Callable[[jnp.ndarray, jnp.ndarray, jax.Array], StepRecord]:
+  """Jitted ``(commands [T, B, 3], headings [B] rad, key) -> StepRecord``: B envs start at rest facing
+  ``headings`` and follow the per-step commands (direction rad, speed m/s, height m)."""
+  robot = env.physics.robot
+  r, v = robot.root_qpos_adr, robot.root_qvel_adr
+
+  def run(params, normalizer, frozen, commands, headings, key):
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(headings.shape[0]))
+    state = jax.vmap(env.reset_external)(keys, commands[0], headings)
+
+    def step(carry, command):
+      state, alive = carry
+      state = jax.vmap(env.set_targets)(state, command)
+      obs = context_lib.make_gait_observation(state.obs)
+      sample = context_lib.sample_codes(policy.nets, params, normalizer, frozen, obs, key, deterministic=True)
+      nxt = jax.vmap(env.step)(state, sample.action)
+      alive = alive & ~((nxt.done > 0) & ~(nxt.truncation > 0))
+      qpos, qvel = nxt.pipeline_state.qpos, nxt.pipeline_state.qvel
+      m = nxt.metrics
+      record = StepRecord(
+          velocity=qvel[:, v : v + 2], height=qpos[:, r + 2],
+          tracking=m["context/direction_factor"] * m["context/speed_factor"],
+          context_reward=m["reward/reward_context"], code_index=sample.index, alive=alive,
+      )
+      return (nxt, alive), record
+
+    _, records = jax.lax.scan(step, (state, jnp.ones(headings.shape, bool)), commands[:num_steps])
+    return records
+
+  jitted = jax.jit(run)
+  return lambda commands, headings, key: jitted(policy.params, policy.normalizer, policy.frozen,
+                                                jnp.asarray(commands, jnp.float32),
+                                                jnp.asarray(headings, jnp.float32), key)
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitEvalConfig:
+  """Grid and horizon of :func:`evaluate_gait` (defaults: the paper's Fig. 9 grid).
+
+  Attributes:
+    speeds: grid target speeds, m/s.
+    directions_deg: grid target directions, deg (world frame; the robot starts facing them).
+    seconds: horizon of every run, s.
+    heights: target heights of the height test, m.
+    height_speed: speed of the height test, m/s.
+    settle_s: the height test ignores the first this many seconds.
+    switch_s: time of the target change of the switch tests, s (< seconds).
+    seed: PRNG seed (resets).
+  """
+
+  speeds: tuple[float, ...] = GRID_SPEEDS
+  directions_deg: tuple[float, ...] = GRID_DIRECTIONS_DEG
+  seconds: float = 5.0
+  heights: tuple[float, ...] = gait_env.TARGET_HEIGHTS
+  height_speed: float = 1.0
+  settle_s: float = 1.0
+  switch_s: float = 2.5
+  seed: int = 0
+
+  def __post_init__(self):
+    if not self.speeds or not self.directions_deg or not self.heights:
+      raise ValueError("GaitEvalConfig: speeds, directions_deg and heights must be non-empty")
+    if not 0 < self.switch_s < self.seconds or not 0 <= self.settle_s < self.seconds:
+      raise ValueError(f"GaitEvalConfig needs 0 < switch_s < seconds and 0 <= settle_s < seconds, got "
+                       f"{self.switch_s}, {self.settle_s}, {self.seconds}")
+
+
+def build_commands(config: GaitEvalConfig, dt: float) -> tuple[np.ndarray, np.ndarray, dict[str, slice]]:
+  """(commands [T, B, 3], headings [B] rad, {"grid", "height", "switch": column slices}) of one rollout."""
+  steps = int(round(config.seconds / dt))
+  cells = [(math.radians(d), s, WALK_HEIGHT) for s in config.speeds for d in config.directions_deg]
+  heights = [(math.radians(d), config.height_speed, h) for h in config.heights for d in (0, 90, 180, 270)]
+  before = [(0.0, sp, h) for sp, h, _, _, _ in SWITCHES.values()]
+  after = [(0.0, sp, h) for _, _, sp, h, _ in SWITCHES.values()]
+  constant = np.asarray(cells + heights + before, np.float32)
+  commands = np.repeat(constant[None], steps, axis=0)
+  commands[int(round(config.switch_s / dt)):, len(cells) + len(heights):] = np.asarray(after, np.float32)
+  n1, n2 = len(cells), len(cells) + len(heights)
+  return commands, constant[:, 0].copy(), {"grid": slice(0, n1), "height": slice(n1, n2),
+                                           "switch": slice(n2, n2 + len(SWITCHES))}
+
+
+def switch_time(values: np.ndarray, old_target: float, new_target: float, start: int, dt: float) -> float | None:
+  """Seconds after step ``start`` until ``values`` [T] is first nearer ``new_target`` than the mean of the
+  0.5 s before ``start`` (the value held under the old target); None if never. ``old_target`` is the
+  fallback when there is no history."""
+  window = max(1, int(round(0.5 / dt)))
+  held = float(np.mean(values[max(0, start - window) : start])) if start > 0 else old_target
+  after = values[start:]
+  hits = np.nonzero(np.abs(after - new_target) < np.abs(after - held))[0]
+  return None if len(hits) == 0 else float((hits[0] + 1) * dt)
+
+
+def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, slice], dt: float) -> dict[str, Any]:
+  """The result dict (module docstring) of a rollout's host records."""
+  rec = jax.tree.map(np.asarray, records)
+  alive = rec.alive.astype(np.float64)
+  grid = columns["grid"]
+  tracking = np.mean(alive[:, grid] * rec.tracking[:, grid], axis=0)
+  rows, i = [], 0
+  for s in config.speeds:
+    for d in config.directions_deg:
+      rows.append({"speed": float(s), "direction_deg": float(d), "reward": float(tracking[i])})
+      i += 1
+  settle = int(round(config.settle_s / dt))
+  h_cols = np.arange(columns["height"].start, columns["height"].stop).reshape(len(config.heights), 4)
+  height = {}
+  for target, cols in zip(config.heights, h_cols):
+    w = alive[settle:, cols]
+    total = float(np.sum(w))  # None when every run fell before settling
+    height[f"{target:.1f}"] = float(np.sum(w * rec.height[settle:, cols]) / total) if total > 0 else None
+  start = int(round(config.switch_s / dt))
+  switch = {}
+  for j, (name, (sp0, h0, sp1, h1, what)) in enumerate(SWITCHES.items()):
+    col = columns["switch"].start + j
+    values = np.linalg.norm(rec.velocity[:, col], axis=-1) if what == "speed" else rec.height[:, col]
+    old, new = (sp0, sp1) if what == "speed" else (h0, h1)
+    fell = not bool(rec.alive[-1, col])
+    switch[name] = {"seconds": None if fell else switch_time(values, old, new, start, dt), "measured": what,
+                    "fell": fell}
+  return {"grid": rows, "mean_velocity_tracking_reward": float(np.mean(tracking)),
+          "mean_context_reward": float(np.mean(alive[:, grid] * rec.context_reward[:, grid])),
+          "fall_fraction": float(1.0 - np.mean(rec.alive[-1, grid])), "height": height, "switch": switch,
+          "switch_times": {k: v["seconds"] for k, v in switch.items()}}
+
+
+def plot_polar_grid(rows: Sequence[dict[str, float]], path: str | Path, title: str = "velocity tracking") -> Path:
+  """The Fig. 9 polar heat map (pcolormesh on a polar axis: angle = direction, radius = speed) as PNG."""
+  import matplotlib  # noqa: PLC0415
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # noqa: PLC0415
+
+  speeds = sorted({r["speed"] for r in rows})
+  dirs = sorted({r["direction_deg"] for r in rows})
+  values = np.full((len(speeds), len(dirs)), np.nan)
+  for r in rows:
+    values[speeds.index(r["speed"]), dirs.index(r["direction_deg"])] = r["reward"]
+  d_step = dirs[1] - dirs[0] if len(dirs) > 1 else 360.0
+  s_step = speeds[1] - speeds[0] if len(speeds) > 1 else 0.5
+  theta = np.radians(np.append(np.asarray(dirs) - d_step / 2, dirs[-1] + d_step / 2))
+  radius = np.append(np.asarray(speeds) - s_step / 2, speeds[-1] + s_step / 2)
+  fig = plt.figure(figsize=(5, 5))
+  ax = fig.add_subplot(projection="polar")
+  mesh = ax.pcolormesh(theta, radius, values, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
+  fig.colorbar(mesh, ax=ax, shrink=0.8, label="reward")
+  ax.set_title(f"{title} (radius: target speed m/s)")
+  path = Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=120, bbox_inches="tight")
+  plt.close(fig)
+  return path
+
+
+def write_grid_csv(rows: Sequence[dict[str, float]], path: str | Path) -> None:
+  with fileio.atomic_writer(path, "w") as f:
+    writer = csv.writer(f)
+    writer.writerow(["speed", "direction_deg", "reward"])
+    writer.writerows([[r["speed"], r["direction_deg"], f"{r['reward']:.6f}"] for r in rows])
+
+
+def evaluate_gait(
+    run_dir: str | Path,
+    *,
+    json_path: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    config: GaitEvalConfig | None = None,
+    step: int | None = None,
+) -> dict[str, Any]:
+  """Evaluates a stage-2 run (module docstring) and returns the result dict.
+
+  Args:
+    run_dir: a train-gait run directory.
+    json_path: where to write the JSON (optional).
+    out_dir: where to write ``grid.csv`` and ``fig9_velocity_tracking.png`` (optional).
+    config: grid and horizon (default: the paper's grid, 5 s).
+    step: the checkpoint step (default: the latest).
+
+  Returns:
+    ``{"grid": [{"speed", "direction_deg", "reward"}], "mean_velocity_tracking_reward", "mean_context_reward",
+    "fall_fraction", "height": {target m: mean root height m}, "switch": {...}, "switch_times", "meta"}``.
+  """
+  config = config or GaitEvalConfig()
+  policy = gait_lib.load_gait_policy(run_dir, step)
+  commands, headings, columns = build_commands(config, policy.run.env.pd.control_dt)
+  env = make_eval_env(policy, commands.shape[0])
+  rollout = make_command_rollout(policy, env, commands.shape[0])
+  records = jax.device_get(rollout(commands, headings, jax.random.PRNGKey(config.seed)))
+  result = summarize(records, config, columns, env.dt)
+  result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds,
+                    "num_envs": int(commands.shape[1]), "randomization": False}
+  if out_dir is not None:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_grid_csv(result["grid"], out / "grid.csv")
+    result["meta"]["figure"] = str(plot_polar_grid(result["grid"], out / "fig9_velocity_tracking.png"))
+  if json_path is not None:
+    fileio.write_text_atomic(json_path, json.dumps(result, indent=2) + "\n")
+  return result
