@@ -8,6 +8,11 @@
                          [--minutes M | --iterations N] [--resume] [--eval-every N]
   vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off]
   vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
+  vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--randomization]
+  vqloco train-gait --stage1 STAGE1_RUN --demos demos.npz --out RUN_DIR [--config F] [--set k=v ...]
+                    [--minutes M | --iterations N] [--resume]
+  vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR]
+  vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
 """
 
 from __future__ import annotations
@@ -171,6 +176,101 @@ def _cmd_render(args: argparse.Namespace) -> int:
   return 0
 
 
+# ------------------------------------------------------------------------------------ stage 2 (gait)
+
+
+def _cmd_record_demos(args: argparse.Namespace) -> int:
+  from vqloco.training import demos  # noqa: PLC0415
+
+  info = demos.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
+                            randomization=args.randomization, episodes_per_clip=args.episodes_per_clip,
+                            seed=args.seed)
+  gaits = ", ".join(f"{g} {n}" for g, n in info["steps_per_gait"].items() if n)
+  print(f"recorded {info['pairs']} (s^p, a) pairs ({gaits}) -> {info['path']}")
+  return 0
+
+
+def _cmd_train_gait(args: argparse.Namespace) -> int:
+  from pathlib import Path  # noqa: PLC0415
+
+  from vqloco.training import gait, gait_config, policy_io  # noqa: PLC0415
+
+  out = Path(args.out)
+  if args.resume and (out / "config.json").is_file() and args.config is None and not args.set:
+    run = gait.load_gait_run_config(out)  # continue with the run's own config
+    config, env_config = run.train, run.env
+  else:
+    stage1_env = policy_io.load_run_config(args.stage1).env
+    config, env_config = gait_config.load_gait_configs(args.config, args.set, stage1_env)
+  summary = gait.train_gait_activation(
+      config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+      resume=args.resume, env_config=env_config,
+  )
+  m, nan = summary["metrics"], float("nan")
+  print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
+        f"{summary['walltime_s']:.0f} s) -> {out}")
+  print(f"  context reward {m.get('reward/reward_context', nan):.3f}, adversarial reward "
+        f"{m.get('reward/adversarial', nan):.3f}, code perplexity {m.get('vq/perplexity', nan):.1f}")
+  return 0
+
+
+def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
+  from vqloco.training import gait_eval  # noqa: PLC0415
+
+  result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir)
+  heights = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height"].items())
+  print(f"velocity tracking reward {result['mean_velocity_tracking_reward']:.3f} over {len(result['grid'])} "
+        f"cells, context reward {result['mean_context_reward']:.3f}, falls {result['fall_fraction']:.2f}")
+  print(f"  root height per target: {heights}; wrote {args.json}")
+  return 0
+
+
+def _cmd_stick(args: argparse.Namespace) -> int:
+  from vqloco.commands import stick_rollout  # noqa: PLC0415
+
+  info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed)
+  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, mean speed error "
+        f"{info['mean_speed_error']} m/s -> {info['csv']}, {info['png']}")
+  return 0
+
+
+def _add_gait_commands(sub) -> None:
+  rec = sub.add_parser("record-demos", help="record (s^p, a) pairs of a stage-1 tracker for stage 2")
+  rec.add_argument("stage1_run", help="stage-1 run directory")
+  rec.add_argument("--out", required=True, help="demos .npz to write")
+  rec.add_argument("--seconds-per-clip", type=float, default=10.0)
+  rec.add_argument("--episodes-per-clip", type=int, default=1)
+  rec.add_argument("--randomization", action="store_true", help="domain randomization and pushes on")
+  rec.add_argument("--seed", type=int, default=0)
+  rec.set_defaults(func=_cmd_record_demos)
+
+  train = sub.add_parser("train-gait", help="train the stage-2 gait-activation policy")
+  train.add_argument("--stage1", required=True, help="stage-1 run directory (decoder and codebook frozen)")
+  train.add_argument("--demos", required=True, help="demos .npz of record-demos")
+  train.add_argument("--out", required=True, help="run directory")
+  train.add_argument("--config", default=None, help="JSON or TOML (GaitTrainConfig sections, optional 'env')")
+  train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a key (num_envs=64, amp.scale_adversarial=0.5, env.max_episode_steps=200)")
+  budget = train.add_mutually_exclusive_group()
+  budget.add_argument("--minutes", type=float, default=None, help="wall-time budget")
+  budget.add_argument("--iterations", type=int, default=None, help="total iterations (default ppo.num_iterations)")
+  train.add_argument("--resume", action="store_true", help="continue the run in --out")
+  train.set_defaults(func=_cmd_train_gait)
+
+  ev = sub.add_parser("evaluate-gait", help="Fig. 9 velocity-tracking grid, heights and gait-switch times")
+  ev.add_argument("run_dir", help="run directory of train-gait")
+  ev.add_argument("--json", required=True, help="JSON file to write")
+  ev.add_argument("--out-dir", default=None, help="folder for grid.csv and the polar PNG")
+  ev.set_defaults(func=_cmd_evaluate_gait)
+
+  stick = sub.add_parser("stick", help="follow a stick command; plots commanded vs achieved")
+  stick.add_argument("run_dir", help="run directory of train-gait")
+  stick.add_argument("--path", required=True, help="square | stop_sit | run | jump | marker file (.csv/.npy/.npz)")
+  stick.add_argument("--out", required=True, help="folder for stick_rollout.csv / .png")
+  stick.add_argument("--seed", type=int, default=0)
+  stick.set_defaults(func=_cmd_stick)
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   sub = parser.add_subparsers(dest="command", required=True)
@@ -242,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stop at the env's early termination (default: show falls too)")
   rend.add_argument("--no-shadows", action="store_true", help="faster software rendering")
   rend.set_defaults(func=_cmd_render)
+  _add_gait_commands(sub)
   return parser
 
 
