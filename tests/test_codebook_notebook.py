@@ -66,7 +66,8 @@ def test_notebook_prints_the_codebook_numbers(executed):
   assert len(clip_steps) == 2 and sum(clip_steps) == steps  # both clips, every step counted once
   gait_steps = [int(n) for n in re.findall(r"codes, (\d+) steps", text)]
   assert sum(gait_steps) == steps  # the per-gait rows split the same steps
-  first, second = _number(r"PCA explained variance: ([\d.]+)", text), _number(r"variance: [\d.]+, ([\d.]+)", text)
+  first = _number(r"PCA explained variance: ([\d.]+)", text)
+  second = _number(r"PCA explained variance: [\d.]+, ([\d.]+)", text)
   assert 0 < second <= first and first + second <= 1.0 + 1e-6
   assert ("t-SNE skipped" in text) == (not analysis.tsne_available())
   assert re.search(rf"fallen at \d+ of {2 * CODE_STEPS} steps", text)

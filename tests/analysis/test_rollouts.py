@@ -76,10 +76,12 @@ def test_code_rollout_starts_at_home_and_feeds_the_decoder(run, code_rollout):
   assert code_rollout.root_pos[0, 2] == pytest.approx(0.3235, abs=1e-4)  # the home keyframe height
   # Step 0 by hand: proprio = the home state three times, zero previous actions; normalise; decode code 3.
   nets, params = run.policy.nets, run.policy.params
-  state = observations.proprio_from_state(env.physics.robot, jnp.asarray(home), jnp.zeros(env.physics.mjx_model.nv))
+  qvel = jnp.zeros(env.physics.mjx_model.nv)
+  state = observations.proprio_from_state(env.physics.robot, jnp.asarray(home), qvel)
   proprio = jnp.concatenate([jnp.tile(state, 3), jnp.zeros(36)])
-  p, f, c = nets.observation_sizes
-  normalized = nets.normalize(run.policy.normalizer, networks.Observation(proprio, jnp.zeros(f), jnp.zeros(c)))
+  _, f, c = nets.observation_sizes
+  obs = networks.Observation(proprio, jnp.zeros(f), jnp.zeros(c))
+  normalized = nets.normalize(run.policy.normalizer, obs)
   expected, _ = nets.decode(params, normalized.proprio, params["codebook"][CODES[0]])
   np.testing.assert_allclose(code_rollout.actions[0], expected, rtol=1e-5, atol=1e-7)
 

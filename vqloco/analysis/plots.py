@@ -26,11 +26,13 @@ def plot_usage(counts_by_gait: np.ndarray, top: int | None = None) -> Figure:
 
   Args:
     counts_by_gait: [G, K] steps per gait and code (:func:`vqloco.analysis.codebook.usage_by_gait`).
-    top: show only the ``top`` most used codes, sorted by use (default: all codes in index order).
+    top: show only the (at most ``top``) used codes, most used first (default: all codes in index order).
   """
   counts_by_gait = np.asarray(counts_by_gait)
   total = counts_by_gait.sum(axis=0)
-  order = np.argsort(-total, kind="stable")[:top] if top else np.arange(total.size)
+  order = np.arange(total.size)
+  if top:
+    order = np.argsort(-total, kind="stable")[: min(top, max(1, int(np.sum(total > 0))))]
   fig, ax = plt.subplots(figsize=(10, 3.5), constrained_layout=True)
   x = np.arange(order.size)
   bottom = np.zeros(order.size)
