@@ -96,9 +96,11 @@ def test_code_rollout_is_deterministic_and_validates_codes(run, code_rollout):
 
 
 def test_decoder_env_config_copies_the_stage1_action_settings():
-  stage1 = dataclasses.replace(imitation_env.default_config(), action_space="delta_q", action_scale=0.25)
+  stage1 = dataclasses.replace(imitation_env.default_config(), action_space="delta_q", action_scale=2,
+                               action_prior_gain=0.5)  # an int scale counts as the same setting as 2.0
   config = analysis.decoder_env_config(stage1, 40)
-  assert (config.action_space.value, config.action_scale, config.pd) == ("delta_q", 0.25, stage1.pd)
+  assert (config.action_space.value, config.action_scale, config.pd) == ("delta_q", 2, stage1.pd)
+  assert config.action_prior_gain == 0.5
   assert not config.randomization.enabled and not config.termination.early_termination
   assert config.max_episode_steps == 41 and not config.targets.random_initial_heading
 

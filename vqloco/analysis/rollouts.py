@@ -186,6 +186,14 @@ class CodeRollout(NamedTuple):
   control_dt: float
 
 
+def _same_kind(a: Any, b: Any) -> bool:
+  """Values of the same type, or both real numbers (a config's 2 and 2.0 are the same setting)."""
+  def is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+  return (is_number(a) and is_number(b)) or type(a) is type(b)
+
+
 def decoder_env_config(
     env_config: imitation_env.ImitationEnvConfig, num_steps: int
 ) -> gait_env.GaitActivationEnvConfig:
@@ -195,7 +203,7 @@ def decoder_env_config(
   default = gait_env.default_gait_config()
   shared = {
       f.name: getattr(env_config, f.name) for f in dataclasses.fields(default)
-      if hasattr(env_config, f.name) and type(getattr(env_config, f.name)) is type(getattr(default, f.name))
+      if hasattr(env_config, f.name) and _same_kind(getattr(env_config, f.name), getattr(default, f.name))
   }
   config = dataclasses.replace(default, **shared)
   return dataclasses.replace(
