@@ -7,6 +7,8 @@ the reason when no OpenGL backend works on this machine (vqloco.render.check_ren
 from __future__ import annotations
 
 import dataclasses
+import os
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -199,3 +201,43 @@ def test_robot_model_of_the_render_scene_matches_the_sim(robot):
   assert model.nq == robot.model.nq and model.nbody == robot.model.nbody
   assert robot_lib.make_robot(model).root_qpos_adr == robot.root_qpos_adr
   assert model.mat_reflectance.max() == 0.0 and model.vis.global_.offwidth >= W
+
+
+def test_mujoco_gl_default_only_without_display_or_user_setting(monkeypatch):
+  from vqloco import _runtime
+
+  monkeypatch.delitem(sys.modules, "mujoco")  # as before mujoco's first import (restored afterwards)
+  for var in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY"):
+    monkeypatch.delenv(var, raising=False)
+  monkeypatch.setattr(_runtime.platform, "system", lambda: "Linux")
+  fake = (("egl", (("libvqloco_missing.so",),)), ("osmesa", (("libc.so.6",),)))  # only "osmesa" loads
+  monkeypatch.setattr(_runtime, "HEADLESS_GL_BACKENDS", fake)
+  assert _runtime.default_mujoco_gl() == "osmesa"
+  monkeypatch.setenv("DISPLAY", ":0")
+  _runtime.configure_mujoco_gl()
+  assert "MUJOCO_GL" not in os.environ  # a display: MuJoCo's own default (GLFW)
+  monkeypatch.delenv("DISPLAY")
+  _runtime.configure_mujoco_gl()
+  assert os.environ["MUJOCO_GL"] == "osmesa"
+  monkeypatch.setenv("MUJOCO_GL", "glfw")
+  _runtime.configure_mujoco_gl()
+  assert os.environ["MUJOCO_GL"] == "glfw"  # the user's choice is kept
+  monkeypatch.delenv("MUJOCO_GL")
+  monkeypatch.setattr(_runtime, "HEADLESS_GL_BACKENDS", fake[:1])
+  _runtime.configure_mujoco_gl()
+  assert "MUJOCO_GL" not in os.environ  # nothing loads: leave it unset
+
+
+def test_camera_follows_the_chosen_target(gl, robot):
+  """Ghost 3 m ahead of the robot: following the robot shows the dark robot, following the ghost does not."""
+  home = robot.home_qpos[None]
+  ahead = home.copy()
+  ahead[0, robot.root_qpos_adr] += 3.0
+
+  def dark_fraction(target: str) -> float:
+    f = render.render_frames(home, ahead, width=W, height=H, camera=render.CameraConfig(target=target))
+    return float((f[0].max(axis=-1) < 60).mean())  # robot pixels (the floor and the ghost are light)
+
+  assert dark_fraction("robot") > 0.02 and dark_fraction("reference") < 0.2 * dark_fraction("robot")
+  with pytest.raises(ValueError, match="CameraConfig.target"):
+    render.CameraConfig(target="sky")

@@ -57,14 +57,15 @@ def configure_compilation_cache() -> None:
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-# Headless OpenGL backends in order of preference: (MUJOCO_GL value, shared libraries that provide it).
-HEADLESS_GL_BACKENDS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("egl", ("libEGL.so.1", "libEGL.so")),
-    ("osmesa", ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")),
+# Headless OpenGL backends in order of preference: (MUJOCO_GL value, library groups it needs: one library of
+# every group must load). EGL needs the GLVND loader and a vendor library (Mesa's software one, or NVIDIA's).
+HEADLESS_GL_BACKENDS: tuple[tuple[str, tuple[tuple[str, ...], ...]], ...] = (
+    ("egl", (("libEGL.so.1", "libEGL.so"), ("libEGL_mesa.so.0", "libEGL_nvidia.so.0"))),
+    ("osmesa", (("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"),)),
 )
 
 
-def _loads(libraries: tuple[str, ...]) -> bool:
+def _loads_any(libraries: tuple[str, ...]) -> bool:
   for name in libraries:
     try:
       ctypes.CDLL(name)
@@ -76,8 +77,8 @@ def _loads(libraries: tuple[str, ...]) -> bool:
 
 def default_mujoco_gl() -> str | None:
   """The headless ``MUJOCO_GL`` backend this machine can load (``"egl"``, ``"osmesa"``), or None."""
-  for backend, libraries in HEADLESS_GL_BACKENDS:
-    if _loads(libraries):
+  for backend, groups in HEADLESS_GL_BACKENDS:
+    if all(_loads_any(group) for group in groups):
       return backend
   return None
 

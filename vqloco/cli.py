@@ -164,6 +164,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     result = render.render_imitation(
         args.run_dir, args.clip, args.out, seconds=args.seconds, gif=args.gif,
         early_termination=args.early_termination, width=args.width, height=args.height, style=style,
+        camera=render.CameraConfig(target=args.follow),
     )
   except render.RenderingUnavailableError as err:
     print(f"vqloco: error: {err}", file=sys.stderr)
@@ -338,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
   rend.add_argument("--height", type=int, default=480)
   rend.add_argument("--ghost", choices=["overlay", "beside"], default="overlay",
                     help="reference ghost on the robot or beside it")
+  rend.add_argument("--follow", choices=["robot", "reference", "both"], default="robot",
+                    help="what the camera follows")
   rend.add_argument("--early-termination", action="store_true",
                     help="stop at the env's early termination (default: show falls too)")
   rend.add_argument("--no-shadows", action="store_true", help="faster software rendering")

@@ -22,15 +22,19 @@ import warnings
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vqloco import fileio, paths
+from vqloco import fileio, networks, paths
 from vqloco import robot as robot_lib
 from vqloco.envs.obstacles import Obstacles
+from vqloco.motion.sampling import sample_reference
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 GHOST_LAYOUTS = ("overlay", "beside")
+CAMERA_TARGETS = ("robot", "reference", "both")
 _GL_HELP = ("install a headless OpenGL backend (apt-get install libegl1 libgl1-mesa-dri, or libosmesa6) and "
             "set MUJOCO_GL=egl or MUJOCO_GL=osmesa before Python starts (see README 'Rendering')")
 
@@ -49,7 +53,9 @@ class CameraConfig:
     elevation: camera elevation, degrees (negative looks down).
     lookat_height: height of the look-at point, m (fixed, so the camera does not bob with the trunk).
     smoothing: weight of the new root position per frame, in (0, 1]; 1 follows it rigidly.
-    track: follow the robot; False looks at the first frame's root position throughout.
+    track: follow the target; False looks at the first frame's target throughout.
+    target: what the camera follows: "robot" (the sim robot), "reference" (the ghost) or "both" (their
+      midpoint; the "beside" layout always uses it).
   """
 
   distance: float = 1.6
@@ -58,8 +64,11 @@ class CameraConfig:
   lookat_height: float = 0.22
   smoothing: float = 0.25
   track: bool = True
+  target: str = "robot"
 
   def __post_init__(self):
+    if self.target not in CAMERA_TARGETS:
+      raise ValueError(f"CameraConfig.target must be one of {CAMERA_TARGETS}, got {self.target!r}")
     if not self.distance > 0:
       raise ValueError(f"CameraConfig.distance must be > 0 m, got {self.distance}")
     if not 0 < self.smoothing <= 1:
@@ -237,10 +246,16 @@ def render_frames(
   ghost = None if ghost_qpos is None else _check_qpos("ghost_qpos", ghost_qpos, model.nq, len(qpos)).copy()
   root = robot_lib.make_robot(model).root_qpos_adr
   tracked = qpos[:, root : root + 2]
-  if ghost is not None and style.ghost_layout == "beside":
-    ghost[:, root : root + 3] += np.asarray(style.beside_offset)
-    tracked = 0.5 * (tracked + ghost[:, root : root + 2])
-  lookat = compute_camera_track(tracked if camera.track else tracked[:1].repeat(len(qpos), 0), camera.smoothing)
+  if ghost is not None:
+    beside = style.ghost_layout == "beside"
+    if beside:
+      ghost[:, root : root + 3] += np.asarray(style.beside_offset)
+    if beside or camera.target == "both":
+      tracked = 0.5 * (tracked + ghost[:, root : root + 2])
+    elif camera.target == "reference":
+      tracked = ghost[:, root : root + 2]
+  tracked = tracked if camera.track else tracked[:1].repeat(len(qpos), 0)
+  lookat = compute_camera_track(tracked, camera.smoothing)
   cam = mujoco.MjvCamera()
   cam.distance, cam.azimuth, cam.elevation = camera.distance, camera.azimuth, camera.elevation
   boxes = _obstacle_frames(obstacles, len(qpos))
@@ -370,12 +385,7 @@ class ImitationRollout(NamedTuple):
 
 def _make_rollout_fn(env: Any, nets: Any, num_steps: int):
   """Jitted ``(params, normalizer, clip_id, key) -> (qpos, ref qpos, obstacles, done, truncated, codes)``."""
-  import jax  # noqa: PLC0415
-  import jax.numpy as jnp  # noqa: PLC0415
-
-  from vqloco import networks  # noqa: PLC0415
-  from vqloco.motion.sampling import sample_reference  # noqa: PLC0415
-  from vqloco.training import evaluate  # noqa: PLC0415
+  from vqloco.training import evaluate  # noqa: PLC0415  (training is heavy; only stage-1 videos need it)
 
   def run(params, normalizer, clip_id, key):
     def step(state, _):
@@ -398,8 +408,6 @@ def rollout_imitation(policy: Any, env: Any, clip_id: int, num_steps: int, seed:
   Frame t is the state before step t; frames stop after the step whose episode ends (the env auto-resets
   there) or before the first non-finite pose.
   """
-  import jax  # noqa: PLC0415
-
   fn = _make_rollout_fn(env, policy.nets, num_steps)
   qpos, ref, obstacles, done, truncated, codes = jax.device_get(
       fn(policy.params, policy.normalizer, np.int32(clip_id), jax.random.PRNGKey(seed)))
@@ -451,7 +459,7 @@ def render_imitation(
     run_dir: a stage-1 run directory (vqloco.training.imitation.train_imitation).
     clip: name of one of the run's clips.
     out: ``.mp4`` or ``.gif`` to write.
-    seconds: video length, s (at most the clip's length for non-looping clips).
+    seconds: video length, s (at most the clip's length; looping clips: the evaluation's 20 s).
     gif: also write a GIF beside an ``.mp4`` (same name, ``.gif``).
     early_termination: stop at the env's early termination (default: show falls too).
     width, height, camera, style: as :func:`render_frames`.
@@ -483,11 +491,11 @@ def render_imitation(
   written = [write_video(frames, out, 1.0 / env.dt)]
   if gif and out.suffix.lower() != ".gif":
     written.append(write_video(frames, out.with_suffix(".gif"), 1.0 / env.dt))
-  robot = env.physics.robot
-  j, r = robot.joint_qpos_adr, robot.root_qpos_adr
+  j, r = env.physics.robot.joint_qpos_adr, env.physics.robot.root_qpos_adr
+  root_error = np.linalg.norm(roll.qpos[:, r : r + 3] - roll.ref_qpos[:, r : r + 3], axis=-1)
   return {
       "paths": [str(p) for p in written], "clip": clip, "frames": len(frames),
       "seconds": len(frames) * env.dt, "ended": roll.ended, "checkpoint_step": policy.step,
       "joint_rmse_rad": float(np.sqrt(np.mean((roll.qpos[:, j] - roll.ref_qpos[:, j]) ** 2))),
-      "root_pos_error_m": float(np.mean(np.linalg.norm(roll.qpos[:, r:r + 3] - roll.ref_qpos[:, r:r + 3], -1))),
+      "root_pos_error_m": float(np.mean(root_error)),
   }
