@@ -227,15 +227,15 @@ def compute_pd_targets(
 
 
 def compute_hold_action(
-    action_space: ActionSpace | str, q: jnp.ndarray, qd: jnp.ndarray, home_q: jnp.ndarray, control_dt: float
+    action_space: ActionSpace | str, q: jnp.ndarray, qd: jnp.ndarray, target_q: jnp.ndarray, control_dt: float
 ) -> jnp.ndarray:
-  """[..., 12] the action that makes the PD targets q* = q₀ (and q̇* = (q₀ − q)/Δt in Δq̇)."""
+  """[..., 12] the action whose PD targets are q* = ``target_q`` (and q̇* = (q* − q)/Δt in Δq̇), rad or rad/s."""
   space = ActionSpace(action_space)
   if space is ActionSpace.DELTA_QDOT:
-    return (home_q - q) / control_dt - qd
+    return (target_q - q) / control_dt - qd
   if space is ActionSpace.DELTA_Q:
-    return home_q - q
-  return jnp.broadcast_to(home_q, q.shape)
+    return target_q - q
+  return jnp.broadcast_to(target_q, q.shape)
 
 
 def compute_pd_torque(

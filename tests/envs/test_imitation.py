@@ -440,3 +440,21 @@ def test_brax_api_and_vmap_wrapper(env, first):
   state = jax.jit(wrapped.reset)(jax.random.PRNGKey(3))
   assert state.obs["state"].shape == (4, 210) and state.info["truncation"].shape == (4,)
   assert isinstance(state.pipeline_state, type(first.pipeline_state))
+
+
+@pytest.mark.parametrize("space, scale, prior", [("delta_qdot", 1.0, 0.0), ("delta_qdot", 10.0, 1.0),
+                                                 ("delta_q", 0.5, 0.5), ("absolute", 2.0, 1.0)])
+def test_teacher_action_tracks_the_nearest_future_reference(env, first, space, scale, prior):
+  """The kickstarting teacher's action, scaled and through the prior, gives PD targets q* = q_ref(t+0.03)."""
+  import dataclasses  # noqa: PLC0415
+
+  cfg = dataclasses.replace(env.config, action_space=space, action_scale=scale, action_prior_gain=prior)
+  teacher_env = imitation.ImitationEnv(env.library, cfg, physics=env.physics, apex_frames=None)
+  obs = np.asarray(first.obs["state"])
+  proprio, future = obs[:, :126], obs[:, 126:]
+  action = teacher_env.teacher_action(jnp.asarray(proprio), jnp.asarray(future))
+  q, qd = proprio[:, 60:72], proprio[:, 72:84]  # the latest proprio state (t)
+  home = jnp.asarray(env.physics.robot.home_joint_angles, jnp.float32)
+  q_target, _ = robot_lib.compute_pd_targets(space, scale * action, q, qd, env.dt, prior_gain=prior,
+                                             home_q=home)
+  np.testing.assert_allclose(q_target, future[:, :12], atol=1e-5)

@@ -125,3 +125,24 @@ def test_ppo_loss_adds_up_its_terms_and_trains_the_encoder():
   assert all(float(jnp.sum(jnp.abs(g))) > 0 for g in jax.tree.leaves(grads["encoder"]))
   assert float(jnp.sum(jnp.abs(grads["codebook"]))) > 0  # from the VQ codebook term
   assert float(jnp.sum(jnp.abs(grads["log_std"]))) > 0
+
+
+def test_teacher_loss_hand_computed():
+  from vqloco.learning import ppo as ppo_lib  # noqa: PLC0415
+
+  mean = jnp.array([[1.0, 2.0], [0.0, 0.0]])
+  teacher = jnp.array([[0.0, 0.0], [1.0, 1.0]])
+  weight = jnp.array([1.0, 0.5])
+  # sample 0: mean((1, 4)) = 2.5; sample 1: mean((1, 1)) = 1; weighted mean (2.5 + 0.5) / 2 = 1.5
+  np.testing.assert_allclose(ppo_lib.compute_teacher_loss(mean, teacher, weight), 1.5, rtol=1e-6)
+  grad = jax.grad(lambda t: ppo_lib.compute_teacher_loss(mean, t, weight))(teacher)
+  np.testing.assert_allclose(grad, 0.0)  # the teacher gets no gradient
+
+
+def test_teacher_weight_decays_linearly_to_zero():
+  from vqloco.training import ppo_loop  # noqa: PLC0415
+  from vqloco.training.config import TrainConfig  # noqa: PLC0415
+
+  cfg = TrainConfig().with_overrides(["ppo.teacher_coef=2.0", "ppo.teacher_iterations=10"])
+  weights = [float(ppo_loop.teacher_weight(cfg, jnp.int32(i))) for i in (0, 5, 10, 20)]
+  np.testing.assert_allclose(weights, [2.0, 1.0, 0.0, 0.0])

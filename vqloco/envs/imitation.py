@@ -458,6 +458,25 @@ class ImitationEnv(base.RobotEnv):
                          info={"truncation": trunc_f}, key=key_next, tally=tally, truncation=trunc_f,
                          final_obs=obs)
 
+  def teacher_action(self, proprio: jnp.ndarray, future: jnp.ndarray) -> jnp.ndarray:
+    """[..., 12] the kickstarting teacher (beyond the paper), in policy units: PD tracking of the nearest
+    future reference, i.e. the action whose PD targets are q* = q_ref(t + 0.03 s).
+
+    Args:
+      proprio: [..., 126] raw proprio observation (vqloco.envs.observations layout).
+      future: [..., 84] raw future targets.
+    """
+    cfg, size = self._config, observations.PROPRIO_STATE_SIZE
+    latest = proprio[..., (observations.HISTORY_STEPS - 1) * size : observations.HISTORY_STEPS * size]
+    q, qd, q_ref = latest[..., :12], latest[..., 12:24], future[..., :12]
+    action = robot_lib.compute_hold_action(cfg.action_space, q, qd, q_ref, self.dt)
+    if cfg.action_prior_gain:
+      home = jnp.asarray(self._robot.home_joint_angles, jnp.float32)
+      action = action - cfg.action_prior_gain * robot_lib.compute_hold_action(
+          cfg.action_space, q, qd, home, self.dt
+      )
+    return action / cfg.action_scale
+
   # ----------------------------------------------------------------------------------------- sampler
 
   def update_sampler(self, state: ImitationState, axis_name: str | None = None) -> ImitationState:

@@ -152,6 +152,8 @@ class PPOBatch(NamedTuple):
     value: [N] V(s) at collection time.
     advantage: [N] GAE advantages.
     target: [N] value targets (returns).
+    teacher: [N, A] a teacher's actions for the kickstarting term, or None.
+    teacher_weight: [N] that term's weight for each sample (the loop's decayed coefficient), or None.
   """
 
   obs: policy_lib.Observation
@@ -162,6 +164,17 @@ class PPOBatch(NamedTuple):
   value: jnp.ndarray
   advantage: jnp.ndarray
   target: jnp.ndarray
+  teacher: jnp.ndarray | None = None
+  teacher_weight: jnp.ndarray | None = None
+
+
+def compute_teacher_loss(mean: jnp.ndarray, teacher: jnp.ndarray, weight: jnp.ndarray) -> jnp.ndarray:
+  """Kickstarting (Schmitt et al. 2018) with a deterministic teacher: mean_n w_n · mean_a (μ − a*)².
+
+  Args:
+    mean: [N, A] the policy's mean action; teacher: [N, A] the teacher's action; weight: [N].
+  """
+  return jnp.mean(weight * jnp.mean(jnp.square(mean - jax.lax.stop_gradient(teacher)), axis=-1))
 
 
 def compute_ppo_loss(
@@ -175,7 +188,7 @@ def compute_ppo_loss(
 ) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
   """The stage-1 objective: all terms are added up here.
 
-  loss = surrogate + value_coef * value_loss - entropy_coef * entropy + L_vq
+  loss = surrogate + value_coef * value_loss - entropy_coef * entropy + L_vq [+ kickstarting term]
 
   Args:
     params: network params.
@@ -201,6 +214,13 @@ def compute_ppo_loss(
       out.quantized.z, out.quantized.code, coefs.vq_alpha, coefs.vq_beta, coefs.vq_codebook_term
   )
   loss = policy_loss + coefs.value_coef * value_loss - coefs.entropy_coef * entropy + vq_term
+  teacher_metrics = {}
+  if batch.teacher is not None:
+    teacher_loss = compute_teacher_loss(out.mean, batch.teacher, batch.teacher_weight)
+    loss = loss + teacher_loss
+    teacher_metrics = {
+        "train/teacher_loss": teacher_loss, "train/teacher_weight": jnp.mean(batch.teacher_weight)
+    }
   kl = jnp.mean(gaussian_kl(batch.mean, batch.std, out.mean, out.std))
   metrics = {
       "train/total_loss": loss,
@@ -210,5 +230,6 @@ def compute_ppo_loss(
       **policy_metrics,
       **value_metrics,
       **vq_metrics,
+      **teacher_metrics,
   }
   return loss, metrics

@@ -49,6 +49,11 @@ class PPOConfig:
     normalize_observations: brax running-statistics observation normalisation.
     reward_scale: multiplies rewards before GAE.
     num_devices: devices to split the envs over; 0 means all local devices.
+    teacher_coef: kickstarting weight (beyond the paper; 0: off): the policy mean is also pulled toward the
+      env's teacher action (``env.teacher_action``, e.g. PD tracking of the reference) by
+      coef · mean (μ − a*)², decayed linearly to 0 over ``teacher_iterations``; ``adaptive_kl`` holds the
+      rate at ``learning_rate`` meanwhile (the term moves the mean on purpose).
+    teacher_iterations: iterations over which the kickstarting weight decays to 0.
   """
 
   num_envs: int = 256
@@ -72,6 +77,8 @@ class PPOConfig:
   normalize_observations: bool = True
   reward_scale: float = 1.0
   num_devices: int = 0
+  teacher_coef: float = 0.0
+  teacher_iterations: int = 50
 
   def __post_init__(self):
     for name in ("num_envs", "unroll_length", "num_minibatches", "update_epochs", "num_iterations"):
@@ -80,7 +87,9 @@ class PPOConfig:
     for name in ("learning_rate", "desired_kl", "min_learning_rate", "max_learning_rate", "clip_eps",
                  "max_grad_norm", "reward_scale"):
       _require(getattr(self, name) > 0, f"ppo.{name}", "a number > 0", getattr(self, name))
-    for name in ("entropy_coef", "value_coef"):
+    _require(self.teacher_iterations >= 1, "ppo.teacher_iterations", "an integer >= 1",
+             self.teacher_iterations)
+    for name in ("entropy_coef", "value_coef", "teacher_coef"):
       _require(getattr(self, name) >= 0, f"ppo.{name}", "a number >= 0", getattr(self, name))
     for name in ("gamma", "gae_lambda"):
       _require(0 <= getattr(self, name) <= 1, f"ppo.{name}", "a number in [0, 1]", getattr(self, name))

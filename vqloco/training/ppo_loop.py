@@ -15,6 +15,8 @@ Env contract (Brax API, single env; the loop vmaps it):
   cut, and ``final_obs`` holds the observation of the true next state before the reset (equal to ``obs``
   when not done) so truncated steps bootstrap from it. Each is read from ``State.info[name]`` or, failing
   that, a ``State`` attribute of that name (a typed field); both must exist from ``reset`` on.
+* Optional ``teacher_action(proprio [..., P], future [..., F]) -> [..., A]``: a teacher's action in the
+  policy's units, needed when ``ppo.teacher_coef`` > 0 (kickstarting).
 * Optional ``update_sampler(state[, axis_name]) -> state``: called once per iteration, after the rollout,
   on the batched (per-device) env state, so the env can turn the episodes it finished into new
   prioritized-sampling scores. With several devices it must accept ``axis_name`` and ``jax.lax.psum`` its
@@ -135,6 +137,8 @@ def minibatch_step(
   opt_state = carry.opt_state
   if cfg.ppo.lr_schedule == "adaptive_kl":
     lr = adapt_learning_rate(cfg.ppo, opt_state.hyperparams["learning_rate"], metrics["train/kl"])
+    if batch.teacher is not None:  # kickstarting moves the mean on purpose: hold the rate until it ends
+      lr = jnp.where(batch.teacher_weight[0] > 0, cfg.ppo.learning_rate, lr)
     opt_state = opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
   updates, opt_state = make_optimizer(cfg.ppo).update(grads, opt_state, carry.params)
   params = optax.apply_updates(carry.params, updates)
@@ -253,8 +257,17 @@ def rollout(
   return state, data
 
 
-def make_batch(cfg: TrainConfig, data: Transition) -> ppo_lib.PPOBatch:
-  """GAE on the [T, B] rollout, flattened to [T * B] samples."""
+def teacher_weight(cfg: TrainConfig, iteration: jnp.ndarray) -> jnp.ndarray:
+  """[] the kickstarting weight at ``iteration``: ``teacher_coef`` decayed linearly to 0."""
+  fraction = 1.0 - iteration.astype(jnp.float32) / cfg.ppo.teacher_iterations
+  return cfg.ppo.teacher_coef * jnp.clip(fraction, 0.0, 1.0)
+
+
+def make_batch(
+    cfg: TrainConfig, data: Transition, teacher: jnp.ndarray | None = None, weight: jnp.ndarray | None = None
+) -> ppo_lib.PPOBatch:
+  """GAE on the [T, B] rollout, flattened to [T * B] samples; ``teacher`` [T, B, A] actions and the scalar
+  ``weight`` feed the optional kickstarting term."""
   targets, advantages = ppo_lib.compute_gae(
       data.reward * cfg.ppo.reward_scale, data.value, data.next_value, data.termination,
       data.truncation, cfg.ppo.gamma, cfg.ppo.gae_lambda,
@@ -264,6 +277,8 @@ def make_batch(cfg: TrainConfig, data: Transition) -> ppo_lib.PPOBatch:
       obs=jax.tree.map(flat, data.obs), action=flat(data.action), log_prob=flat(data.log_prob),
       mean=flat(data.mean), std=flat(data.std), value=flat(data.value), advantage=flat(advantages),
       target=flat(targets),
+      teacher=None if teacher is None else flat(teacher),
+      teacher_weight=None if teacher is None else jnp.full(flat(targets).shape, weight),
   )
 
 
@@ -319,7 +334,10 @@ def train_step(
   key_rollout, key_reinit, key_next = jax.random.split(state.learner.key, 3)
   learner = state.learner.replace(key=key_next)
   state, data = rollout(cfg, nets, env, learner, state, key_rollout)
-  batch = make_batch(cfg, data)
+  teacher = None
+  if cfg.ppo.teacher_coef > 0:
+    teacher = env.teacher_action(data.obs.proprio, data.obs.future)
+  batch = make_batch(cfg, data, teacher, teacher_weight(cfg, state.iteration))
 
   def epoch(c, _):
     return sgd_step(cfg, nets, c, batch)
@@ -450,6 +468,8 @@ def make_train(
     devices = jax.devices()[:count]
   validate_devices(config.ppo, len(devices))
   check_env(env, nets)
+  if config.ppo.teacher_coef > 0 and not hasattr(env, "teacher_action"):
+    raise ValueError(f"config ppo.teacher_coef > 0 but env {type(env).__name__} has no teacher_action")
   local_envs = config.ppo.num_envs // len(devices)
   if len(devices) > 1 and devices[0].platform == "cpu" and local_envs > CPU_MAX_ENVS_PER_DEVICE:
     warnings.warn(
