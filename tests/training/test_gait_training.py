@@ -1,0 +1,131 @@
+"""Stage-2 training end to end on tiny configs: bitwise resume, the frozen stage-1 decoder, the run
+directory, configs; and (slow) a seeded run that improves the context reward."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import vqloco  # noqa: F401
+from tests.training import gait_helpers as helpers
+from vqloco import robot as robot_lib
+from vqloco.training import checkpoint, gait, gait_config, policy_io
+from vqloco.training import logging as logging_lib
+
+TIMING = ("train/env_steps_per_s", "train/walltime_s")
+
+
+@pytest.fixture(scope="module")
+def runs():
+  return helpers.gait_runs()
+
+
+def test_resumed_gait_run_equals_the_uninterrupted_run_bitwise(runs):
+  a, b, first, resumed = runs
+  assert (first["iterations"], resumed["start_iteration"], resumed["iterations"]) == (2, 2, 4)
+  state_a, config_a = checkpoint.load_checkpoint(a)
+  state_b, config_b = checkpoint.load_checkpoint(b)
+  assert config_a == config_b
+  leaves_a, leaves_b = jax.tree.leaves(state_a), jax.tree.leaves(state_b)
+  assert len(leaves_a) == len(leaves_b) > 100  # params, two optimizers, discriminator, normalisers, envs, key
+  for x, y in zip(leaves_a, leaves_b):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  metrics_a, metrics_b = logging_lib.read_metrics(a), logging_lib.read_metrics(b)
+  np.testing.assert_array_equal(metrics_a["step"], [1, 2, 3, 4])
+  for key in set(metrics_a) - set(TIMING):
+    np.testing.assert_array_equal(metrics_a[key], metrics_b[key], err_msg=key)
+
+
+def test_frozen_decoder_and_codebook_are_the_stage1_ones_bitwise(runs):
+  a = runs[0]
+  stage1 = policy_io.load_policy(helpers.stage1_run())
+  loaded = gait.load_gait_policy(a)
+  assert loaded.step == 4
+  raw, _ = checkpoint.load_checkpoint(a)  # what the run saved after 4 iterations of training
+  for name in ("codebook", "log_std"):
+    np.testing.assert_array_equal(np.asarray(raw["frozen"]["params"][name]), np.asarray(stage1.params[name]))
+  for x, y in zip(jax.tree.leaves(loaded.frozen.params["decoder"]), jax.tree.leaves(stage1.params["decoder"])):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  np.testing.assert_array_equal(np.asarray(loaded.frozen.proprio_mean), np.asarray(stage1.normalizer.mean.proprio))
+  np.testing.assert_array_equal(np.asarray(loaded.frozen.proprio_std), np.asarray(stage1.normalizer.std.proprio))
+  # The trainable part did change, and the optimizer state holds only it.
+  assert set(raw["learner"]["params"]) == {"encoder", "value"}
+  opt_leaves = len(jax.tree.leaves(raw["learner"]["opt_state"]))
+  assert opt_leaves < 3 * len(jax.tree.leaves(raw["learner"]["params"])) + 10  # Adam mu, nu + counters
+
+
+def test_gait_run_directory_is_self_describing(runs):
+  a = runs[0]
+  run = gait.load_gait_run_config(a)
+  assert run.train == helpers.gait_config_tiny()
+  assert run.stage1["step"] == 2 and run.stage1["network_kwargs"]["num_codes"] == 8
+  assert run.demos["pairs"] > 0 and run.network_kwargs["context_size"] == 6
+  assert run.network_kwargs["critic_size"] == 179 and run.discriminator_kwargs["proprio_size"] == 126
+  assert run.env.action_space is robot_lib.ActionSpace(policy_io.load_run_config(helpers.stage1_run()).train.action_space)
+  assert checkpoint.all_steps(a) == [2, 4]
+  metrics = logging_lib.read_metrics(a)
+  for key in ("train/episode_return", "train/kl", "train/entropy", "reward/reward_context",
+              "reward/adversarial", "amp/loss", "amp/real_accuracy", "vq/perplexity", "context/speed_error"):
+    assert key in metrics and np.all(np.isfinite(metrics[key])), key
+  assert np.all(metrics["train/entropy"] <= np.log(8) + 1e-5)  # a categorical over the 8 stage-1 codes
+  summary = json.loads((a / "summary.json").read_text())
+  assert summary["iterations"] == 4 and summary["checkpoint_step"] == 4
+  with pytest.raises(FileExistsError, match="already holds a run"):
+    gait.train_gait_activation(helpers.gait_config_tiny(), helpers.stage1_run(), demos=helpers.demos_file(),
+                               run_dir=a, iterations=5, progress=False)
+  other = helpers.gait_config_tiny().with_overrides(["amp.learning_rate=0.5"])
+  with pytest.raises(ValueError, match="differs in"):
+    gait.train_gait_activation(other, helpers.stage1_run(), demos=helpers.demos_file(), run_dir=a,
+                               iterations=5, resume=True, progress=False)
+
+
+def test_gait_config_overrides_and_errors():
+  cfg = gait_config.GaitTrainConfig().with_overrides(
+      ["num_envs=32", "amp.scale_adversarial=0.5", "encoder_hidden=64,64", "objective=least_squares"])
+  assert (cfg.ppo.num_envs, cfg.amp.scale_adversarial, cfg.network.encoder_hidden) == (32, 0.5, (64, 64))
+  assert cfg.amp.reward_config().objective.value == "least_squares"
+  assert cfg.amp.loss_config().grad_penalty == 10.0  # the least-squares default
+  assert gait_config.GaitTrainConfig.from_dict(cfg.to_dict()) == cfg
+  with pytest.raises(ValueError, match="ambiguous"):
+    cfg.with_overrides(["num_minibatches=2"])
+  with pytest.raises(ValueError, match="unknown gait config key 'scale_adversary'"):
+    cfg.with_overrides(["scale_adversary=1"])
+  with pytest.raises(ValueError, match="amp.scale_adversarial"):
+    cfg.with_overrides(["amp.scale_adversarial=-1"])
+  with pytest.raises(ValueError, match="amp.objective"):
+    cfg.with_overrides(["amp.objective=wasserstein"])
+
+
+def test_env_config_follows_the_stage1_actuation():
+  stage1_env = policy_io.load_run_config(helpers.stage1_run()).env
+  train, env = gait_config.load_gait_configs(None, ["env.max_episode_steps=50", "num_envs=8"], stage1_env)
+  assert env.max_episode_steps == 50 and train.ppo.num_envs == 8
+  assert env.action_space == stage1_env.action_space and env.pd == stage1_env.pd
+  with pytest.raises(ValueError, match="action_scale"):
+    gait_config.load_gait_configs(None, ["env.action_scale=0.25"], stage1_env)
+  with pytest.raises(ValueError, match="env.nope"):
+    gait_config.load_gait_configs(None, ["env.nope=1"], stage1_env)
+  bad = dataclasses.replace(stage1_env, action_scale=stage1_env.action_scale * 2)
+  with pytest.raises(ValueError, match="frozen decoder"):
+    gait_config.check_env_matches_stage1(env, bad)
+
+
+@pytest.mark.slow
+def test_seeded_gait_run_improves_the_context_reward(tmp_path):
+  config = gait_config.GaitTrainConfig().with_overrides(LEARN)
+  out = gait.train_gait_activation(config, helpers.stage1_run(), demos=helpers.demos_file(),
+                                   run_dir=tmp_path / "learn", iterations=LEARN_ITERATIONS, progress=False)
+  reward = logging_lib.read_metrics(out["run_dir"])["reward/reward_context"]
+  first, last = float(np.mean(reward[:5])), float(np.mean(reward[-5:]))
+  assert last > first + LEARN_MIN_GAIN, (first, last)
+
+
+LEARN = ["num_envs=32", "unroll_length=16", "ppo.num_minibatches=4", "ppo.update_epochs=4",
+         "amp.num_minibatches=2", "encoder_hidden=64,64", "value_hidden=64,64", "amp.hidden=64,64",
+         "checkpoint_every=0", "ppo.entropy_coef=0", "ppo.learning_rate=1e-3", "ppo.lr_schedule=constant"]
+LEARN_ITERATIONS = 60
+LEARN_MIN_GAIN = 0.02
