@@ -95,6 +95,8 @@ def test_obstacles_are_drawn_and_invalid_slots_are_not(gl, robot):
   drawn = render.render_frames(qpos, obstacles=box, width=W, height=H)
   hidden = render.render_frames(qpos, obstacles=none, width=W, height=H)
   np.testing.assert_array_equal(hidden, plain)
+  per_frame = dataclasses.replace(box, center=box.center[None], yaw=box.yaw[None], valid=box.valid[None])
+  np.testing.assert_array_equal(render.render_frames(qpos, obstacles=per_frame, width=W, height=H), drawn)
   red = (drawn[0, ..., 0].astype(int) - drawn[0, ..., 2]) > 60  # the obstacle colour (0.85, 0.35, 0.2)
   assert red.mean() > 0.005 and not ((plain[0, ..., 0].astype(int) - plain[0, ..., 2]) > 60).any()
 

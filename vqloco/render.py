@@ -128,23 +128,26 @@ def make_render_model(width: int, height: int, multisamples: int = 0) -> mujoco.
   return spec.compile()
 
 
-def check_rendering() -> str | None:
-  """None when an offscreen OpenGL context works here, else the reason (with how to fix it)."""
-  try:
-    with mujoco.Renderer(make_render_model(16, 16), 16, 16) as renderer:
-      renderer.render()
-  except Exception as err:  # noqa: BLE001  (ImportError, RuntimeError, mujoco.FatalError, ...)
-    return f"offscreen rendering failed (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {err}; {_GL_HELP}"
-  return None
-
-
 def _open_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+  """A ``mujoco.Renderer``; raises :class:`RenderingUnavailableError` (with the fix) when GL fails."""
   try:
     return mujoco.Renderer(model, height, width, max_geom=2000)
-  except Exception as err:  # noqa: BLE001
+  except Exception as err:  # noqa: BLE001  (ImportError, RuntimeError, mujoco.FatalError, ...)
     raise RenderingUnavailableError(
         f"offscreen rendering failed (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {err}; {_GL_HELP}"
     ) from err
+
+
+def check_rendering() -> str | None:
+  """None when an offscreen OpenGL context works here, else the reason (with how to fix it)."""
+  try:
+    with _open_renderer(make_render_model(16, 16), 16, 16) as renderer:
+      renderer.render()
+  except RenderingUnavailableError as err:
+    return str(err)
+  except Exception as err:  # noqa: BLE001  (a context that cannot draw)
+    return f"offscreen rendering failed: {err}; {_GL_HELP}"
+  return None
 
 
 # ------------------------------------------------------------------------------------------------ frames
@@ -184,13 +187,15 @@ def _obstacle_frames(obstacles: Obstacles | None, frames: int) -> list[tuple[np.
   center, valid = np.asarray(obstacles.center, np.float64), np.asarray(obstacles.valid, bool)
   rot, half = np.asarray(obstacles.rotation, np.float64), np.asarray(obstacles.half_size, np.float64)
   if center.ndim == 2:  # static obstacles: the same for every frame
-    center, valid, rot, half = center[None], valid[None], rot[None], half[None]
-  if center.shape[0] not in (1, frames) or center.shape[-1] != 3:
-    raise ValueError(f"obstacles: centres of shape {center.shape}, expected [K, 3] or [{frames}, K, 3]")
+    center, valid, rot = center[None], valid[None], rot[None]
+  half = half.reshape(-1, 3)  # [1, 3] shared or [T, 3] per frame
+  if center.shape[0] not in (1, frames) or center.shape[-1] != 3 or half.shape[0] not in (1, frames):
+    raise ValueError(f"obstacles: centres {center.shape} / half-sizes {half.shape}, expected [K, 3] or "
+                     f"[{frames}, K, 3] / [3] or [{frames}, 3]")
   out = []
   for t in range(frames):
     i = min(t, center.shape[0] - 1)
-    h = np.broadcast_to(half[min(i, half.shape[0] - 1)], center[i].shape)
+    h = np.broadcast_to(half[min(t, half.shape[0] - 1)], center[i].shape)
     out.append((center[i][valid[i]], rot[i][valid[i]], h[valid[i]]))
   return out
 
