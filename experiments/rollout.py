@@ -248,3 +248,10 @@ def gait_window(clip: clip_lib.MotionClip, gait: int, length_s: float, lead_s: f
   start = max(0.0, (frames[0] / clip.fps if frames.size else 0.0) - lead_s)
   start = min(start, max(0.0, clip.duration - length_s))
   return float(start), float(min(clip.duration, start + length_s))
+
+
+def robot_joint_name(index: int) -> str:
+  """The name of joint ``index`` (vqloco.robot.JOINT_NAMES order)."""
+  from vqloco import robot as robot_lib  # noqa: PLC0415
+
+  return robot_lib.JOINT_NAMES[index]
