@@ -222,7 +222,8 @@ def turn_windows(
 
 def high_frequency_power(signal: np.ndarray, dt: float, cutoff_hz: float = 5.0) -> float:
   """Mean power per sample of ``signal`` ([T], rad) above ``cutoff_hz`` (linear trend removed, Hann
-  window, one-sided periodogram), rad²; 0 for fewer than 4 samples."""
+  window, one-sided periodogram; a sine of amplitude a above the cutoff gives a²/2), rad²; 0 for fewer
+  than 4 samples."""
   x = np.asarray(signal, np.float64)
   if x.size < 4:
     return 0.0
@@ -231,6 +232,7 @@ def high_frequency_power(signal: np.ndarray, dt: float, cutoff_hz: float = 5.0) 
   w = np.hanning(x.size)
   spectrum = np.abs(np.fft.rfft(x * w)) ** 2 / np.sum(w**2)
   freqs = np.fft.rfftfreq(x.size, dt)
+  spectrum[(freqs > 0) & (freqs < 0.5 / dt)] *= 2.0  # one-sided: the negative frequencies' share
   return float(np.sum(spectrum[freqs > cutoff_hz]) / x.size)
 
 
