@@ -11,7 +11,7 @@
   vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--randomization]
   vqloco train-gait --stage1 STAGE1_RUN --demos demos.npz --out RUN_DIR [--config F] [--set k=v ...]
                     [--minutes M | --iterations N] [--resume]
-  vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR]
+  vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
 """
 
@@ -218,7 +218,9 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
 def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait_eval  # noqa: PLC0415
 
-  result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir)
+  config = gait_eval.GaitEvalConfig(seconds=args.seconds, switch_s=args.seconds / 2,
+                                    settle_s=min(1.0, args.seconds / 4))
+  result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config)
   heights = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height"].items())
   print(f"velocity tracking reward {result['mean_velocity_tracking_reward']:.3f} over {len(result['grid'])} "
         f"cells, context reward {result['mean_context_reward']:.3f}, falls {result['fall_fraction']:.2f}")
@@ -262,6 +264,7 @@ def _add_gait_commands(sub) -> None:
   ev.add_argument("run_dir", help="run directory of train-gait")
   ev.add_argument("--json", required=True, help="JSON file to write")
   ev.add_argument("--out-dir", default=None, help="folder for grid.csv and the polar PNG")
+  ev.add_argument("--seconds", type=float, default=5.0, help="horizon of every run (target switch at half)")
   ev.set_defaults(func=_cmd_evaluate_gait)
 
   stick = sub.add_parser("stick", help="follow a stick command; plots commanded vs achieved")

@@ -1,0 +1,83 @@
+"""Demos of the stage-1 tracker: recording (CLI), the file round trip, and clear errors for bad files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import vqloco  # noqa: F401
+from tests.training import gait_helpers as helpers
+from vqloco import cli
+from vqloco.motion.clip import GAITS
+from vqloco.training import demos
+
+
+@pytest.fixture(scope="module")
+def demo_file():
+  return helpers.demos_file()
+
+
+def _arrays(path):
+  with np.load(path) as data:
+    return {k: data[k] for k in data.files}
+
+
+def test_recorded_demos_round_trip(demo_file):
+  loaded = demos.load_demos(demo_file, proprio_size=126, action_size=12)
+  n = len(loaded)
+  dt = 1.0 / 30.0
+  # 2 clips x at most 1 s of control steps, fallen steps dropped
+  assert 0 < n <= 2 * round(helpers.DEMO_SECONDS / dt)
+  assert loaded.proprio.shape == (n, 126) and loaded.action.shape == (n, 12)
+  assert loaded.clip_names == ("stand", "walk_straight") and loaded.gait_names == GAITS
+  assert set(np.unique(loaded.clip_id)) <= {0, 1} and np.all(loaded.gait < len(GAITS))
+  assert sum(loaded.steps_per_gait().values()) == n
+  assert loaded.meta["seconds_per_clip"] == helpers.DEMO_SECONDS and loaded.meta["randomization"] is False
+  assert loaded.meta["stage1_step"] == 2
+  # The stand clip's first sᵖ: three identical proprio states of the reference (history at reset).
+  first = loaded.proprio[np.nonzero(loaded.clip_id == 0)[0][0]]
+  np.testing.assert_array_equal(first[:30], first[30:60])
+  np.testing.assert_array_equal(first[90:], 0.0)  # no previous actions yet
+
+
+def test_record_demos_cli_is_deterministic(demo_file, tmp_path, capsys):
+  out = tmp_path / "again.npz"
+  argv = ["record-demos", str(helpers.stage1_run()), "--out", str(out), "--seconds-per-clip",
+          str(helpers.DEMO_SECONDS)]
+  assert cli.main(argv) == 0
+  assert "pairs" in capsys.readouterr().out
+  a, b = _arrays(demo_file), _arrays(out)
+  for key in ("proprio", "action", "gait", "clip_id"):
+    np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_bad_demo_files_raise_clear_errors(demo_file, tmp_path):
+  with pytest.raises(FileNotFoundError, match="demos file not found"):
+    demos.load_demos(tmp_path / "missing.npz")
+  junk = tmp_path / "junk.npz"
+  junk.write_text("not a zip")
+  with pytest.raises(ValueError, match="not a readable .npz"):
+    demos.load_demos(junk)
+  good = _arrays(demo_file)
+
+  def write(name, **changes):
+    path = tmp_path / f"{name}.npz"
+    arrays = {**good, **changes}
+    np.savez(path, **{k: v for k, v in arrays.items() if v is not None})
+    return path
+
+  with pytest.raises(ValueError, match=r"missing array\(s\) \['action'\]"):
+    demos.load_demos(write("no_action", action=None))
+  with pytest.raises(ValueError, match="'action' must be"):
+    demos.load_demos(write("short", action=good["action"][:-1]))
+  with pytest.raises(ValueError, match="'gait' labels"):
+    demos.load_demos(write("labels", gait=np.full_like(good["gait"], 7)))
+  with pytest.raises(ValueError, match="non-finite"):
+    demos.load_demos(write("nan", proprio=np.full_like(good["proprio"], np.nan)))
+  with pytest.raises(ValueError, match="'proprio' has 126 columns, the networks expect 120"):
+    demos.load_demos(demo_file, proprio_size=120)
+  with pytest.raises(ValueError, match="'meta' is not JSON"):
+    demos.load_demos(write("meta", meta=np.asarray("{")))
+  assert json.loads(str(good["meta"]))["control_dt"] == pytest.approx(1 / 30)

@@ -1,0 +1,68 @@
+"""Stage-2 evaluation: the Fig. 9 grid layout, switch times by hand, evaluate_gait outputs, CLI smoke."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import vqloco  # noqa: F401
+from tests.training import gait_helpers as helpers
+from vqloco import cli
+from vqloco.training import gait_eval
+
+DT = 1.0 / 30.0
+TINY = gait_eval.GaitEvalConfig(speeds=(1.0, 2.5), directions_deg=(0.0, 90.0, 270.0), seconds=0.5, switch_s=0.2,
+                                settle_s=0.1)
+
+
+def test_default_grid_is_the_papers_and_one_batch():
+  config = gait_eval.GaitEvalConfig()
+  commands, headings, cols = gait_eval.build_commands(config, DT)
+  assert len(config.speeds) * len(config.directions_deg) == 6 * 16 == 96
+  assert commands.shape == (150, 96 + 12 + 4, 3)  # 5 s; grid + 3 heights x 4 directions + 4 switches
+  grid = commands[0, cols["grid"]]
+  np.testing.assert_allclose(grid[:16, 0], np.radians(np.arange(16) * 22.5), rtol=1e-6)
+  np.testing.assert_allclose(grid[::16, 1], [0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+  np.testing.assert_array_equal(headings[cols["grid"]], grid[:, 0])  # start facing the target
+  switch = commands[:, cols["switch"]]
+  k = int(round(config.switch_s / DT))
+  np.testing.assert_allclose(switch[k - 1, 0, 1:], [1.0, 0.3])  # walk_to_run before ...
+  np.testing.assert_allclose(switch[k, 0, 1:], [2.5, 0.3])  # ... and after the change
+
+
+def test_switch_time_by_hand():
+  # held 1.0 before step 10; target 2.5: nearer the new target once |v - 2.5| < |v - 1.0|, i.e. v > 1.75.
+  values = np.concatenate([np.full(10, 1.0), [1.2, 1.5, 1.8, 2.4, 2.5]])
+  assert gait_eval.switch_time(values, 1.0, 2.5, 10, DT) == pytest.approx(3 * DT)  # third step after
+  assert gait_eval.switch_time(np.full(20, 1.0), 1.0, 2.5, 10, DT) is None
+
+
+def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
+  a = helpers.gait_runs()[0]
+  result = gait_eval.evaluate_gait(a, json_path=tmp_path / "e.json", out_dir=tmp_path / "fig", config=TINY)
+  assert len(result["grid"]) == 6 and set(result["grid"][0]) == {"speed", "direction_deg", "reward"}
+  rewards = np.array([r["reward"] for r in result["grid"]])
+  assert np.all((rewards >= 0) & (rewards <= 1))
+  assert 0.0 <= result["mean_context_reward"] <= 1.0
+  assert set(result["height"]) == {"0.1", "0.3", "0.5"}
+  assert set(result["switch_times"]) == set(gait_eval.SWITCHES)
+  assert result["meta"]["num_envs"] == 6 + 12 + 4 and result["meta"]["step"] == 4
+  assert json.loads((tmp_path / "e.json").read_text())["grid"] == result["grid"]
+  with open(tmp_path / "fig" / "grid.csv") as f:
+    rows = list(csv.DictReader(f))
+  assert len(rows) == 6 and float(rows[0]["speed"]) == 1.0
+  png = tmp_path / "fig" / "fig9_velocity_tracking.png"
+  assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_evaluate_gait_cli_uses_the_full_grid(tmp_path, capsys):
+  a = helpers.gait_runs()[0]
+  out = tmp_path / "cli.json"
+  assert cli.main(["evaluate-gait", str(a), "--json", str(out), "--seconds", "0.2"]) == 0
+  result = json.loads(out.read_text())
+  assert len(result["grid"]) == 96 and {"grid", "mean_context_reward", "height", "switch_times"} <= set(result)
+  assert "velocity tracking reward" in capsys.readouterr().out
+  assert cli.main(["evaluate-gait", str(tmp_path / "nope"), "--json", str(out)]) == 2
