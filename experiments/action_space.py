@@ -53,7 +53,7 @@ def record(run_dir: Path, clip: Any, budget: common.Budget) -> tuple[rollout.Tra
   """(``trials`` randomized episodes of the clip, control step s)."""
   policy = policy_io.load_policy(run_dir)
   recorder = rollout.make_recorder([clip], policy.run.env, policy.nets, randomization=True,
-                                   max_seconds=budget.eval_seconds)
+                                   max_seconds=budget.sprint_seconds)
   return recorder.record(policy, [0] * budget.trials, seed=0), recorder.env.dt
 
 
@@ -96,7 +96,8 @@ def plot_joints(trajs: dict[str, rollout.Trajectory], windows, path: Path) -> tu
     for label, traj in trajs.items():
       sims = rollout.mask_dead(traj.joint_pos[:, :, joint], traj.alive).T
       mean, std = common.plot_band(ax, t, sims, SPACES[label][1], label, style="-")
-      rows += [{"joint": rollout.robot_joint_name(joint), "action_space": SPACES[label][0], "time_s": float(a),
+      rows += [{"joint": rollout.robot_joint_name(joint), "action_space": SPACES[label][0],
+                "time_s": float(a),
                 "ref_rad": float(r), "sim_mean_rad": float(m), "sim_std_rad": float(s)}
                for a, r, m, s in zip(t, first.ref_joint_pos[:, 0, joint], mean, std)]
     for start, end in windows:
@@ -141,8 +142,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
   common.write_csv(out / f"{STUDY}.csv", series)
   common.write_csv(out / f"{STUDY}_metrics.csv",
                    [{"action_space": SPACES[k][0], **m} for k, m in metrics.items()])
-  payload = {"figures": [joints_png.name, success_png.name], "clip": CLIP,
-             "turn_windows_s": [list(w) for w in windows], "recorded_s": len(next(iter(trajs.values())).alive) * dt,
+  payload = {"figures": [joints_png.name, success_png.name], "clip": CLIP, "clip_duration_s": clip.duration,
+             "turn_windows_s": [list(w) for w in windows],
+             "recorded_s": len(next(iter(trajs.values())).alive) * dt,
              "action_spaces": {SPACES[k][0]: m for k, m in metrics.items()}}
   return common.finish(out, STUDY, budget, payload)
 

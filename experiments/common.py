@@ -48,6 +48,8 @@ class Budget:
     seeds: trials (mean ± std) of the joint-curve study.
     train_seeds: training seeds the joint-curve trials cycle through.
     trials: randomized trials of the action-space study.
+    sprint_seconds: cap of the action-space study's episodes, s (None: the whole clip, as its success
+      rate needs).
   """
 
   name: str
@@ -58,6 +60,7 @@ class Budget:
   seeds: int
   train_seeds: int
   trials: int
+  sprint_seconds: float | None = None
 
   def __post_init__(self):
     if self.iterations < 1 or self.eval_points < 1:
@@ -70,6 +73,7 @@ _TINY_NET = {"latent_size": 4, "num_codes": 8, "encoder_hidden": [16], "decoder_
              "value_hidden": [16]}
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", iterations=2, eval_points=1, eval_seconds=0.3, seeds=2, train_seeds=1, trials=2,
+                   sprint_seconds=0.3,
                    train={"ppo": {"num_envs": 16, "unroll_length": 8, "num_minibatches": 2,
                                   "update_epochs": 1}, "network": _TINY_NET}),
     "small": Budget("small", iterations=30, eval_points=3, eval_seconds=8.0, seeds=3, train_seeds=1,
@@ -175,15 +179,17 @@ def ensure_run(
 ) -> Path:
   """Trains ``spec`` under ``budget`` in ``root`` unless the run is there already; returns the run dir.
 
-  The run is trained up to each of :func:`segment_ends` in turn (resuming between them); ``on_segment(
-  run_dir, summary)`` runs after each segment this call trains, e.g. an evaluation for a learning curve.
+  With ``on_segment`` the run is trained up to each of :func:`segment_ends` in turn (resuming between
+  them) and ``on_segment(run_dir, summary)`` runs after each segment this call trains, e.g. an evaluation
+  for a learning curve; without it the run trains in one go (each segment re-traces the trainer, ~1 min).
 
   Raises:
     ValueError: the folder holds a run of another config (``train_imitation`` names the differences).
   """
   run_dir = Path(root) / f"{spec.name}_{budget.name}"
   config, env = train_config(budget, spec), env_config(spec)
-  for end in segment_ends(budget):
+  ends = segment_ends(budget) if on_segment is not None else [budget.iterations]
+  for end in ends:
     if done_iterations(run_dir) >= end:
       continue
     log(f"[train] {run_dir.name}: to iteration {end} of {budget.iterations}")
@@ -319,7 +325,8 @@ def plot_band(
   filled = np.where(np.isfinite(values), values, 0.0)
   n = np.maximum(np.isfinite(values).sum(axis=0), 1)
   mean = np.where(counted, filled.sum(axis=0) / n, np.nan)
-  std = np.sqrt(np.where(counted, (np.where(np.isfinite(values), (values - mean) ** 2, 0.0)).sum(0) / n, np.nan))
+  squared = np.where(np.isfinite(values), (values - mean) ** 2, 0.0)
+  std = np.sqrt(np.where(counted, squared.sum(axis=0) / n, np.nan))
   ax.plot(time_s, mean, style, color=color, label=label)
   ax.fill_between(time_s, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
   return mean, std
@@ -393,5 +400,6 @@ def read_gait_curve(run_dir: Path) -> list[dict[str, float]]:
   path = Path(run_dir) / GAIT_CURVE_FILE
   if not path.is_file():
     raise FileNotFoundError(f"{path}: no per-gait learning curve (train the run via ensure_main_run)")
-  rows = [{k: float(v) if v not in ("", "nan") else float("nan") for k, v in r.items()} for r in read_csv(path)]
+  rows = [{k: float(v) if v not in ("", "nan") else float("nan") for k, v in r.items()}
+          for r in read_csv(path)]
   return sorted(rows, key=lambda r: r["iteration"])

@@ -59,7 +59,8 @@ def clip_metrics(trials: Sequence[rollout.Trajectory], clip: int, mask: np.ndarr
   rmse, alive = [], []
   for traj in trials:
     live = mask & traj.alive[:, clip]
-    rmse.append(rollout.masked_rmse(traj.joint_pos[:, clip, joints], traj.ref_joint_pos[:, clip, joints], live))
+    sim, ref = traj.joint_pos[:, clip, joints], traj.ref_joint_pos[:, clip, joints]
+    rmse.append(rollout.masked_rmse(sim, ref, live))
     alive.append(bool(traj.alive[np.flatnonzero(mask)[-1], clip]) and not traj.fell[mask, clip].any())
   finite = [r for r in rmse if np.isfinite(r)]
   return {"fl_joint_rmse_rad": float(np.mean(finite)) if finite else float("nan"),

@@ -100,28 +100,31 @@ def judge_oscillation(results: Mapping[str, Any]) -> dict[str, str]:
   spaces = results.get("action_spaces", {})
   dq, dv = spaces.get("delta_q", {}), spaces.get("delta_qdot", {})
   hf_q, hf_v = dq.get("knee_hf_power_sim", float("nan")), dv.get("knee_hf_power_sim", float("nan"))
-  enough = _finite(hf_q, hf_v) and dq.get("turn_windows_counted", 0) > 0 and dv.get("turn_windows_counted", 0) > 0
+  lived = dq.get("turn_windows_counted", 0) > 0 and dv.get("turn_windows_counted", 0) > 0
+  enough = _finite(hf_q, hf_v) and lived
   holds = enough and hf_q >= HF_MARGIN * hf_v
   shown = f"Δq {hf_q:.2e}, Δq̇ {hf_v:.2e}" if _finite(hf_q, hf_v) else "n/a"
   return verdict("Δq shows knee oscillation during turns, Δq̇ is smoother", "Fig. 7",
-                 f"knee power > 5 Hz in turns: Δq >= {HF_MARGIN} x Δq̇; needs a lived-through turn for both",
+                 f"knee power > 5 Hz in turns: Δq >= {HF_MARGIN} x Δq̇; needs a lived-through turn "
+                 "for both",
                  f"knee HF power (rad²): {shown}", enough, holds)
 
 
 def judge_sim_success(results: Mapping[str, Any]) -> dict[str, str]:
   """Fig. 8 (simulation): both action spaces perform similarly: |Δ success| <= 0.2 and relative |Δ RMSE|
-  <= 25 %. Precondition: the better success rate >= 0.6."""
+  <= 25 %. Precondition: the episodes covered the whole clip and the better success rate >= 0.6."""
   spaces = results.get("action_spaces", {})
   dq, dv = spaces.get("delta_q", {}), spaces.get("delta_qdot", {})
   s_q, s_v = dq.get("success_rate", float("nan")), dv.get("success_rate", float("nan"))
   r_q, r_v = dq.get("joint_rmse_rad", float("nan")), dv.get("joint_rmse_rad", float("nan"))
-  enough = _finite(s_q, s_v, r_q, r_v) and max(s_q, s_v) >= MIN_SUCCESS
+  whole = results.get("recorded_s", 0.0) >= results.get("clip_duration_s", math.inf) - 0.05
+  enough = _finite(s_q, s_v, r_q, r_v) and max(s_q, s_v) >= MIN_SUCCESS and whole
   holds = enough and abs(s_q - s_v) <= SIMILAR_SUCCESS and abs(r_q - r_v) <= SIMILAR_RMSE * max(r_q, r_v)
   shown = f"success Δq {s_q:.2f}, Δq̇ {s_v:.2f}; RMSE Δq {r_q:.3f}, Δq̇ {r_v:.3f} rad" if _finite(
       s_q, s_v, r_q, r_v) else "n/a"
   return verdict("in simulation Δq and Δq̇ track the sprint similarly", "Fig. 8 (sim)",
                  f"|Δ success| <= {SIMILAR_SUCCESS} and |Δ RMSE| <= {SIMILAR_RMSE:.0%}; needs a success "
-                 f"rate >= {MIN_SUCCESS}", shown, enough, holds)
+                 f"rate >= {MIN_SUCCESS} over the whole clip", shown, enough, holds)
 
 
 def claim_table(results: Mapping[str, Mapping[str, Any]]) -> list[dict[str, str]]:
@@ -132,12 +135,15 @@ def claim_table(results: Mapping[str, Mapping[str, Any]]) -> list[dict[str, str]
   return [judge(results[study]) for study, judge in judges if study in results]
 
 
-def render_report(results: Mapping[str, Mapping[str, Any]], rows: Sequence[Mapping[str, str]], budget: str) -> str:
+def render_report(
+    results: Mapping[str, Mapping[str, Any]], rows: Sequence[Mapping[str, str]], budget: str
+) -> str:
   """``report.md``: the claim table, then every study's figures (paths relative to OUT)."""
   lines = [f"# vqloco paper-study report (budget: {budget})", "",
            "Verdicts come from the numeric rules in experiments/reproduce.py.", "",
            "| figure | paper claim | rule | measured | verdict |", "| --- | --- | --- | --- | --- |"]
-  lines += [f"| {r['figure']} | {r['claim']} | {r['rule']} | {r['measured']} | **{r['verdict']}** |" for r in rows]
+  lines += [f"| {r['figure']} | {r['claim']} | {r['rule']} | {r['measured']} | **{r['verdict']}** |"
+            for r in rows]
   for study, result in results.items():
     lines += ["", f"## {study}", ""]
     lines += [f"![{study}]({study}/{name})" for name in result.get("figures", [])]

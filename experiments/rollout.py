@@ -243,7 +243,9 @@ def mask_dead(values: np.ndarray, alive: np.ndarray) -> np.ndarray:
   return np.where(mask, values, np.nan)
 
 
-def gait_window(clip: clip_lib.MotionClip, gait: int, length_s: float, lead_s: float = 0.5) -> tuple[float, float]:
+def gait_window(
+    clip: clip_lib.MotionClip, gait: int, length_s: float, lead_s: float = 0.5
+) -> tuple[float, float]:
   """(start_s, end_s): ``length_s`` s starting ``lead_s`` s before the clip's first frame of ``gait``
   (the clip's start when the gait is absent), clamped to the clip."""
   frames = np.flatnonzero(np.asarray(clip.gait) == gait)

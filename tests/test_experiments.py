@@ -97,7 +97,8 @@ def test_segment_ends_and_budget_errors():
   with pytest.raises(ValueError, match="--budget 'huge'"):
     common.budget_of("huge")
   config = common.train_config(small, common.RunSpec("x", train={"action_space": "delta_q"}, seed=3))
-  assert (config.seed, config.action_space, config.checkpoint_every, config.ppo.num_envs) == (3, "delta_q", 10, 64)
+  got = (config.seed, config.action_space, config.checkpoint_every, config.ppo.num_envs)
+  assert got == (3, "delta_q", 10, 64)
 
 
 def test_high_frequency_power_separates_a_fast_sine():
@@ -167,7 +168,8 @@ def test_fig3_rule():
   assert reproduce.judge_per_gait(bad)["verdict"] == reproduce.FAILS
   unlearned = _curve(good["mean"], {"stand": 0.3, "walk": 0.2, "run": 0.1, "jump": 0.0})
   assert reproduce.judge_per_gait(unlearned)["verdict"] == reproduce.NO_BUDGET
-  assert reproduce.judge_per_gait(_curve(good["mean"], good["final"], points=1))["verdict"] == reproduce.NO_BUDGET
+  one_point = _curve(good["mean"], good["final"], points=1)
+  assert reproduce.judge_per_gait(one_point)["verdict"] == reproduce.NO_BUDGET
 
 
 def test_fig4_rule():
@@ -190,8 +192,8 @@ def test_fig6_rule():
   assert reproduce.judge_jump(res(0.03, 0.08, 0.1, reached=2))["verdict"] == reproduce.NO_BUDGET
 
 
-def _spaces(hf_q, hf_v, s_q=0.8, s_v=0.8, r_q=0.1, r_v=0.1, windows=2):
-  return {"action_spaces": {
+def _spaces(hf_q, hf_v, s_q=0.8, s_v=0.8, r_q=0.1, r_v=0.1, windows=2, recorded_s=19.6):
+  return {"recorded_s": recorded_s, "clip_duration_s": 19.55, "action_spaces": {
       "delta_q": {"knee_hf_power_sim": hf_q, "turn_windows_counted": windows, "success_rate": s_q,
                   "joint_rmse_rad": r_q},
       "delta_qdot": {"knee_hf_power_sim": hf_v, "turn_windows_counted": windows, "success_rate": s_v,
@@ -206,6 +208,8 @@ def test_fig7_and_fig8_rules():
   assert reproduce.judge_sim_success(_spaces(0, 0, 0.4, 1.0))["verdict"] == reproduce.FAILS
   assert reproduce.judge_sim_success(_spaces(0, 0, 0.8, 0.8, 0.1, 0.2))["verdict"] == reproduce.FAILS
   assert reproduce.judge_sim_success(_spaces(0, 0, 0.2, 0.4))["verdict"] == reproduce.NO_BUDGET
+  short = _spaces(0, 0, 0.8, 1.0, 0.10, 0.11, recorded_s=8.0)  # success over part of the clip only
+  assert reproduce.judge_sim_success(short)["verdict"] == reproduce.NO_BUDGET
 
 
 def test_report_rendering():
