@@ -1,19 +1,24 @@
 """Stage-2 training end to end on tiny configs: bitwise resume, the frozen stage-1 decoder, the run
-directory, configs; and (slow) a seeded run that improves the context reward."""
+directory, configs; and a seeded run of the stage-2 loop that learns a context task (toy env)."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 
+from typing import NamedTuple
+
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import vqloco  # noqa: F401
 from tests.training import gait_helpers as helpers
-from vqloco import robot as robot_lib
-from vqloco.training import checkpoint, gait, gait_config, policy_io
+from vqloco import networks, robot as robot_lib
+from vqloco.networks import context as context_lib
+from vqloco.networks import discriminator as disc_lib
+from vqloco.training import checkpoint, gait, gait_config, gait_loop, policy_io
 from vqloco.training import logging as logging_lib
 
 TIMING = ("train/env_steps_per_s", "train/walltime_s")
@@ -114,18 +119,81 @@ def test_env_config_follows_the_stage1_actuation():
     gait_config.check_env_matches_stage1(env, bad)
 
 
-@pytest.mark.slow
-def test_seeded_gait_run_improves_the_context_reward(tmp_path):
-  config = gait_config.GaitTrainConfig().with_overrides(LEARN)
-  out = gait.train_gait_activation(config, helpers.stage1_run(), demos=helpers.demos_file(),
-                                   run_dir=tmp_path / "learn", iterations=LEARN_ITERATIONS, progress=False)
-  reward = logging_lib.read_metrics(out["run_dir"])["reward/reward_context"]
-  first, last = float(np.mean(reward[:5])), float(np.mean(reward[-5:]))
-  assert last > first + LEARN_MIN_GAIN, (first, last)
+class ToyState(NamedTuple):
+  """A toy env state meeting the stage-2 loop's env contract (obs, reward, done, metrics, info, ...)."""
+
+  obs: dict
+  reward: jnp.ndarray
+  done: jnp.ndarray
+  metrics: dict
+  info: dict
+  truncation: jnp.ndarray
+  final_obs: dict
+  key: jax.Array
+  target: jnp.ndarray
+  t: jnp.ndarray
 
 
-LEARN = ["num_envs=32", "unroll_length=16", "ppo.num_minibatches=4", "ppo.update_epochs=4",
-         "amp.num_minibatches=2", "encoder_hidden=64,64", "value_hidden=64,64", "amp.hidden=64,64",
-         "checkpoint_every=0", "ppo.entropy_coef=0", "ppo.learning_rate=1e-3", "ppo.lr_schedule=constant"]
-LEARN_ITERATIONS = 60
-LEARN_MIN_GAIN = 0.02
+class ToyContextEnv:
+  """The context asks for one of the K codes (one-hot [K]); r_c = 1 when the executed action is the frozen
+  decoder's action of that code (nearest of the K decoded actions), else 0. Random code choice scores 1/K;
+  learning which code the context asks for scores 1. Episodes last 8 steps (truncation)."""
+
+  def __init__(self, code_actions: jnp.ndarray, proprio_size: int):
+    self.code_actions, self.p = code_actions, proprio_size
+
+  def _obs(self, target):
+    context = jax.nn.one_hot(target, self.code_actions.shape[0])
+    state = jnp.zeros(self.p)
+    return {"state": state, "context": context, "privileged_state": jnp.concatenate([state, context])}
+
+  def reset(self, key):
+    key, sub = jax.random.split(key)
+    target = jax.random.randint(sub, (), 0, self.code_actions.shape[0])
+    zero = jnp.zeros(())
+    obs = self._obs(target)
+    return ToyState(obs, zero, zero, {"reward/reward_context": zero}, {"truncation": zero}, zero, obs, key,
+                    target, jnp.zeros((), jnp.int32))
+
+  def step(self, state, action):
+    nearest = jnp.argmin(jnp.sum(jnp.square(self.code_actions - action), -1))
+    reward = (nearest == state.target).astype(jnp.float32)
+    key, sub = jax.random.split(state.key)
+    target = jax.random.randint(sub, (), 0, self.code_actions.shape[0])
+    t = state.t + 1
+    done = (t >= 8).astype(jnp.float32)
+    obs = self._obs(target)
+    return ToyState(obs, reward, done, {"reward/reward_context": reward}, {"truncation": done}, done, obs, key,
+                    target, jnp.where(done > 0, 0, t))
+
+
+def test_seeded_gait_loop_learns_to_pick_the_code_the_context_asks_for():
+  k, p = 6, 4
+  stage1 = networks.make_vq_policy_networks(p, 2, 3, action_size=3, latent_size=2, num_codes=k,
+                                            encoder_hidden=(8,), decoder_hidden=(16,), value_hidden=(8,),
+                                            decoder_output_scale=1.0, codebook_init_scale=1.0)
+  frozen = context_lib.make_frozen_decoder(stage1.init(jax.random.PRNGKey(0)), None, p)
+  nets = context_lib.make_context_networks(stage1, k, p + k, encoder_hidden=(32,), value_hidden=(32,))
+  code_actions = nets.decode(frozen, jnp.zeros((k, p)), jnp.arange(k))
+  env = ToyContextEnv(code_actions, p)
+  disc_nets = disc_lib.make_discriminator_networks(p, 3, hidden_sizes=(16,))
+  config = gait_config.GaitTrainConfig().with_overrides(
+      ["num_envs=16", "unroll_length=8", "ppo.num_minibatches=2", "ppo.update_epochs=4", "amp.num_minibatches=2",
+       "ppo.learning_rate=3e-3", "ppo.lr_schedule=constant", "ppo.entropy_coef=0", "ppo.normalize_observations=false"])
+  trainer = gait_loop.make_gait_train(config, env, nets, disc_nets, frozen)
+  demo_pairs = gait_loop.DemoPairs(jnp.zeros((k, p)), code_actions)  # every code's action is "real": r_g is no hint
+  state = trainer.init(jax.random.PRNGKey(1))
+  rewards = []
+  for _ in range(40):
+    state, metrics = trainer.step(state, demo_pairs)
+    rewards.append(float(metrics["reward/reward_context"]))
+  first, last = np.mean(rewards[:3]), np.mean(rewards[-3:])
+  print(f"toy context reward: first 3 iterations {first:.3f}, last 3 {last:.3f}")
+  assert abs(first - 1.0 / k) < 0.1, first  # 1/6 at random
+  assert last > 0.8, (first, last)
+  # The learner's reward is r = r_c + γ r_g (γ = amp.scale_adversarial = 1): so are its per-step means.
+  total = metrics["reward/reward_context"] + config.amp.scale_adversarial * metrics["reward/adversarial"]
+  np.testing.assert_allclose(float(metrics["train/step_reward"]), float(total), rtol=1e-5)
+  assert float(metrics["reward/adversarial"]) > 0
+  for name in ("codebook", "log_std"):  # the frozen part went through 40 jitted iterations unchanged
+    np.testing.assert_array_equal(np.asarray(state.frozen.params[name]), np.asarray(frozen.params[name]))

@@ -1,5 +1,18 @@
 """Networks: MLPs with named layers, the vector quantizer and the stage-1 encoder/decoder/value networks."""
 
+from vqloco.networks.context import (
+    CodeSample,
+    ContextPolicyNetworks,
+    FrozenDecoder,
+    GaitObservation,
+    categorical_entropy,
+    categorical_kl,
+    categorical_log_prob,
+    make_context_networks,
+    make_frozen_decoder,
+    make_gait_observation,
+    sample_codes,
+)
 from vqloco.networks.discriminator import (
     DiscriminatorNetworks,
     init_input_normalizer,
@@ -44,4 +57,7 @@ __all__ = [
     "init_codebook", "init_ema_state", "lookup_codes", "nearest_code", "perplexity", "quantize",
     "reinit_dead_codes", "reset_ema_codes", "squared_distances", "straight_through",
     "DiscriminatorNetworks", "init_input_normalizer", "make_discriminator_networks",
+    "CodeSample", "ContextPolicyNetworks", "FrozenDecoder", "GaitObservation", "categorical_entropy",
+    "categorical_kl", "categorical_log_prob", "make_context_networks", "make_frozen_decoder",
+    "make_gait_observation", "sample_codes",
 ]

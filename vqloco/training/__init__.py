@@ -25,6 +25,16 @@ from vqloco.training.policy_io import LoadedPolicy, RunConfig, load_policy, load
 from vqloco.training.policy_io import load_training_state as load_checkpoint
 from vqloco.training.imitation import load_configs, resolve_clips, train_imitation
 from vqloco.training.evaluate import Evaluator, evaluate_imitation, make_evaluator
+from vqloco.training.demos import Demos, load_demos, record_demos
+from vqloco.training.gait_config import AMPConfig, ContextNetworkConfig, GaitTrainConfig, load_gait_configs
+from vqloco.training.gait import (
+    GaitRunConfig,
+    LoadedGaitPolicy,
+    load_gait_policy,
+    load_gait_run_config,
+    train_gait_activation,
+)
+from vqloco.training.gait_eval import GaitEvalConfig, evaluate_gait
 from vqloco.training.ppo_loop import (
     AXIS,
     LearnerState,
@@ -53,4 +63,7 @@ __all__ = [
     "MetricsLogger", "ProgressBar", "ThroughputMeter", "read_metrics",
     "LoadedPolicy", "RunConfig", "load_policy", "load_run_config", "load_training_state", "load_checkpoint",
     "load_configs", "resolve_clips", "train_imitation", "Evaluator", "evaluate_imitation", "make_evaluator",
+    "Demos", "load_demos", "record_demos", "AMPConfig", "ContextNetworkConfig", "GaitTrainConfig",
+    "load_gait_configs", "GaitRunConfig", "LoadedGaitPolicy", "load_gait_policy", "load_gait_run_config",
+    "train_gait_activation", "GaitEvalConfig", "evaluate_gait",
 ]
