@@ -119,9 +119,9 @@ def write_curves(metrics: dict[str, np.ndarray], csv_path: Path, png_path: Path,
 
 
 def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path, runs: Path,
-              eval_every: int) -> dict:
+              eval_every: int, config_file: str | None = None) -> dict:
   """Bare env rate, training, evaluation and outputs of one phase; returns its result record."""
-  config, env_config = imitation.load_configs(None, overrides)
+  config, env_config = imitation.load_configs(config_file, overrides)
   clip_list, _ = imitation.resolve_clips(clips)
   env = imitation.make_env(clip_list, imitation.env_config_for(config, env_config))
   ppo = config.ppo
@@ -169,7 +169,8 @@ def markdown(records: list[dict], meta: dict) -> str:
   """The evaluation table and throughput of every phase as a markdown snippet."""
   lines = ["## Stage-1 learning benchmark (`benchmarks/learn_imitation.py`)", "",
            f"Machine: {meta['cpu_count']} CPU cores, {meta['platform']}, jax {meta['jax']}; "
-           f"config overrides: `{' '.join(meta['overrides']) or 'defaults'}`.", ""]
+           f"config file: `{meta.get('config_file') or 'none (defaults)'}`; overrides: "
+           f"`{' '.join(meta['overrides']) or 'none'}`.", ""]
   for r in records:
     lines += [f"### {r['phase']}: {r['minutes']:g} min, {r['iterations']} iterations, "
               f"{r['env_steps'] / 1e6:.2f} M env steps", "",
@@ -200,6 +201,7 @@ def main():
                       help="Max phase budget (default 2x --minutes)")
   parser.add_argument("--phases", nargs="+", choices=("builtin", "max"), default=["builtin", "max"])
   parser.add_argument("--eval-every", type=int, default=20, help="iterations between evaluations")
+  parser.add_argument("--config", default=None, help="JSON/TOML config file (e.g. experiments/configs/stage1_cpu.json)")
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
   parser.add_argument("--out", default="benchmarks/results/learn_imitation")
   parser.add_argument("--runs-dir", default="benchmarks/runs/learn_imitation")
@@ -207,10 +209,11 @@ def main():
   out, runs = Path(args.out), Path(args.runs_dir)
   out.mkdir(parents=True, exist_ok=True)
   meta = dict(cpu_count=os.cpu_count(), platform=platform.platform(), jax=jax.__version__,
-              devices=[str(d) for d in jax.devices()], overrides=args.set)
+              devices=[str(d) for d in jax.devices()], overrides=args.set, config_file=args.config)
   records = []
   if "builtin" in args.phases:
-    records.append(run_phase("builtin", BUILTIN_CLIPS, args.minutes, args.set, out, runs, args.eval_every))
+    records.append(run_phase("builtin", BUILTIN_CLIPS, args.minutes, args.set, out, runs, args.eval_every,
+                             args.config))
   if "max" in args.phases:
     folder = paths.shared_data_dir()
     if folder is None:
@@ -218,7 +221,7 @@ def main():
     else:
       files = sorted((folder / "lifelike_max_motions").glob(MAX_PATTERN))
       minutes = args.max_minutes if args.max_minutes is not None else 2 * args.minutes
-      records.append(run_phase("max", files, minutes, args.set, out, runs, args.eval_every))
+      records.append(run_phase("max", files, minutes, args.set, out, runs, args.eval_every, args.config))
   (out / "learn_imitation.json").write_text(json.dumps(dict(meta=meta, phases=records), indent=2) + "\n")
   (out / "learn_imitation.md").write_text(markdown(records, meta))
   print(f"wrote {out}/learn_imitation.md")

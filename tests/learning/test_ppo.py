@@ -132,11 +132,13 @@ def test_teacher_loss_hand_computed():
 
   mean = jnp.array([[1.0, 2.0], [0.0, 0.0]])
   teacher = jnp.array([[0.0, 0.0], [1.0, 1.0]])
+  std = jnp.array([[1.0, 1.0], [0.5, 0.5]])
   weight = jnp.array([1.0, 0.5])
-  # sample 0: mean((1, 4)) = 2.5; sample 1: mean((1, 1)) = 1; weighted mean (2.5 + 0.5) / 2 = 1.5
-  np.testing.assert_allclose(ppo_lib.compute_teacher_loss(mean, teacher, weight), 1.5, rtol=1e-6)
-  grad = jax.grad(lambda t: ppo_lib.compute_teacher_loss(mean, t, weight))(teacher)
-  np.testing.assert_allclose(grad, 0.0)  # the teacher gets no gradient
+  # sample 0: mean((1, 4) / 2) = 1.25; sample 1: mean((1, 1) / (2 * 0.25)) = 2; (1.25 + 0.5 * 2) / 2 = 1.125
+  np.testing.assert_allclose(ppo_lib.compute_teacher_loss(mean, std, teacher, weight), 1.125, rtol=1e-6)
+  grads = jax.grad(lambda t, s: ppo_lib.compute_teacher_loss(mean, s, t, weight), argnums=(0, 1))(teacher, std)
+  np.testing.assert_allclose(grads[0], 0.0)  # neither the teacher nor the std gets a gradient
+  np.testing.assert_allclose(grads[1], 0.0)
 
 
 def test_teacher_weight_decays_linearly_to_zero():

@@ -168,13 +168,19 @@ class PPOBatch(NamedTuple):
   teacher_weight: jnp.ndarray | None = None
 
 
-def compute_teacher_loss(mean: jnp.ndarray, teacher: jnp.ndarray, weight: jnp.ndarray) -> jnp.ndarray:
-  """Kickstarting (Schmitt et al. 2018) with a deterministic teacher: mean_n w_n · mean_a (μ − a*)².
+def compute_teacher_loss(
+    mean: jnp.ndarray, std: jnp.ndarray, teacher: jnp.ndarray, weight: jnp.ndarray
+) -> jnp.ndarray:
+  """Kickstarting (Schmitt et al. 2018) with a deterministic teacher: the Gaussian negative log-likelihood
+  of the teacher's action under the policy's mean, in units of the (fixed) policy std:
+  mean_n w_n · mean_a (μ − a*)² / (2 sg(σ)²). The std normalisation makes the weight independent of the
+  env's action scale.
 
   Args:
-    mean: [N, A] the policy's mean action; teacher: [N, A] the teacher's action; weight: [N].
+    mean, std: [N, A] the policy's Gaussian; teacher: [N, A] the teacher's action; weight: [N].
   """
-  return jnp.mean(weight * jnp.mean(jnp.square(mean - jax.lax.stop_gradient(teacher)), axis=-1))
+  sq = jnp.square(mean - jax.lax.stop_gradient(teacher)) / (2.0 * jnp.square(jax.lax.stop_gradient(std)))
+  return jnp.mean(weight * jnp.mean(sq, axis=-1))
 
 
 def compute_ppo_loss(
@@ -216,7 +222,7 @@ def compute_ppo_loss(
   loss = policy_loss + coefs.value_coef * value_loss - coefs.entropy_coef * entropy + vq_term
   teacher_metrics = {}
   if batch.teacher is not None:
-    teacher_loss = compute_teacher_loss(out.mean, batch.teacher, batch.teacher_weight)
+    teacher_loss = compute_teacher_loss(out.mean, out.std, batch.teacher, batch.teacher_weight)
     loss = loss + teacher_loss
     teacher_metrics = {
         "train/teacher_loss": teacher_loss, "train/teacher_weight": jnp.mean(batch.teacher_weight)
