@@ -139,7 +139,8 @@ def main() -> None:
       "machine": f"{platform.node()} ({jax.devices()[0].platform}, {jax.device_count()} devices)",
       "demos": {k: demo_info[k] for k in ("pairs", "steps_per_gait", "seconds")},
       "train": {"iterations": summary["iterations"], "env_steps": summary["env_steps"],
-                "walltime_s": summary["walltime_s"], "median_env_steps_per_s": float(np.median(rates)) if len(rates) else None,
+                "walltime_s": summary["walltime_s"],
+                "median_env_steps_per_s": float(np.median(rates)) if len(rates) else None,
                 "context_first": c0, "context_last": c1, "adversarial_first": a0, "adversarial_last": a1},
       "eval": {k: v for k, v in result.items() if k != "grid"},
   }

@@ -6,6 +6,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import os
+import subprocess
+import sys
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -70,7 +74,8 @@ def test_gait_run_directory_is_self_describing(runs):
   assert run.stage1["step"] == 2 and run.stage1["network_kwargs"]["num_codes"] == 8
   assert run.demos["pairs"] > 0 and run.network_kwargs["context_size"] == 6
   assert run.network_kwargs["critic_size"] == 179 and run.discriminator_kwargs["proprio_size"] == 126
-  assert run.env.action_space is robot_lib.ActionSpace(policy_io.load_run_config(helpers.stage1_run()).train.action_space)
+  stage1_space = policy_io.load_run_config(helpers.stage1_run()).train.action_space
+  assert run.env.action_space is robot_lib.ActionSpace(stage1_space)
   assert checkpoint.all_steps(a) == [2, 4]
   metrics = logging_lib.read_metrics(a)
   for key in ("train/episode_return", "train/kl", "train/entropy", "reward/reward_context",
@@ -167,7 +172,9 @@ class ToyContextEnv:
                     target, jnp.where(done > 0, 0, t))
 
 
-def test_seeded_gait_loop_learns_to_pick_the_code_the_context_asks_for():
+def train_toy(iterations: int = 40, num_devices: int = 1):
+  """The stage-2 loop on :class:`ToyContextEnv`: (trainer, final state, frozen decoder, per-iteration r_c, last
+  metrics)."""
   k, p = 6, 4
   stage1 = networks.make_vq_policy_networks(p, 2, 3, action_size=3, latent_size=2, num_codes=k,
                                             encoder_hidden=(8,), decoder_hidden=(16,), value_hidden=(8,),
@@ -175,25 +182,57 @@ def test_seeded_gait_loop_learns_to_pick_the_code_the_context_asks_for():
   frozen = context_lib.make_frozen_decoder(stage1.init(jax.random.PRNGKey(0)), None, p)
   nets = context_lib.make_context_networks(stage1, k, p + k, encoder_hidden=(32,), value_hidden=(32,))
   code_actions = nets.decode(frozen, jnp.zeros((k, p)), jnp.arange(k))
-  env = ToyContextEnv(code_actions, p)
   disc_nets = disc_lib.make_discriminator_networks(p, 3, hidden_sizes=(16,))
   config = gait_config.GaitTrainConfig().with_overrides(
       ["num_envs=16", "unroll_length=8", "ppo.num_minibatches=2", "ppo.update_epochs=4", "amp.num_minibatches=2",
-       "ppo.learning_rate=3e-3", "ppo.lr_schedule=constant", "ppo.entropy_coef=0", "ppo.normalize_observations=false"])
-  trainer = gait_loop.make_gait_train(config, env, nets, disc_nets, frozen)
+       "ppo.learning_rate=3e-3", "ppo.lr_schedule=constant", "ppo.entropy_coef=0",
+       "ppo.normalize_observations=false", f"ppo.num_devices={num_devices}"])
+  trainer = gait_loop.make_gait_train(config, ToyContextEnv(code_actions, p), nets, disc_nets, frozen)
   demo_pairs = gait_loop.DemoPairs(jnp.zeros((k, p)), code_actions)  # every code's action is "real": r_g is no hint
   state = trainer.init(jax.random.PRNGKey(1))
   rewards = []
-  for _ in range(40):
+  for _ in range(iterations):
     state, metrics = trainer.step(state, demo_pairs)
     rewards.append(float(metrics["reward/reward_context"]))
+  return trainer, state, frozen, rewards, metrics
+
+
+def test_seeded_gait_loop_learns_to_pick_the_code_the_context_asks_for():
+  trainer, state, frozen, rewards, metrics = train_toy()
   first, last = np.mean(rewards[:3]), np.mean(rewards[-3:])
   print(f"toy context reward: first 3 iterations {first:.3f}, last 3 {last:.3f}")
-  assert abs(first - 1.0 / k) < 0.1, first  # 1/6 at random
+  assert abs(first - 1.0 / 6) < 0.1, first  # 1/6 at random
   assert last > 0.8, (first, last)
   # The learner's reward is r = r_c + γ r_g (γ = amp.scale_adversarial = 1): so are its per-step means.
-  total = metrics["reward/reward_context"] + config.amp.scale_adversarial * metrics["reward/adversarial"]
+  gamma = trainer.model.config.amp.scale_adversarial
+  total = metrics["reward/reward_context"] + gamma * metrics["reward/adversarial"]
   np.testing.assert_allclose(float(metrics["train/step_reward"]), float(total), rtol=1e-5)
   assert float(metrics["reward/adversarial"]) > 0
   for name in ("codebook", "log_std"):  # the frozen part went through 40 jitted iterations unchanged
     np.testing.assert_array_equal(np.asarray(state.frozen.params[name]), np.asarray(frozen.params[name]))
+
+
+TWO_DEVICE_SCRIPT = r"""
+import json
+import vqloco, jax, numpy as np
+from tests.training.test_gait_training import train_toy
+assert jax.device_count() == 2, jax.devices()
+trainer, state, frozen, rewards, _ = train_toy(40, num_devices=2)
+print("RESULT" + json.dumps({"rewards": rewards, "sharding": list(state.env_state.obs["context"].sharding.spec),
+                             "compiles": trainer.step._cache_size()}))
+"""
+
+
+def test_gait_loop_on_two_devices_learns_the_toy_task():
+  """shard_map over 2 forced CPU devices: the env batch is split, gradients averaged, and it still learns."""
+  env = dict(os.environ)
+  env["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=2 "
+                      "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+  root = Path(__file__).resolve().parents[2]
+  env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
+  proc = subprocess.run([sys.executable, "-c", TWO_DEVICE_SCRIPT], cwd=root, env=env, capture_output=True,
+                        text=True, timeout=300)
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  result = json.loads(proc.stdout.split("RESULT", 1)[1])
+  assert result["sharding"] == ["devices"] and result["compiles"] == 1
+  assert np.mean(result["rewards"][-3:]) > 0.8, result["rewards"]

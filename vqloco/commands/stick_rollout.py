@@ -35,7 +35,9 @@ def resolve_command(source: str | Path, config: stick_lib.StickConfig | None = N
   return stick_lib.load_stick_commands(PATH_ALIASES.get(str(source), source), config)
 
 
-def rollout_stick(policy: gait_lib.LoadedGaitPolicy, command: stick_lib.StickCommand, seed: int = 0) -> dict[str, np.ndarray]:
+def rollout_stick(
+    policy: gait_lib.LoadedGaitPolicy, command: stick_lib.StickCommand, seed: int = 0
+) -> dict[str, np.ndarray]:
   """Runs ``policy`` along ``command``; returns the CSV columns (module docstring) as [T] arrays."""
   commands = command.as_array()[:, None, :]  # [T, 1, 3]
   env = gait_eval.make_eval_env(policy, commands.shape[0])

@@ -173,6 +173,16 @@ class _GaitLoop:
     self.checkpointer.close()
 
 
+def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int | None):
+  """(state, start iteration, extra JSON): fresh from the seed, or restored from ``start_step``."""
+  key = jax.random.PRNGKey(run.train.seed)
+  if start_step is None:
+    return trainer.init(key), 0, None
+  target = jax.eval_shape(trainer.init, key)
+  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict())
+  return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+
+
 def train_gait_activation(
     config: GaitTrainConfig,
     stage1_run: str | Path,
@@ -219,13 +229,7 @@ def train_gait_activation(
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
   pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action)))
-  extra = None
-  if start_step is None:
-    state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
-  else:
-    target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
-    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict())
-    start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+  state, start, extra = _initial_state(trainer, run, run_dir, start_step)
   total = int(seconds) if seconds is not None else iterations
   loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,
                    "s" if seconds else "it")
