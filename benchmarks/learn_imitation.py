@@ -201,7 +201,7 @@ def main():
                       help="Max phase budget (default 2x --minutes)")
   parser.add_argument("--phases", nargs="+", choices=("builtin", "max"), default=["builtin", "max"])
   parser.add_argument("--eval-every", type=int, default=20, help="iterations between evaluations")
-  parser.add_argument("--config", default=None, help="JSON/TOML config file (e.g. experiments/configs/stage1_cpu.json)")
+  parser.add_argument("--config", default=None, help="JSON/TOML config file or a bundled config name (e.g. stage1_cpu)")
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
   parser.add_argument("--out", default="benchmarks/results/learn_imitation")
   parser.add_argument("--runs-dir", default="benchmarks/runs/learn_imitation")

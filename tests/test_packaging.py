@@ -33,6 +33,7 @@ def test_wheel_contains_assets(tmp_path):
   wheel = next(tmp_path.glob("vqloco-*.whl"))
   names = zipfile.ZipFile(wheel).namelist()
   assert "vqloco/assets/quadruped.xml" in names and "vqloco/assets/scene.xml" in names
+  assert "vqloco/configs/stage1_cpu.toml" in names  # the bundled training configs ship too
 
 
 def test_atomic_writes_keep_the_old_file_on_error(tmp_path):

@@ -250,3 +250,12 @@ def test_cli_resume_continues_with_the_run_config_and_clips(runs, tmp_path, caps
   assert checkpoint.latest_step(copy) == 5
   assert logging_lib.read_metrics(copy)["step"].tolist() == [1, 2, 3, 4, 5]
   assert policy_io.load_run_config(copy) == policy_io.load_run_config(b)
+
+
+def test_bundled_config_by_name():
+  """``--config stage1_cpu`` reads vqloco/configs/stage1_cpu.toml; an unknown name lists the bundled ones."""
+  train, env = imitation.load_configs("stage1_cpu", ["num_envs=16"])
+  assert train.ppo.num_envs == 16 and train.ppo.teacher_coef == 1.0 and train.vq.dead_code_reinit
+  assert (env.action_scale, env.action_prior_gain) == (10.0, 1.0)
+  with pytest.raises(FileNotFoundError, match="bundled configs: .*stage1_cpu"):
+    imitation.load_configs("no_such_config")

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import jax
 import numpy as np
 
-from vqloco import fileio
+from vqloco import configs, fileio
 from vqloco import robot as robot_lib
 from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
@@ -159,7 +159,8 @@ def abstract_train_state(train: TrainConfig, env: imitation_env.ImitationEnv, ne
 def load_configs(
     config_file: str | Path | None = None, overrides: Sequence[str] = ()
 ) -> tuple[TrainConfig, imitation_env.ImitationEnvConfig]:
-  """(training config, env config) from a JSON or TOML file and ``key=value`` overrides.
+  """(training config, env config) from a JSON or TOML file (or a bundled config's name, e.g. ``stage1_cpu``:
+  vqloco.configs) and ``key=value`` overrides.
 
   The file holds TrainConfig sections and keys (``{"seed": 1, "ppo": {"num_envs": 64}}``) and optionally an
   ``"env"`` section of ImitationEnvConfig fields; overrides starting with ``env.`` go to the env config
@@ -171,9 +172,7 @@ def load_configs(
   """
   values: dict[str, Any] = {}
   if config_file is not None:
-    path = Path(config_file)
-    if not path.is_file():
-      raise FileNotFoundError(f"config file not found: {path}")
+    path = configs.resolve_config(config_file)
     try:
       if path.suffix == ".toml":
         import tomllib  # noqa: PLC0415
