@@ -78,9 +78,11 @@ class AMPConfig:
              self.hidden)
 
   def loss_config(self) -> amp_lib.AMPLossConfig:
+    """The discriminator objective's coefficients."""
     return amp_lib.AMPLossConfig(self.objective, self.grad_penalty, self.logit_reg)
 
   def reward_config(self) -> adversarial_lib.AdversarialRewardConfig:
+    """The adversarial reward's objective, clamp and scale γ."""
     return adversarial_lib.AdversarialRewardConfig(self.objective, self.min_one_minus_d, self.scale_adversarial)
 
 

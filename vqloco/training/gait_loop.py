@@ -81,6 +81,8 @@ class GaitBatch(NamedTuple):
 
 @struct.dataclass
 class GaitLearnerState:
+  """What the PPO steps update: context encoder / value params, Adam state, observation statistics, key."""
+
   params: dict
   opt_state: optax.OptState
   normalizer: Any
@@ -89,6 +91,8 @@ class GaitLearnerState:
 
 @struct.dataclass
 class DiscriminatorState:
+  """The discriminator's params, Adam state and input statistics over x = [s^p, a] (None: off)."""
+
   params: dict
   opt_state: optax.OptState
   normalizer: Any
@@ -118,6 +122,7 @@ class GaitModel:
 
 
 def make_disc_optimizer(config: GaitTrainConfig) -> optax.GradientTransformation:
+  """Adam after global-norm clipping, at ``amp.learning_rate``."""
   return optax.chain(optax.clip_by_global_norm(config.amp.max_grad_norm), optax.adam(config.amp.learning_rate))
 
 
@@ -176,7 +181,9 @@ def rollout(model: GaitModel, state: GaitTrainState, key: jax.Array) -> tuple[Ga
   return state.replace(env_state=env_state, episode_return=ep_return, episode_length=ep_length), data
 
 
-def _disc_minibatch(model: GaitModel, disc: DiscriminatorState, batch: amp_lib.DiscriminatorBatch):
+def _disc_minibatch(
+    model: GaitModel, disc: DiscriminatorState, batch: amp_lib.DiscriminatorBatch
+) -> tuple[DiscriminatorState, dict[str, jnp.ndarray]]:
   grad_fn = jax.grad(amp_lib.compute_discriminator_loss, has_aux=True)
   grads, metrics = grad_fn(disc.params, disc.normalizer, batch, nets=model.disc_nets,
                            config=model.config.amp.loss_config())
@@ -224,7 +231,9 @@ def make_batch(config: GaitTrainConfig, data: GaitTransition) -> GaitBatch:
                    advantage=flat(advantages), target=flat(targets))
 
 
-def minibatch_step(model: GaitModel, carry: GaitLearnerState, batch: GaitBatch):
+def minibatch_step(
+    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch
+) -> tuple[GaitLearnerState, dict[str, jnp.ndarray]]:
   """One PPO gradient step on a per-device minibatch; gradients averaged over devices."""
   cfg = model.config
   grads, metrics = jax.grad(compute_gait_ppo_loss, has_aux=True)(
@@ -240,7 +249,9 @@ def minibatch_step(model: GaitModel, carry: GaitLearnerState, batch: GaitBatch):
   return carry.replace(params=optax.apply_updates(carry.params, updates), opt_state=opt_state), metrics
 
 
-def sgd_step(model: GaitModel, carry: GaitLearnerState, batch: GaitBatch):
+def sgd_step(
+    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch
+) -> tuple[GaitLearnerState, dict[str, jnp.ndarray]]:
   """One epoch: the stage-1 loop's device-count-independent minibatch split, then scanned steps."""
   key_perm, key_next = jax.random.split(carry.key)
   carry = carry.replace(key=key_next)
