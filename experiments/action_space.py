@@ -33,7 +33,7 @@ from vqloco.training import policy_io  # noqa: E402
 
 STUDY = "action_space"
 CLIP = "sprint_turns"
-SPACES = {"Δq̇ (delta_qdot)": ("delta_qdot", "tab:blue"), "Δq (delta_q)": ("delta_q", "tab:green")}
+SPACES = {"delta_qdot (paper Δv)": ("delta_qdot", "tab:blue"), "delta_q (paper Δp)": ("delta_q", "tab:green")}
 CUTOFF_HZ = 5.0
 
 

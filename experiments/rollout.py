@@ -30,9 +30,9 @@ class Trajectory(NamedTuple):
   """One recorded episode per env, [T, B] leading axes (T control steps, B envs).
 
   Attributes:
-    time_s: [T, B] clip time of the recorded state, s.
+    time_s: [T, B] clip time of the recorded state (step k: k · dt, the episode started at 0), s.
     joint_pos: [T, B, 12] simulated joint angles, rad.
-    ref_joint_pos: [T, B, 12] reference joint angles, rad.
+    ref_joint_pos: [T, B, 12] reference joint angles at ``time_s`` (also after the episode ended), rad.
     root_pos: [T, B, 3] simulated root position (world), m.
     ref_root_pos: [T, B, 3] reference root position, m.
     reward: [T, B] reward of the step leaving the state, divided by r_max (in [0, 1]).
@@ -64,27 +64,31 @@ def make_trajectory_rollout(
   """
   lib, robot = env.library, env.physics.robot
   r = robot.root_qpos_adr
-  max_reward = env.config.reward.max_reward
+  max_reward, dt = env.config.reward.max_reward, env.dt
 
   def run(params, normalizer, clip_ids, key):
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(clip_ids.shape[0]))
     state = jax.vmap(lambda k, c: evaluate.reset_to(env, k, c, jnp.zeros(())))(keys, clip_ids)
 
-    def step(carry, _):
+    def step(carry, k):
       state, alive = carry
       out = nets.apply(params, normalizer, networks.make_observation(state.obs, nets.observation_sizes[0]))
-      ref = sample_reference(lib, state.clip_id, state.clip_time)
+      # the env auto-resets a finished episode to a random clip time: time and reference follow the
+      # evaluated clip instead, so curves stay aligned after a fall
+      time_s = jnp.full(clip_ids.shape, k * dt, jnp.float32)
+      ref = sample_reference(lib, clip_ids, time_s)
       qpos = state.pipeline_state.qpos
       nxt = jax.vmap(env.step)(state, out.mean)
       done = nxt.done > 0
       record = Trajectory(
-          time_s=state.clip_time, joint_pos=qpos[:, robot.joint_qpos_adr], ref_joint_pos=ref.joint_pos,
+          time_s=time_s, joint_pos=qpos[:, robot.joint_qpos_adr], ref_joint_pos=ref.joint_pos,
           root_pos=qpos[:, r : r + 3], ref_root_pos=ref.root_pos, reward=nxt.reward / max_reward,
           gait=ref.gait.astype(jnp.int32), alive=alive, fell=alive & done & (nxt.truncation <= 0),
       )
       return (nxt, alive & ~done), record
 
-    _, traj = jax.lax.scan(step, (state, jnp.ones(clip_ids.shape[0], bool)), None, length=num_steps)
+    alive = jnp.ones(clip_ids.shape[0], bool)
+    _, traj = jax.lax.scan(step, (state, alive), jnp.arange(num_steps, dtype=jnp.float32))
     return traj
 
   return jax.jit(run)
