@@ -14,6 +14,10 @@ markdown table ``learn_gait.md``. Run directories go to ``--runs-dir`` (git-igno
 
   python benchmarks/learn_gait.py benchmarks/runs/learn_imitation/builtin --minutes 30
   python benchmarks/learn_gait.py STAGE1_RUN --minutes 1 --set num_envs=16 --set unroll_length=8
+  python benchmarks/learn_gait.py STAGE1_RUN --iterations 20 --demo-seconds 2 --eval-seconds 1
+
+On the shared 2-core dev machine (load ~7) compiling the MJX iteration alone took more than a minute, so
+``--minutes 1`` ran a single iteration there; ``--iterations`` sets the amount of training directly.
 """
 
 from __future__ import annotations
@@ -79,7 +83,8 @@ def markdown(record: dict) -> str:
   heights = ev["height"]
   sep = None if heights.get("0.5") is None or heights.get("0.1") is None else heights["0.5"] - heights["0.1"]
   lines = [
-      f"Stage 2 (gait activation) on `{record['stage1_run']}`, {record['minutes']} min budget, "
+      f"Stage 2 (gait activation) on `{record['stage1_run']}`, "
+      f"{record['minutes'] or record['train']['iterations']} {'min budget' if record['minutes'] else 'iterations'}, "
       f"{record['machine']}.", "",
       "| quantity | value |", "|---|---|",
       f"| demo pairs (s^p, a) | {record['demos']['pairs']} ({record['demos']['seconds']:.0f} s to record) |",
@@ -107,7 +112,10 @@ def _first_last(metrics: dict[str, np.ndarray], key: str) -> tuple[float, float]
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("stage1_run", help="a stage-1 run directory (train-imitation)")
-  parser.add_argument("--minutes", type=float, default=30.0, help="stage-2 training budget")
+  budget = parser.add_mutually_exclusive_group()
+  budget.add_argument("--minutes", type=float, default=30.0,
+                      help="stage-2 training budget in wall time (the first iteration includes compilation)")
+  budget.add_argument("--iterations", type=int, default=None, help="train this many iterations instead")
   parser.add_argument("--demo-seconds", type=float, default=10.0, help="demo rollout per clip, s")
   parser.add_argument("--eval-seconds", type=float, default=5.0, help="horizon of each evaluation run, s")
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
@@ -125,7 +133,8 @@ def main() -> None:
   stage1_env = policy_io.load_run_config(args.stage1_run).env
   config, env_config = gait_config.load_gait_configs(None, args.set, stage1_env)
   summary = gait.train_gait_activation(config, args.stage1_run, demos=demo_info["path"], run_dir=runs / "gait",
-                                       minutes=args.minutes, env_config=env_config)
+                                       minutes=None if args.iterations else args.minutes,
+                                       iterations=args.iterations, env_config=env_config)
   metrics = logging_lib.read_metrics(runs / "gait")
   write_curves(metrics, out / "curve.csv", out / "curve.png", f"stage 2 on {args.stage1_run}")
   ev_cfg = gait_eval.GaitEvalConfig(seconds=args.eval_seconds, switch_s=args.eval_seconds / 2,
@@ -135,7 +144,8 @@ def main() -> None:
   rates = metrics.get("train/env_steps_per_s", np.array([np.nan]))
   rates = rates[np.isfinite(rates)]  # the first iteration of a session (compilation) logs no rate
   record = {
-      "stage1_run": str(args.stage1_run), "minutes": args.minutes, "overrides": args.set,
+      "stage1_run": str(args.stage1_run), "minutes": None if args.iterations else args.minutes,
+      "overrides": args.set,
       "machine": f"{platform.node()} ({jax.devices()[0].platform}, {jax.device_count()} devices)",
       "demos": {k: demo_info[k] for k in ("pairs", "steps_per_gait", "seconds")},
       "train": {"iterations": summary["iterations"], "env_steps": summary["env_steps"],
