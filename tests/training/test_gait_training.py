@@ -22,6 +22,7 @@ from tests.training import gait_helpers as helpers
 from vqloco import networks, robot as robot_lib
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
+from vqloco.envs import imitation as imitation_env
 from vqloco.training import checkpoint, gait, gait_config, gait_loop, policy_io
 from vqloco.training import logging as logging_lib
 
@@ -236,3 +237,20 @@ def test_gait_loop_on_two_devices_learns_the_toy_task():
   result = json.loads(proc.stdout.split("RESULT", 1)[1])
   assert result["sharding"] == ["devices"] and result["compiles"] == 1
   assert np.mean(result["rewards"][-3:]) > 0.8, result["rewards"]
+
+
+def test_gait_config_file_json_and_toml(tmp_path):
+  stage1_env = imitation_env.default_config()
+  path = tmp_path / "gait.json"
+  path.write_text(json.dumps({"ppo": {"num_envs": 8}, "amp": {"scale_adversarial": 0.5},
+                              "env": {"max_episode_steps": 40}}))
+  train, env = gait_config.load_gait_configs(path, ["seed=3"], stage1_env)
+  assert (train.ppo.num_envs, train.amp.scale_adversarial, train.seed, env.max_episode_steps) == (8, 0.5, 3, 40)
+  toml = tmp_path / "gait.toml"
+  toml.write_text("seed = 2\n[amp]\nlearning_rate = 0.001\n")
+  assert gait_config.load_gait_configs(toml, [], stage1_env)[0].amp.learning_rate == 0.001
+  path.write_text("{")
+  with pytest.raises(ValueError, match="not valid JSON"):
+    gait_config.load_gait_configs(path, [], stage1_env)
+  with pytest.raises(FileNotFoundError, match="config file not found"):
+    gait_config.load_gait_configs(tmp_path / "missing.json", [], stage1_env)

@@ -14,6 +14,7 @@ import difflib
 import json
 import types
 import typing
+from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from vqloco import robot as robot_lib
@@ -236,6 +237,31 @@ class TrainConfig:
         value_clip_eps=self.ppo.value_clip_eps, normalize_advantage=self.ppo.normalize_advantage,
         vq_alpha=self.vq.alpha, vq_beta=self.vq.beta, vq_codebook_term=not self.vq.ema,
     )
+
+
+def read_config_file(config_file: str | Path) -> dict[str, Any]:
+  """The mapping of config sections in a JSON or TOML (``.toml``) file.
+
+  Raises:
+    FileNotFoundError: no such file.
+    ValueError: not valid JSON / TOML, or not an object at the top level.
+  """
+  path = Path(config_file)
+  if not path.is_file():
+    raise FileNotFoundError(f"config file not found: {path}")
+  kind = "TOML" if path.suffix == ".toml" else "JSON"
+  try:
+    if kind == "TOML":
+      import tomllib  # noqa: PLC0415
+
+      values = tomllib.loads(path.read_text())
+    else:
+      values = json.loads(path.read_text())
+  except ValueError as e:  # json.JSONDecodeError and tomllib.TOMLDecodeError are ValueErrors
+    raise ValueError(f"config file {path}: not valid {kind}: {e}") from e
+  if not isinstance(values, dict):
+    raise ValueError(f"config file {path}: expected an object of config sections, got {type(values).__name__}")
+  return values
 
 
 def validate_devices(ppo: PPOConfig, num_devices: int) -> None:

@@ -270,22 +270,7 @@ def load_gait_configs(
     FileNotFoundError: no such config file.
     ValueError: unreadable file, unknown keys or bad values.
   """
-  values: dict[str, Any] = {}
-  if config_file is not None:
-    path = Path(config_file)
-    if not path.is_file():
-      raise FileNotFoundError(f"config file not found: {path}")
-    try:
-      if path.suffix == ".toml":
-        import tomllib  # noqa: PLC0415
-
-        values = tomllib.loads(path.read_text())
-      else:
-        values = json.loads(path.read_text())
-    except ValueError as e:
-      raise ValueError(f"config file {path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {e}")
-    if not isinstance(values, dict):
-      raise ValueError(f"config file {path}: expected an object of config sections")
+  values = {} if config_file is None else config_lib.read_config_file(config_file)
   values = dict(values)
   env = gait_env_config_from_dict(values.pop("env", {}), gait_env_config_from_stage1(stage1_env))
   env_items = [o for o in overrides if o.strip().startswith("env.")]
