@@ -8,7 +8,7 @@ from vqloco import cli
 
 
 def test_demo_runs_and_robots_stand(capsys):
-  assert cli.main(["demo", "--num-envs", "4", "--seconds", "0.5"]) == 0
+  assert cli.main(["demo", "--stand", "--num-envs", "4", "--seconds", "0.5"]) == 0
   out = capsys.readouterr().out
   assert "control steps/s" in out and "trunk height" in out
 

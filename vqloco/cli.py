@@ -1,6 +1,6 @@
 """The ``vqloco`` command: a thin layer over the library.
 
-  vqloco demo [--num-envs N] [--seconds S]
+  vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S]
   vqloco motions info PATH... [--plot stats.png]
   vqloco motions plot LIB --clip NAME --out fig.png
   vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
@@ -24,11 +24,16 @@ import vqloco  # noqa: F401  (XLA flags before JAX starts)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-  from vqloco import demo  # noqa: PLC0415
+  if args.stand:
+    from vqloco import demo  # noqa: PLC0415
 
-  config = demo.DemoConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed)
-  result = demo.run_stand_demo(config)
-  return 0 if result["all_standing"] else 1
+    config = demo.DemoConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed)
+    result = demo.run_stand_demo(config)
+    return 0 if result["all_standing"] else 1
+  from vqloco import story  # noqa: PLC0415
+
+  story.run_story(story.StoryConfig(out_dir=args.out, minutes=args.minutes, seed=args.seed))
+  return 0
 
 
 def _load_clips_arg(paths: list[str]):
@@ -279,9 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   sub = parser.add_subparsers(dest="command", required=True)
 
-  demo = sub.add_parser("demo", help="run the end-to-end demo on built-in defaults")
-  demo.add_argument("--num-envs", type=int, default=64)
-  demo.add_argument("--seconds", type=float, default=2.0)
+  demo = sub.add_parser("demo", help="the end-to-end story on built-in data (stage 1, demos, stage 2, stick)")
+  demo.add_argument("--out", default="vqloco_demo", help="output folder")
+  demo.add_argument("--minutes", type=float, default=10.0, help="total budget (training gets 60 %%)")
+  demo.add_argument("--stand", action="store_true", help="only the quick MJX PD-stance check")
+  demo.add_argument("--num-envs", type=int, default=64, help="--stand: batch")
+  demo.add_argument("--seconds", type=float, default=2.0, help="--stand: simulated seconds")
   demo.add_argument("--seed", type=int, default=0)
   demo.set_defaults(func=_cmd_demo)
 

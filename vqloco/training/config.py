@@ -240,15 +240,16 @@ class TrainConfig:
 
 
 def read_config_file(config_file: str | Path) -> dict[str, Any]:
-  """The mapping of config sections in a JSON or TOML (``.toml``) file.
+  """The mapping of config sections in a JSON or TOML (``.toml``) file, or in a bundled config named
+  ``config_file`` (vqloco.configs, e.g. ``stage1_cpu``).
 
   Raises:
     FileNotFoundError: no such file.
     ValueError: not valid JSON / TOML, or not an object at the top level.
   """
-  path = Path(config_file)
-  if not path.is_file():
-    raise FileNotFoundError(f"config file not found: {path}")
+  from vqloco import configs  # noqa: PLC0415  (bundled config names)
+
+  path = configs.resolve_config(config_file)
   kind = "TOML" if path.suffix == ".toml" else "JSON"
   try:
     if kind == "TOML":

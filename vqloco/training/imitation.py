@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import jax
 import numpy as np
 
-from vqloco import configs, fileio
+from vqloco import fileio
 from vqloco import robot as robot_lib
 from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
@@ -38,7 +38,7 @@ from vqloco.motion import clip as clip_lib
 from vqloco.motion import formats
 from vqloco.training import checkpoint, evaluate, policy_io
 from vqloco.training import logging as logging_lib
-from vqloco.training.config import TrainConfig
+from vqloco.training.config import TrainConfig, read_config_file
 from vqloco.training.ppo_loop import Trainer, make_train
 
 ClipsArg = str | Path | clip_lib.MotionClip | Sequence[str | Path | clip_lib.MotionClip]
@@ -170,22 +170,7 @@ def load_configs(
     FileNotFoundError: no such config file.
     ValueError: unreadable file, unknown keys or bad values (naming the key).
   """
-  values: dict[str, Any] = {}
-  if config_file is not None:
-    path = configs.resolve_config(config_file)
-    try:
-      if path.suffix == ".toml":
-        import tomllib  # noqa: PLC0415
-
-        values = tomllib.loads(path.read_text())
-      else:
-        values = json.loads(path.read_text())
-    except (json.JSONDecodeError, ValueError) as e:
-      raise ValueError(f"config file {path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {e}")
-    if not isinstance(values, dict):
-      raise ValueError(
-          f"config file {path}: expected an object of config sections, got {type(values).__name__}"
-      )
+  values = read_config_file(config_file) if config_file is not None else {}
   values = dict(values)
   env_values = values.pop("env", {})
   train = TrainConfig.from_dict(values)
