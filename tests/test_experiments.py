@@ -1,6 +1,6 @@
 """The paper-study scripts (experiments/): every study end to end on the hidden ``tiny`` budget (one shared
-set of runs), the analysis helpers on hand-made signals, and reproduce.py's claim rules on hand-made
-numbers."""
+set of runs; marked slow, ``pytest -m slow tests/test_experiments.py``), the analysis helpers on hand-made
+signals, and reproduce.py's claim rules on hand-made numbers."""
 
 from __future__ import annotations
 
@@ -36,6 +36,7 @@ EXPECTED = {
 }
 
 
+@pytest.mark.slow  # 4 tiny training runs: ~3 min warm, ~7.5 min cold on 2 cores
 def test_every_study_writes_its_files(report):
   out, _ = report
   for study, names in EXPECTED.items():
@@ -47,6 +48,7 @@ def test_every_study_writes_its_files(report):
   assert runs == ["action_delta_q_tiny", "jump_et_only_tiny", "jump_ps_only_tiny", "main_tiny"]
 
 
+@pytest.mark.slow  # 4 tiny training runs: ~3 min warm, ~7.5 min cold on 2 cores
 def test_report_has_the_claim_table_and_figures(report):
   out, result = report
   text = (out / "report.md").read_text()
@@ -58,6 +60,7 @@ def test_report_has_the_claim_table_and_figures(report):
   assert claims == result["claims"]
 
 
+@pytest.mark.slow  # 4 tiny training runs: ~3 min warm, ~7.5 min cold on 2 cores
 def test_study_numbers_are_in_range(report):
   out, result = report
   curve = result["results"]["per_gait_curves"]
@@ -79,6 +82,7 @@ def test_study_numbers_are_in_range(report):
   assert len(result["results"]["action_space"]["turn_windows_s"]) == 2  # sprint_turns: two sharp turns
 
 
+@pytest.mark.slow  # 4 tiny training runs: ~3 min warm, ~7.5 min cold on 2 cores
 def test_a_second_call_reuses_the_runs(report, capsys):
   out, _ = report
   before = common.done_iterations(out / "runs" / "main_tiny")
