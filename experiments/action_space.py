@@ -33,6 +33,8 @@ from vqloco.training import policy_io  # noqa: E402
 
 STUDY = "action_space"
 CLIP = "sprint_turns"
+# Δq's policy unit: the bundled config's Δq̇ unit (10 rad/s) over one control step, 10/30 rad.
+DELTA_Q_SCALE = 1.0 / 3.0
 SPACES = {"delta_qdot (paper Δv)": ("delta_qdot", "tab:blue"), "delta_q (paper Δp)": ("delta_q", "tab:green")}
 CUTOFF_HZ = 5.0
 
@@ -44,8 +46,9 @@ def train_spaces(budget: common.Budget, root: Path) -> dict[str, Path]:
     if space == "delta_qdot":
       out[label] = common.ensure_main_run(budget, root)
     else:
-      out[label] = common.ensure_run(common.RunSpec(f"action_{space}", train={"action_space": space}),
-                                     budget, root)
+      spec = common.RunSpec(f"action_{space}", train={"action_space": space},
+                            env={"action_scale": DELTA_Q_SCALE})
+      out[label] = common.ensure_run(spec, budget, root)
   return out
 
 

@@ -24,7 +24,7 @@ import vqloco  # noqa: F401  (XLA flags and the compile cache before JAX work)
 from vqloco import fileio, paths
 from vqloco.motion import clip as clip_lib
 from vqloco.training import imitation, policy_io
-from vqloco.training.config import TrainConfig
+from vqloco.training.config import TrainConfig, read_config_file
 
 GAIT_COLORS = {"stand": "tab:gray", "walk": "tab:blue", "run": "tab:orange", "jump": "tab:red",
                "sit": "tab:purple"}
@@ -137,19 +137,28 @@ def runs_dir(args: argparse.Namespace) -> Path:
 # ------------------------------------------------------------------------------------------- training
 
 
+BASE_CONFIG = "stage1_cpu"  # the bundled CPU-tuned stage-1 config (vqloco/configs) every study starts from
+
+
+def _base_values() -> dict[str, Any]:
+  return read_config_file(BASE_CONFIG)
+
+
 def train_config(budget: Budget, spec: RunSpec) -> TrainConfig:
-  """The budget's training config with the spec's overrides, its seed and the budget's iterations as the
-  schedule length; one checkpoint per evaluation point."""
-  values = _merge(dict(budget.train), dict(spec.train))
+  """The bundled CPU config with the budget's and the spec's overrides, its seed and the budget's iterations
+  as the schedule length (kickstarting over the first third); one checkpoint per evaluation point."""
+  base = {k: v for k, v in _base_values().items() if k != "env"}
+  values = _merge(_merge(base, dict(budget.train)), dict(spec.train))
   every = max(1, budget.iterations // budget.eval_points)
   values = _merge(values, {"seed": spec.seed, "checkpoint_every": every,
-                           "ppo": {"num_iterations": budget.iterations}})
+                           "ppo": {"num_iterations": budget.iterations,
+                                   "teacher_iterations": max(1, budget.iterations // 3)}})
   return TrainConfig.from_dict(values)
 
 
 def env_config(spec: RunSpec) -> Any:
-  """The paper's env config with the spec's overrides."""
-  return policy_io.env_config_from_dict(dict(spec.env))
+  """The bundled CPU config's env settings with the spec's overrides."""
+  return policy_io.env_config_from_dict(_merge(dict(_base_values().get("env", {})), dict(spec.env)))
 
 
 def segment_ends(budget: Budget) -> list[int]:
@@ -351,7 +360,7 @@ def finish(out: Path, study: str, budget: Budget, payload: Mapping[str, Any]) ->
 
 # ------------------------------------------------------------------------------------- the main run
 
-MAIN_RUN = RunSpec("main")  # all built-in clips, the paper's settings (PS + ET, Δq̇): shared by every study
+MAIN_RUN = RunSpec("main")  # all built-in clips, the bundled config (PS + ET, Δq̇): shared by every study
 GAIT_CURVE_FILE = "gait_curve.csv"  # in the main run's folder: the per-gait return at each segment end
 _RECORDERS: dict[tuple[str, float | None], Any] = {}
 
