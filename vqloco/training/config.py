@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import enum
 import json
 import types
 import typing
@@ -206,7 +207,7 @@ class TrainConfig:
     for key, value in values.items():
       path = _resolve_key(key)
       hint = _field_types()[path]
-      coerced = _coerce(value, hint, path)
+      coerced = coerce_value(value, hint, path)
       if "." in path:
         section, name = path.split(".")
         sections.setdefault(section, {})[name] = coerced
@@ -339,23 +340,27 @@ def _parse_text(text: str) -> Any:
     return text
 
 
-def _coerce(value: Any, hint: Any, key: str) -> Any:
-  """Checks/converts ``value`` to the field type ``hint``; raises ValueError naming ``key``."""
+def coerce_value(value: Any, hint: Any, key: str) -> Any:
+  """Checks / converts a parsed (JSON or ``key=value``) value to the field type ``hint``: bool, int, float,
+  str, enums, tuples (``"256,256"`` and a bare int are accepted for ``tuple[int, ...]``) and unions.
+
+  Raises:
+    ValueError: naming ``key`` and what was expected.
+  """
   origin, args = typing.get_origin(hint), typing.get_args(hint)
   if origin in (typing.Union, types.UnionType):
     if value is None and type(None) in args:
       return None
-    inner = [a for a in args if a is not type(None)]
-    return _coerce(value, inner[0], key)
+    if isinstance(value, str) and str in args:
+      return value  # e.g. ActionSpace | str: the dataclass converts it
+    return coerce_value(value, next(a for a in args if a is not type(None)), key)
   if origin is tuple:
-    if isinstance(value, str):
-      value = [v for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
-      value = [_parse_text(v.strip()) for v in value]
-    if isinstance(value, int) and not isinstance(value, bool):
-      value = [value]
-    if not isinstance(value, (list, tuple)):
-      raise ValueError(f"config {key}: expected a list of integers, got {value!r}")
-    return tuple(_coerce(v, args[0], key) for v in value)
+    return _coerce_tuple(value, args, key)
+  if isinstance(hint, type) and issubclass(hint, enum.Enum):
+    try:
+      return hint(value)
+    except ValueError:
+      raise ValueError(f"config {key}: expected one of {[m.value for m in hint]}, got {value!r}") from None
   if hint is bool:
     if isinstance(value, bool):
       return value
@@ -375,3 +380,16 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
       return value
     raise ValueError(f"config {key}: expected a string, got {value!r}")
   raise ValueError(f"config {key}: unsupported field type {hint}")  # pragma: no cover
+
+
+def _coerce_tuple(value: Any, args: tuple, key: str) -> tuple:
+  if isinstance(value, str):
+    value = [_parse_text(v.strip()) for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
+  if isinstance(value, int) and not isinstance(value, bool):
+    value = [value]
+  if not isinstance(value, (list, tuple)):
+    raise ValueError(f"config {key}: expected a list, got {value!r}")
+  inner = args[:1] * len(value) if (len(args) == 2 and args[1] is Ellipsis) else args
+  if len(inner) != len(value):
+    raise ValueError(f"config {key}: expected a list of {len(inner)} values, got {value!r}")
+  return tuple(coerce_value(v, t, key) for v, t in zip(value, inner))

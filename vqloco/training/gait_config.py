@@ -204,7 +204,7 @@ def _replace_fields(config: GaitTrainConfig, values: Mapping[str, Any]) -> GaitT
   sections: dict[str, dict[str, Any]] = {}
   for key, value in values.items():
     path = _full_key(key, list(types_))
-    coerced = config_lib._coerce(value, types_[path], path)  # noqa: SLF001
+    coerced = config_lib.coerce_value(value, types_[path], path)
     if "." in path:
       section, name = path.split(".")
       sections.setdefault(section, {})[name] = coerced

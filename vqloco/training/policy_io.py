@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
-import types
 import typing
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -32,6 +31,7 @@ from vqloco import networks
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations
 from vqloco.training import checkpoint
+from vqloco.training import config as config_lib
 from vqloco.training.config import TrainConfig
 
 RUN_FORMAT = 1
@@ -136,51 +136,13 @@ def _replace_dataclass(base: Any, values: Mapping[str, Any], where: str) -> Any:
         raise ValueError(f"config {where}.{key}: expected a mapping of {type(current).__name__} fields")
       changes[key] = _replace_dataclass(current, value, f"{where}.{key}")
     else:
-      changes[key] = _coerce(value, hints[key], f"{where}.{key}")
+      changes[key] = config_lib.coerce_value(value, hints[key], f"{where}.{key}")
   try:
     return dataclasses.replace(base, **changes)
   except (TypeError, ValueError) as e:
     raise ValueError(f"config {where}: {e}") from e
 
 
-def _coerce(value: Any, hint: Any, key: str) -> Any:
-  """Checks / converts a JSON value to the field type ``hint`` (bool, int, float, str, tuples, unions)."""
-  origin, args = typing.get_origin(hint), typing.get_args(hint)
-  if origin in (typing.Union, types.UnionType):
-    if value is None and type(None) in args:
-      return None
-    if isinstance(value, str) and str in args:
-      return value  # e.g. ActionSpace | str: the dataclass converts it
-    return _coerce(value, next(a for a in args if a is not type(None)), key)
-  if origin is tuple:
-    if not isinstance(value, (list, tuple)):
-      raise ValueError(f"config {key}: expected a list, got {value!r}")
-    inner = args[:1] * len(value) if (len(args) == 2 and args[1] is Ellipsis) else args
-    if len(inner) != len(value):
-      raise ValueError(f"config {key}: expected a list of {len(inner)} values, got {value!r}")
-    return tuple(_coerce(v, t, key) for v, t in zip(value, inner))
-  if isinstance(hint, type) and issubclass(hint, enum.Enum):
-    try:
-      return hint(value)
-    except ValueError:
-      raise ValueError(f"config {key}: expected one of {[m.value for m in hint]}, got {value!r}") from None
-  if hint is bool:
-    if isinstance(value, bool):
-      return value
-    raise ValueError(f"config {key}: expected true or false, got {value!r}")
-  if hint is int:
-    if isinstance(value, int) and not isinstance(value, bool):
-      return value
-    raise ValueError(f"config {key}: expected an integer, got {value!r}")
-  if hint is float:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-      return float(value)
-    raise ValueError(f"config {key}: expected a number, got {value!r}")
-  if hint is str:
-    if isinstance(value, str):
-      return value
-    raise ValueError(f"config {key}: expected a string, got {value!r}")
-  raise ValueError(f"config {key}: unsupported field type {hint}")
 
 
 # ------------------------------------------------------------------------------------------- run config
