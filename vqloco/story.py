@@ -127,13 +127,18 @@ def _stage2(config: StoryConfig, out: Path, say: Callable[[str], None]) -> dict[
   }
 
 
+def _number(value: Any) -> str:
+  """``value`` to 3 decimals, or "none" (e.g. no fall)."""
+  return "none" if value is None else f"{float(value):.3f}"
+
+
 def _markdown(summary: dict[str, Any]) -> str:
   s1, s2, stick = summary["stage1"], summary["stage2"], summary["stick"]
   lines = [
       "# vqloco demo", "", f"Budget {summary['minutes']:g} min; took {summary['walltime_s'] / 60:.1f} min.", "",
       f"**Stage 1** ({s1['iterations']} iterations, {s1['env_steps']:,} env steps): mean normalized imitation "
       f"return {s1['mean_normalized_return']:.3f}, success rate {s1['mean_success_rate']:.2f} "
-      f"(randomization off); codebook perplexity {s1['perplexity']}.", "",
+      f"(randomization off); codebook perplexity {_number(s1['perplexity'])}.", "",
       "| clip | gait | return | success | joint RMSE rad | root error m |", "| --- | --- | --- | --- | --- | --- |",
   ]
   for name, c in s1["per_clip"].items():
@@ -143,8 +148,9 @@ def _markdown(summary: dict[str, Any]) -> str:
       "", f"**Stage 2** ({s2['iterations']} iterations): mean context reward over the Fig. 9 grid "
       f"{s2['mean_context_reward']:.3f}; root height per target: "
       + ", ".join(f"{k} m -> {v:.3f} m" for k, v in s2["height"].items()) + ".", "",
-      f"**Stick** ({summary['stick_path']}): {stick['steps']} steps, fell at {stick['fell_at_s']} s, mean speed "
-      f"error {stick['mean_speed_error']}, mean height error {stick['mean_height_error']}.", "",
+      f"**Stick** ({summary['stick_path']}): {stick['steps']} steps, fell at {_number(stick['fell_at_s'])} s, "
+      f"mean speed error {_number(stick['mean_speed_error'])} m/s, mean height error "
+      f"{_number(stick['mean_height_error'])} m.", "",
       "Files: " + ", ".join(f"`{f}`" for f in summary["files"]), "",
   ]
   return "\n".join(lines)
@@ -173,8 +179,8 @@ def run_story(config: StoryConfig, print_fn: Callable[[str], None] = print) -> d
   video = _video(config, out, say)
   stage2 = _stage2(config, out, say)
   stick = stick_rollout.run_stick(out / "stage2", config.stick_path, out / "stick", seed=config.seed)
-  say(f"stick '{config.stick_path}': mean speed error {stick['mean_speed_error']}, "
-      f"mean height error {stick['mean_height_error']}, fell at {stick['fell_at_s']} s")
+  say(f"stick '{config.stick_path}': mean speed error {_number(stick['mean_speed_error'])} m/s, "
+      f"mean height error {_number(stick['mean_height_error'])} m, fell at {_number(stick['fell_at_s'])} s")
   files = sorted(str(p.relative_to(out)) for p in out.rglob("*")
                  if p.is_file() and p.suffix in (".png", ".mp4", ".gif", ".json", ".csv"))
   summary = {"minutes": config.minutes, "walltime_s": time.perf_counter() - start, "stage1": stage1,
