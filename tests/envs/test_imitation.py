@@ -458,3 +458,16 @@ def test_teacher_action_tracks_the_nearest_future_reference(env, first, space, s
   q_target, _ = robot_lib.compute_pd_targets(space, scale * action, q, qd, env.dt, prior_gain=prior,
                                              home_q=home)
   np.testing.assert_allclose(q_target, future[:, :12], atol=1e-5)
+
+
+@pytest.mark.parametrize("time, expected", [(1.5, True), (1.3, True), (1.2, False), (1.8, False)])
+def test_obstacles_end_episodes_only_near_their_apex(env, time, expected):
+  """The robot with its front feet in the hop's obstacle (the "feet in the obstacle" pose at the apex, 1.5 s):
+  a termination within ObstacleConfig.active_window_s = 0.25 s of the apex only."""
+  dpos = (-0.2 * math.cos(HOP_YAW), -0.2 * math.sin(HOP_YAW), -0.2765)
+  data = _ref_data(env, HOP, 1.5, dpos)
+  clip, t = jnp.int32(HOP), jnp.float32(time)
+  ref = sample_reference(env.library, clip, t)
+  flags = env.compute_tracking(data, ref, env.active_obstacles(clip, t), env.reference_ground_heights(clip, t))[1]
+  assert bool(flags["obstacle"]) == expected
+  assert bool(env.obstacles_at(clip, t).valid[0])  # the obstacle itself is always placed

@@ -279,6 +279,19 @@ class ImitationEnv(base.RobotEnv):
         self._lib, self._apexes, clip_id, clip_time, self._config.obstacles
     )
 
+  def active_obstacles(self, clip_id: jnp.ndarray, clip_time: jnp.ndarray) -> obstacles_lib.Obstacles:
+    """:meth:`obstacles_at` with the slots outside ``ObstacleConfig.active_window_s`` of their apex made
+    invalid (the obstacles the termination test uses)."""
+    obstacles = self.obstacles_at(clip_id, clip_time)
+    window = self._config.obstacles.active_window_s
+    if window is None:
+      return obstacles
+    if self._obstacle_table is not None:
+      times = self._apexes.time[clip_id]
+    else:
+      times = obstacles_lib.clip_obstacle_times(self._lib, self._apexes, clip_id, clip_time)
+    return obstacles.replace(valid=obstacles.valid & (jnp.abs(times - clip_time) <= window))
+
   def tracking_features(self, data: "mjx.Data") -> rewards.TrackingFeatures:
     """The robot's reward features from MJX data (kinematics must be current)."""
     robot = self._robot
@@ -404,7 +417,7 @@ class ImitationEnv(base.RobotEnv):
     cfg = self._config
     ref, future = self._references(clip_id, clip_time)
     terms, flags = self.compute_tracking(
-        data, ref, self.obstacles_at(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
+        data, ref, self.active_obstacles(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
     )
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
     terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}

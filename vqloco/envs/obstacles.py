@@ -41,14 +41,21 @@ class ObstacleConfig:
   Attributes:
     enabled: place obstacles (and end episodes that touch them).
     size: full box size (along the path, across it, height), m; the paper's 0.02 × 0.5 × 0.2.
+    active_window_s: an obstacle ends episodes only within this long of its apex time, s (None: always).
+      A standing jump's robot stands where its obstacle is before and after the jump: with an always-on
+      obstacle every built-in ``jump_standing`` episode ended at its first step (measured). 0.25 s covers
+      the flight of the built-in jumps (0.22 s from take-off to apex).
   """
 
   enabled: bool = True
   size: tuple[float, float, float] = (0.02, 0.5, 0.2)
+  active_window_s: float | None = 0.25
 
   def __post_init__(self):
     if len(self.size) != 3 or not all(s > 0 for s in self.size):
       raise ValueError(f"ObstacleConfig.size must be 3 positive lengths (m), got {self.size!r}")
+    if self.active_window_s is not None and not self.active_window_s > 0:
+      raise ValueError(f"ObstacleConfig.active_window_s must be None or > 0 s, got {self.active_window_s!r}")
 
   @property
   def half_size(self) -> np.ndarray:
@@ -280,6 +287,17 @@ def make_obstacle_table(
   return place_obstacles(ref.root_pos, ref.root_quat, apexes.valid, config)
 
 
+def clip_obstacle_times(
+    lib: MotionLibrary, apexes: ApexTable, clip_id: jnp.ndarray, clip_time: jnp.ndarray
+) -> jnp.ndarray:
+  """[3K] apex times (clip time, s) of the slots of :func:`place_clip_obstacles`: the previous, current and
+  next cycle's apexes of a looping clip; cycle 0 (repeated) for a non-looping one."""
+  loop, duration = lib.loop[clip_id], lib.duration[clip_id]
+  cycle = jnp.where(loop, jnp.floor(clip_time / duration), 0.0)
+  shift = jnp.array([0.0, -1.0, 1.0])[:, None]
+  return (apexes.time[clip_id][None] + (cycle + shift) * duration).reshape(-1)
+
+
 def place_clip_obstacles(
     lib: MotionLibrary,
     apexes: ApexTable,
@@ -293,11 +311,9 @@ def place_clip_obstacles(
   moves the obstacles with a looping motion; non-looping clips use cycle 0 only.
   """
   k = apexes.num_slots
-  loop, duration = lib.loop[clip_id], lib.duration[clip_id]
-  cycle = jnp.where(loop, jnp.floor(clip_time / duration), 0.0)
+  times = clip_obstacle_times(lib, apexes, clip_id, clip_time).reshape(3, k)
   shift = jnp.array([0.0, -1.0, 1.0])[:, None]
-  times = apexes.time[clip_id][None] + (cycle + shift) * duration  # [3, K]
-  valid = apexes.valid[clip_id][None] & (loop | (shift == 0.0))
+  valid = apexes.valid[clip_id][None] & (lib.loop[clip_id] | (shift == 0.0))
   ref = sample_reference(lib, clip_id, times)
   return place_obstacles(
       ref.root_pos.reshape(3 * k, 3), ref.root_quat.reshape(3 * k, 4), valid.reshape(3 * k), config
