@@ -224,7 +224,7 @@ class TrainConfig:
       if "=" not in item:
         raise ValueError(f"override {item!r}: expected the form key=value")
       key, text = item.split("=", 1)
-      values[key.strip()] = _parse_text(text.strip())
+      values[key.strip()] = parse_text(text.strip())
     return self.with_values(values)
 
   def to_dict(self) -> dict[str, Any]:
@@ -327,7 +327,7 @@ def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
   return out
 
 
-def _parse_text(text: str) -> Any:
+def parse_text(text: str) -> Any:
   """JSON when it parses (numbers, true/false, null, lists), else the raw string."""
   try:
     return json.loads(text)
@@ -384,7 +384,7 @@ def coerce_value(value: Any, hint: Any, key: str) -> Any:
 
 def _coerce_tuple(value: Any, args: tuple, key: str) -> tuple:
   if isinstance(value, str):
-    value = [_parse_text(v.strip()) for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
+    value = [parse_text(v.strip()) for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
   if isinstance(value, int) and not isinstance(value, bool):
     value = [value]
   if not isinstance(value, (list, tuple)):

@@ -154,7 +154,7 @@ def parse_overrides(overrides: Iterable[str]) -> dict[str, Any]:
     if "=" not in item:
       raise ValueError(f"override {item!r}: expected the form key=value")
     key, text = item.split("=", 1)
-    values[key.strip()] = config_lib._parse_text(text.strip())  # noqa: SLF001
+    values[key.strip()] = config_lib.parse_text(text.strip())
   return values
 
 

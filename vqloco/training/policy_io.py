@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import json
 import typing
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -90,19 +89,8 @@ def with_env_overrides(
     key, text = (s.strip() for s in item.split("=", 1))
     if not key.startswith("env."):
       raise ValueError(f"override {item!r}: env overrides start with 'env.'")
-    values[key[len("env."):]] = parse_value(text)
+    values[key[len("env."):]] = config_lib.parse_text(text)
   return env_config_from_dict(values, config)
-
-
-def parse_value(text: str) -> Any:
-  """JSON when ``text`` parses (numbers, true/false, null, lists), else the raw string."""
-  try:
-    return json.loads(text)
-  except json.JSONDecodeError:
-    lowered = text.lower()
-    if lowered in ("true", "false"):
-      return lowered == "true"
-    return text
 
 
 def _nest(values: Mapping[str, Any], where: str) -> dict[str, Any]:
