@@ -29,7 +29,7 @@ import os
 import re
 import shutil
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -155,6 +155,37 @@ def config_differences(saved: Mapping[str, Any], expected: Mapping[str, Any]) ->
 
 
 _MISSING = object()
+
+
+def prepare_run_dir(
+    run_dir: Path, config: Mapping[str, Any], resume: bool,
+    write_files: Callable[[Path], None] | None = None,
+) -> int | None:
+  """Starts a run directory or checks it for a resume; returns the step to resume from (None: fresh start).
+
+  A new run gets ``write_files(run_dir)`` (e.g. the clips) and then ``config.json``, which marks the folder
+  as holding a run and so is written last. A resume needs the same config; a folder with a config but no
+  complete checkpoint starts afresh.
+
+  Raises:
+    FileExistsError: the folder holds a run and ``resume`` is False.
+    ValueError: a resume whose config differs (naming the keys).
+  """
+  has_config = (run_dir / RUN_CONFIG_FILE).is_file()
+  if has_config and not resume:
+    raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
+  if has_config:
+    diff = config_differences(read_run_config(run_dir), config)
+    if diff:
+      raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
+    step = latest_step(run_dir)
+    if step is not None:
+      return step
+  run_dir.mkdir(parents=True, exist_ok=True)
+  if write_files is not None:
+    write_files(run_dir)
+  write_run_config(run_dir, config)
+  return None
 
 
 # --------------------------------------------------------------------------------------- listing steps

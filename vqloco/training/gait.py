@@ -126,22 +126,6 @@ def frozen_from_policy(policy: policy_io.LoadedPolicy) -> context_lib.FrozenDeco
   return context_lib.make_frozen_decoder(policy.params, policy.normalizer, policy.nets.observation_sizes[0])
 
 
-def _prepare_run_dir(run_dir: Path, run: GaitRunConfig, resume: bool) -> int | None:
-  has_config = (run_dir / checkpoint.RUN_CONFIG_FILE).is_file()
-  if has_config and not resume:
-    raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
-  if has_config:
-    diff = checkpoint.config_differences(checkpoint.read_run_config(run_dir), run.to_dict())
-    if diff:
-      raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
-    step = checkpoint.latest_step(run_dir)
-    if step is not None:
-      return step
-  run_dir.mkdir(parents=True, exist_ok=True)
-  checkpoint.write_run_config(run_dir, run.to_dict())
-  return None
-
-
 class _GaitLoop:
   """The host-loop bookkeeping vqloco.training.imitation._run_iterations drives (same interface)."""
 
@@ -225,7 +209,7 @@ def train_gait_activation(
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
-  start_step = _prepare_run_dir(run_dir, run, resume)
+  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
   pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action)))

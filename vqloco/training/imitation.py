@@ -183,25 +183,6 @@ def load_configs(
 # ------------------------------------------------------------------------------------------- run state
 
 
-def _prepare_run_dir(run_dir: Path, run: policy_io.RunConfig, clips, resume: bool) -> int | None:
-  """Writes config.json and clips.npz for a new run, or checks them on resume; returns the resume step."""
-  has_config = (run_dir / checkpoint.RUN_CONFIG_FILE).is_file()
-  if has_config and not resume:
-    raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
-  if resume and has_config:
-    saved = checkpoint.read_run_config(run_dir)
-    diff = checkpoint.config_differences(saved, run.to_dict())
-    if diff:
-      raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
-    step = checkpoint.latest_step(run_dir)
-    if step is not None:
-      return step
-  run_dir.mkdir(parents=True, exist_ok=True)
-  clip_lib.save_clips(run_dir / policy_io.CLIPS_FILE, clips)
-  checkpoint.write_run_config(run_dir, run.to_dict())
-  return None
-
-
 def _budget(
     config: TrainConfig, iterations: int | None, minutes: float | None
 ) -> tuple[int | None, float | None]:
@@ -344,7 +325,9 @@ def train_imitation(
   nets = policy_io.make_networks(config, policy_io.observation_size(env_cfg), robot_lib.NUM_JOINTS)
   run = policy_io.RunConfig(train=config, env=env_cfg, network_kwargs=nets.kwargs,
                             clip_names=tuple(c.name for c in clip_list), clip_sources=sources)
-  start_step = _prepare_run_dir(run_dir, run, clip_list, resume)
+  start_step = checkpoint.prepare_run_dir(
+      run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list)
+  )
   # Train on the clips as read back from the run directory, so a resumed run's library is identical.
   env = make_env(read_run_clips(run_dir), env_cfg)
   trainer = make_train(config, env, nets)
