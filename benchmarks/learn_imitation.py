@@ -13,8 +13,8 @@ shared), then ``train_imitation`` for the budget, then ``evaluate_imitation`` (r
 The throughput ratio compares the median training rate (train/env_steps_per_s, which leaves compilation,
 evaluation and checkpoints out) with the median bare rate. Writes to ``--out`` (default
 ``benchmarks/results/learn_imitation``): ``<phase>_curve.csv`` and ``<phase>_curve.png`` (learning curves
-against wall time), ``<phase>_eval.json``, ``learn_imitation.json`` and the markdown table
-``learn_imitation.md`` (paste it into benchmarks/RESULTS.md). Run directories go to ``--runs-dir`` (default
+against wall time), ``<phase>_eval.json``, ``learn_imitation_<phases>.json`` and the markdown table
+``learn_imitation_<phases>.md`` (paste it into benchmarks/RESULTS.md). Run directories go to ``--runs-dir`` (default
 ``benchmarks/runs/learn_imitation``, git-ignored: they hold a copy of the clips).
 
 Goals (issue 5): training env steps/s >= 80 % of the bare env; on the built-in trot, normalised imitation
@@ -222,9 +222,11 @@ def main():
       files = sorted((folder / "lifelike_max_motions").glob(MAX_PATTERN))
       minutes = args.max_minutes if args.max_minutes is not None else 2 * args.minutes
       records.append(run_phase("max", files, minutes, args.set, out, runs, args.eval_every, args.config))
-  (out / "learn_imitation.json").write_text(json.dumps(dict(meta=meta, phases=records), indent=2) + "\n")
-  (out / "learn_imitation.md").write_text(markdown(records, meta))
-  print(f"wrote {out}/learn_imitation.md")
+  # One record per set of phases, so a builtin and a max run can go side by side in the same --out.
+  stem = "learn_imitation" + "".join(f"_{r['phase']}" for r in records)
+  (out / f"{stem}.json").write_text(json.dumps(dict(meta=meta, phases=records), indent=2) + "\n")
+  (out / f"{stem}.md").write_text(markdown(records, meta))
+  print(f"wrote {out}/{stem}.md")
 
 
 if __name__ == "__main__":
