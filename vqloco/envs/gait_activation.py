@@ -50,7 +50,7 @@ from flax import struct
 
 from vqloco import robot as robot_lib
 from vqloco._runtime import import_mjx
-from vqloco.envs import base, observations, randomize
+from vqloco.envs import base, env_config, observations, randomize
 from vqloco.envs import obstacles as obstacles_lib
 from vqloco.motion import kinematics as kin
 from vqloco.rewards import context as context_lib
@@ -128,37 +128,19 @@ class GaitTerminationConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class GaitActivationEnvConfig:
+class GaitActivationEnvConfig(env_config.RobotEnvConfig):
   """Everything the stage-2 env needs.
 
   Attributes:
-    action_space: vqloco.robot.ActionSpace (must match the frozen stage-1 decoder's).
-    action_scale: the policy action is multiplied by this before the PD targets are formed.
-    action_prior_gain: κ of the home-pose prior (vqloco.robot; 0 = the paper's action spaces): the scaled
-      action is a residual over κ times the action that holds the home pose.
-    pd: PD gains and the control step.
-    max_episode_steps: episode step limit (a truncation), control steps.
-    targets, reward, termination, randomization: the parts' configs.
+    action_space, action_scale, action_prior_gain, pd, max_episode_steps, randomization: the shared
+      settings (vqloco.envs.env_config.RobotEnvConfig); the actuation must match the frozen stage-1
+      decoder's.
+    targets, reward, termination: the parts' configs.
   """
 
-  action_space: robot_lib.ActionSpace | str = robot_lib.ActionSpace.DELTA_QDOT
-  action_scale: float = 1.0
-  action_prior_gain: float = 0.0
-  pd: robot_lib.PDConfig = dataclasses.field(default_factory=robot_lib.PDConfig)
-  max_episode_steps: int = 300
   targets: TargetConfig = dataclasses.field(default_factory=TargetConfig)
   reward: context_lib.ContextRewardConfig = dataclasses.field(default_factory=context_lib.ContextRewardConfig)
   termination: GaitTerminationConfig = dataclasses.field(default_factory=GaitTerminationConfig)
-  randomization: randomize.RandomizationConfig = dataclasses.field(
-      default_factory=randomize.RandomizationConfig
-  )
-
-  def __post_init__(self):
-    object.__setattr__(self, "action_space", robot_lib.ActionSpace(self.action_space))
-    if self.max_episode_steps < 1:
-      raise ValueError(
-          f"GaitActivationEnvConfig.max_episode_steps must be >= 1, got {self.max_episode_steps}"
-      )
 
 
 def default_gait_config() -> GaitActivationEnvConfig:
@@ -168,8 +150,7 @@ def default_gait_config() -> GaitActivationEnvConfig:
 
 def eval_gait_config(config: GaitActivationEnvConfig | None = None) -> GaitActivationEnvConfig:
   """``config`` (default: the paper's) with every domain randomization off."""
-  config = config or default_gait_config()
-  return dataclasses.replace(config, randomization=config.randomization.disabled())
+  return (config or default_gait_config()).without_randomization()
 
 
 @struct.dataclass

@@ -36,7 +36,7 @@ from flax import struct
 from vqloco import rewards
 from vqloco import robot as robot_lib
 from vqloco._runtime import import_mjx
-from vqloco.envs import base, observations
+from vqloco.envs import base, env_config, observations
 from vqloco.envs import obstacles as obstacles_lib
 from vqloco.envs import randomize
 from vqloco.envs import sampler as sampler_lib
@@ -77,38 +77,24 @@ class TerminationConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class ImitationEnvConfig:
+class ImitationEnvConfig(env_config.RobotEnvConfig):
   """Everything the stage-1 env needs besides the motion library.
 
   Attributes:
-    action_space: vqloco.robot.ActionSpace (the paper's Δq̇ by default).
-    action_scale: the policy action is multiplied by this before the PD targets are formed.
-    action_prior_gain: κ of the home-pose prior (vqloco.robot; 0 = the paper's action spaces): the scaled
-      action is a residual over κ times the action that holds the home pose.
-    pd: PD gains and the control step.
-    max_episode_steps: episode step limit (a truncation), control steps.
+    action_space, action_scale, action_prior_gain, pd, max_episode_steps, randomization: the shared
+      settings (vqloco.envs.env_config.RobotEnvConfig).
     future_offsets_s: times of the future targets ahead of the current clip time, s.
-    reward, termination, obstacles, randomization, sampler: the parts' configs.
+    reward, termination, obstacles, sampler: the parts' configs.
   """
 
-  action_space: robot_lib.ActionSpace | str = robot_lib.ActionSpace.DELTA_QDOT
-  action_scale: float = 1.0
-  action_prior_gain: float = 0.0
-  pd: robot_lib.PDConfig = dataclasses.field(default_factory=robot_lib.PDConfig)
-  max_episode_steps: int = 300
   future_offsets_s: tuple[float, ...] = observations.FUTURE_OFFSETS_S
   reward: rewards.ImitationRewardConfig = dataclasses.field(default_factory=rewards.ImitationRewardConfig)
   termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
   obstacles: obstacles_lib.ObstacleConfig = dataclasses.field(default_factory=obstacles_lib.ObstacleConfig)
-  randomization: randomize.RandomizationConfig = dataclasses.field(
-      default_factory=randomize.RandomizationConfig
-  )
   sampler: sampler_lib.SamplerConfig = dataclasses.field(default_factory=sampler_lib.SamplerConfig)
 
   def __post_init__(self):
-    object.__setattr__(self, "action_space", robot_lib.ActionSpace(self.action_space))
-    if self.max_episode_steps < 1:
-      raise ValueError(f"ImitationEnvConfig.max_episode_steps must be >= 1, got {self.max_episode_steps}")
+    super().__post_init__()
     if not self.future_offsets_s or any(o < 0 for o in self.future_offsets_s):
       raise ValueError(
           f"ImitationEnvConfig.future_offsets_s must be non-negative, got {self.future_offsets_s}"
@@ -122,8 +108,7 @@ def default_config() -> ImitationEnvConfig:
 
 def eval_config(config: ImitationEnvConfig | None = None) -> ImitationEnvConfig:
   """``config`` (default: the paper's) with every domain randomization off."""
-  config = config or default_config()
-  return dataclasses.replace(config, randomization=config.randomization.disabled())
+  return (config or default_config()).without_randomization()
 
 
 @struct.dataclass

@@ -24,6 +24,44 @@ from vqloco.learning import ppo as ppo_lib
 LR_SCHEDULES = ("constant", "linear", "adaptive_kl")
 
 
+class SectionedConfig:
+  """``from_dict`` / ``with_values`` / ``with_overrides`` / ``to_dict`` for a frozen config dataclass whose
+  fields are scalars or section dataclasses (``ppo``, ``vq``, ...). Keys are dotted paths or, when
+  unambiguous, bare field names; errors say ``unknown <CONFIG_NAME> key``."""
+
+  CONFIG_NAME = "config"
+
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any]):
+    """Builds a config from nested sections and/or dotted or bare keys."""
+    return cls().with_values(flatten_sections(cls, values))
+
+  def with_values(self, values: Mapping[str, Any]):
+    """A copy with the given (dotted or bare) keys replaced; values are coerced to the field types."""
+    types_ = leaf_types(type(self))
+    sections: dict[str, dict[str, Any]] = {}
+    top: dict[str, Any] = {}
+    for key, value in values.items():
+      path = resolve_key(key, types_, self.CONFIG_NAME)
+      coerced = coerce_value(value, types_[path], path)
+      if "." in path:
+        section, name = path.split(".")
+        sections.setdefault(section, {})[name] = coerced
+      else:
+        top[path] = coerced
+    for section, changes in sections.items():
+      top[section] = dataclasses.replace(getattr(self, section), **changes)
+    return dataclasses.replace(self, **top)
+
+  def with_overrides(self, overrides: Iterable[str]):
+    """A copy with ``["key=value", ...]`` applied; values are parsed as JSON when possible."""
+    return self.with_values(parse_overrides(overrides))
+
+  def to_dict(self) -> dict[str, Any]:
+    """Nested JSON-able dict (tuples become lists); ``from_dict(to_dict())`` round-trips."""
+    return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
   """PPO settings (one iteration = ``num_envs * unroll_length`` env steps, then the updates).
@@ -172,7 +210,7 @@ class NetworkConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(SectionedConfig):
   """Everything a stage-1 training run needs besides the env's own config.
 
   Attributes:
@@ -194,42 +232,6 @@ class TrainConfig:
     _require(self.action_space in spaces, "action_space", f"one of {spaces}", self.action_space)
     _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
     _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
-
-  @classmethod
-  def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
-    """Builds a config from nested sections and/or dotted or bare keys (see module docstring)."""
-    return cls().with_values(_flatten(values))
-
-  def with_values(self, values: Mapping[str, Any]) -> "TrainConfig":
-    """A copy with the given (dotted or bare) keys replaced; values are coerced to the field types."""
-    sections: dict[str, dict[str, Any]] = {}
-    top: dict[str, Any] = {}
-    for key, value in values.items():
-      path = _resolve_key(key)
-      hint = _field_types()[path]
-      coerced = coerce_value(value, hint, path)
-      if "." in path:
-        section, name = path.split(".")
-        sections.setdefault(section, {})[name] = coerced
-      else:
-        top[path] = coerced
-    for section, changes in sections.items():
-      top[section] = dataclasses.replace(getattr(self, section), **changes)
-    return dataclasses.replace(self, **top)
-
-  def with_overrides(self, overrides: Iterable[str]) -> "TrainConfig":
-    """A copy with ``["key=value", ...]`` applied; values are parsed as JSON when possible."""
-    values = {}
-    for item in overrides:
-      if "=" not in item:
-        raise ValueError(f"override {item!r}: expected the form key=value")
-      key, text = item.split("=", 1)
-      values[key.strip()] = parse_text(text.strip())
-    return self.with_values(values)
-
-  def to_dict(self) -> dict[str, Any]:
-    """Nested JSON-able dict (tuples become lists); ``from_dict(to_dict())`` round-trips."""
-    return json.loads(json.dumps(dataclasses.asdict(self)))
 
   def loss_config(self) -> ppo_lib.LossConfig:
     """The loss coefficients of this config."""
@@ -285,46 +287,66 @@ def _require(ok: bool, key: str, expected: str, got: Any) -> None:
     raise ValueError(f"config {key}: expected {expected}, got {got!r}")
 
 
-_SECTIONS = {"ppo": PPOConfig, "vq": VQConfig, "network": NetworkConfig}
+def _sections(cls: type) -> dict[str, type]:
+  return {name: hint for name, hint in typing.get_type_hints(cls).items() if dataclasses.is_dataclass(hint)}
 
 
-def _field_types() -> dict[str, Any]:
-  """Dotted path -> resolved type hint of every leaf field."""
+def leaf_types(cls: type) -> dict[str, Any]:
+  """Dotted path -> resolved type hint of every leaf field of the sectioned config class ``cls``."""
   out = {}
-  for name, hint in typing.get_type_hints(TrainConfig).items():
-    if name in _SECTIONS:
-      for sub, sub_hint in typing.get_type_hints(_SECTIONS[name]).items():
-        out[f"{name}.{sub}"] = sub_hint
+  for name, hint in typing.get_type_hints(cls).items():
+    if dataclasses.is_dataclass(hint):
+      out.update({f"{name}.{sub}": sub_hint for sub, sub_hint in typing.get_type_hints(hint).items()})
     else:
       out[name] = hint
   return out
 
 
-def _resolve_key(key: str) -> str:
-  paths = _field_types()
+def resolve_key(key: str, paths: Iterable[str], what: str = "config") -> str:
+  """The dotted path of ``key`` (itself, or the one path ending in it).
+
+  Raises:
+    ValueError: ``unknown <what> key`` with close matches and the valid keys, or an ambiguous bare key.
+  """
+  paths = list(paths)
   if key in paths:
     return key
   matches = [p for p in paths if p.split(".")[-1] == key]
   if len(matches) == 1:
     return matches[0]
   if len(matches) > 1:
-    raise ValueError(f"config key {key!r} is ambiguous: use one of {matches}")
-  close = difflib.get_close_matches(key, list(paths) + [p.split(".")[-1] for p in paths], n=3)
+    raise ValueError(f"{what} key {key!r} is ambiguous: use one of {matches}")
+  close = difflib.get_close_matches(key, paths + [p.split(".")[-1] for p in paths], n=3)
   hint = f"; did you mean {close}?" if close else ""
-  raise ValueError(f"unknown config key {key!r}{hint} Valid keys: {sorted(paths)}")
+  raise ValueError(f"unknown {what} key {key!r}{hint} Valid keys: {sorted(paths)}")
 
 
-def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_sections(cls: type, values: Mapping[str, Any]) -> dict[str, Any]:
+  """Nested ``{section: {field: value}}`` and dotted/bare keys -> one flat ``{key: value}`` dict."""
   if not isinstance(values, Mapping):
-    raise ValueError(f"config {prefix or 'root'}: expected a mapping, got {type(values).__name__}")
-  out = {}
+    raise ValueError(f"config root: expected a mapping, got {type(values).__name__}")
+  sections, out = _sections(cls), {}
   for key, value in values.items():
-    path = f"{prefix}{key}"
-    if key in _SECTIONS and not prefix and isinstance(value, Mapping):
-      out.update(_flatten(value, f"{key}."))
+    if key in sections and isinstance(value, Mapping):
+      out.update({f"{key}.{sub}": v for sub, v in value.items()})
     else:
-      out[path] = value
+      out[key] = value
   return out
+
+
+def parse_overrides(overrides: Iterable[str]) -> dict[str, Any]:
+  """``["a.b=1", ...]`` -> ``{"a.b": 1}`` (values by :func:`parse_text`).
+
+  Raises:
+    ValueError: an item without ``=``.
+  """
+  values = {}
+  for item in overrides:
+    if "=" not in item:
+      raise ValueError(f"override {item!r}: expected the form key=value")
+    key, text = item.split("=", 1)
+    values[key.strip()] = parse_text(text.strip())
+  return values
 
 
 def parse_text(text: str) -> Any:

@@ -12,11 +12,8 @@ vqloco.training.config.TrainConfig (whose value coercion this module reuses). En
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import json
-import typing
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from vqloco.envs import gait_activation as gait_env
 from vqloco.learning import amp as amp_lib
@@ -102,7 +99,7 @@ class ContextNetworkConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class GaitTrainConfig:
+class GaitTrainConfig(config_lib.SectionedConfig):
   """Everything a stage-2 run needs besides the env config, the stage-1 run and the demos.
 
   Attributes:
@@ -112,6 +109,8 @@ class GaitTrainConfig:
     amp: discriminator and adversarial reward.
     network: context encoder / value sizes.
   """
+
+  CONFIG_NAME = "gait config"
 
   seed: int = 0
   checkpoint_every: int = 50
@@ -123,23 +122,6 @@ class GaitTrainConfig:
     _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
     _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
 
-  @classmethod
-  def from_dict(cls, values: Mapping[str, Any]) -> "GaitTrainConfig":
-    """From nested sections and/or dotted or bare keys."""
-    return cls().with_values(_flatten(values))
-
-  def with_values(self, values: Mapping[str, Any]) -> "GaitTrainConfig":
-    """A copy with (dotted or bare) keys replaced; values coerced to the field types."""
-    return _replace_fields(self, values)
-
-  def with_overrides(self, overrides: Iterable[str]) -> "GaitTrainConfig":
-    """A copy with ``["key=value", ...]`` applied (values parsed as JSON when possible)."""
-    return self.with_values(parse_overrides(overrides))
-
-  def to_dict(self) -> dict[str, Any]:
-    """Nested JSON-able dict; ``from_dict(to_dict())`` round-trips."""
-    return json.loads(json.dumps(dataclasses.asdict(self)))
-
   def loss_config(self) -> ppo_lib.LossConfig:
     """PPO coefficients (the VQ terms are unused in stage 2)."""
     p = self.ppo
@@ -147,72 +129,6 @@ class GaitTrainConfig:
                               value_clip_eps=p.value_clip_eps, normalize_advantage=p.normalize_advantage)
 
 
-def parse_overrides(overrides: Iterable[str]) -> dict[str, Any]:
-  """``["a.b=1", ...]`` -> ``{"a.b": 1}`` (JSON values when they parse, else strings)."""
-  values = {}
-  for item in overrides:
-    if "=" not in item:
-      raise ValueError(f"override {item!r}: expected the form key=value")
-    key, text = item.split("=", 1)
-    values[key.strip()] = config_lib.parse_text(text.strip())
-  return values
-
-
-def _sections() -> dict[str, type]:
-  hints = typing.get_type_hints(GaitTrainConfig)
-  return {name: hint for name, hint in hints.items() if dataclasses.is_dataclass(hint)}
-
-
-def _leaf_types() -> dict[str, Any]:
-  out = {}
-  for name, hint in typing.get_type_hints(GaitTrainConfig).items():
-    if dataclasses.is_dataclass(hint):
-      out.update({f"{name}.{sub}": h for sub, h in typing.get_type_hints(hint).items()})
-    else:
-      out[name] = hint
-  return out
-
-
-def _flatten(values: Mapping[str, Any]) -> dict[str, Any]:
-  if not isinstance(values, Mapping):
-    raise ValueError(f"gait config: expected a mapping, got {type(values).__name__}")
-  out = {}
-  for key, value in values.items():
-    if key in _sections() and isinstance(value, Mapping):
-      out.update({f"{key}.{sub}": v for sub, v in value.items()})
-    else:
-      out[key] = value
-  return out
-
-
-def _full_key(key: str, paths: Sequence[str]) -> str:
-  if key in paths:
-    return key
-  matches = [p for p in paths if p.rsplit(".", 1)[-1] == key]
-  if len(matches) == 1:
-    return matches[0]
-  if matches:
-    raise ValueError(f"gait config key {key!r} is ambiguous: use one of {matches}")
-  close = difflib.get_close_matches(key, list(paths), n=3)
-  raise ValueError(f"unknown gait config key {key!r}" + (f"; did you mean {close}?" if close else "")
-                   + f" Valid keys: {sorted(paths)}")
-
-
-def _replace_fields(config: GaitTrainConfig, values: Mapping[str, Any]) -> GaitTrainConfig:
-  types_ = _leaf_types()
-  top: dict[str, Any] = {}
-  sections: dict[str, dict[str, Any]] = {}
-  for key, value in values.items():
-    path = _full_key(key, list(types_))
-    coerced = config_lib.coerce_value(value, types_[path], path)
-    if "." in path:
-      section, name = path.split(".")
-      sections.setdefault(section, {})[name] = coerced
-    else:
-      top[path] = coerced
-  for section, changes in sections.items():
-    top[section] = dataclasses.replace(getattr(config, section), **changes)
-  return dataclasses.replace(config, **top)
 
 
 # ------------------------------------------------------------------------------------------- env config
@@ -274,7 +190,7 @@ def load_gait_configs(
   values = dict(values)
   env = gait_env_config_from_dict(values.pop("env", {}), gait_env_config_from_stage1(stage1_env))
   env_items = [o for o in overrides if o.strip().startswith("env.")]
-  env_values = {k[len("env."):]: v for k, v in parse_overrides(env_items).items()}
+  env_values = {k[len("env."):]: v for k, v in config_lib.parse_overrides(env_items).items()}
   env = gait_env_config_from_dict(env_values, env)
   train = GaitTrainConfig.from_dict(values).with_overrides([o for o in overrides if o not in env_items])
   check_env_matches_stage1(env, stage1_env)
