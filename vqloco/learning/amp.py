@@ -51,13 +51,7 @@ class AMPLossConfig:
   logit_reg: float = 0.0
 
   def __post_init__(self):
-    try:
-      object.__setattr__(self, "objective", DiscriminatorObjective(self.objective))
-    except ValueError:
-      raise ValueError(
-          f"AMPLossConfig.objective must be one of {[o.value for o in DiscriminatorObjective]}, "
-          f"got {self.objective!r}"
-      ) from None
+    object.__setattr__(self, "objective", DiscriminatorObjective.parse(self.objective, "AMPLossConfig.objective"))
     if self.grad_penalty is None:
       object.__setattr__(self, "grad_penalty", DEFAULT_GRAD_PENALTY[self.objective])
     if not self.grad_penalty >= 0:

@@ -35,6 +35,15 @@ class DiscriminatorObjective(str, enum.Enum):
   SIGMOID_CE = "sigmoid_ce"
   LEAST_SQUARES = "least_squares"
 
+  @classmethod
+  def parse(cls, value: "DiscriminatorObjective | str", field: str) -> "DiscriminatorObjective":
+    """``value`` as an objective; a ValueError naming ``field`` (e.g. ``AMPLossConfig.objective``) and the
+    valid values otherwise."""
+    try:
+      return cls(value)
+    except ValueError:
+      raise ValueError(f"{field} must be one of {[o.value for o in cls]}, got {value!r}") from None
+
 
 @dataclasses.dataclass(frozen=True)
 class AdversarialRewardConfig:
@@ -51,13 +60,9 @@ class AdversarialRewardConfig:
   scale_adversarial: float = 1.0
 
   def __post_init__(self):
-    try:
-      object.__setattr__(self, "objective", DiscriminatorObjective(self.objective))
-    except ValueError:
-      raise ValueError(
-          f"AdversarialRewardConfig.objective must be one of {[o.value for o in DiscriminatorObjective]}, "
-          f"got {self.objective!r}"
-      ) from None
+    object.__setattr__(
+        self, "objective", DiscriminatorObjective.parse(self.objective, "AdversarialRewardConfig.objective")
+    )
     if not 0 < self.min_one_minus_d < 1:
       raise ValueError(
           f"AdversarialRewardConfig.min_one_minus_d must be in (0, 1), got {self.min_one_minus_d!r}"
