@@ -37,10 +37,10 @@ from pathlib import Path
 
 import vqloco  # noqa: F401  (XLA flags, compile cache)
 import jax
-import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec as P
 
-from vqloco import paths
+from vqloco import _runtime, paths
 from vqloco.training import evaluate, imitation
 from vqloco.training import logging as logging_lib
 
@@ -54,21 +54,30 @@ BARE_REPEATS = 5
 MAX_PATTERN = "dog_quad_walkrun_*_ret.txt"
 
 
-def make_bare_env_run(env, num_envs: int, unroll: int, action_std: float):
-  """A timer of ``scan(vmap(env.step))`` over ``unroll`` steps with N(0, std²) actions (compiled here).
+def make_bare_env_run(env, num_envs: int, unroll: int, action_std: float, num_devices: int = 0):
+  """A timer of ``scan(vmap(env.step))`` over ``unroll`` steps with N(0, std²) actions (compiled here),
+  its batch split over the first ``num_devices`` devices (0: all) exactly as training splits it.
 
   Returns ``rates(repeats) -> [repeats]`` control steps/s of consecutive runs.
   """
-  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), num_envs))
+  devices = jax.devices()[: num_devices or jax.device_count()]
+  mesh = jax.sharding.Mesh(np.array(devices), ("devices",))
+  split = jax.sharding.NamedSharding(mesh, P("devices"))
+  state = jax.jit(jax.vmap(env.reset), out_shardings=split)(jax.random.split(jax.random.PRNGKey(1), num_envs))
+  local = num_envs // len(devices)
 
   def run(s, key):
+    key = jax.random.fold_in(key, jax.lax.axis_index("devices"))
+
     def body(s, k):
-      a = action_std * jax.random.normal(k, (num_envs, env.action_size))
+      a = action_std * jax.random.normal(k, (local, env.action_size))
       return jax.vmap(env.step)(s, a), None
 
     return jax.lax.scan(body, s, jax.random.split(key, unroll))[0]
 
-  compiled = jax.jit(run).lower(state, jax.random.PRNGKey(0)).compile()
+  sharded = jax.shard_map(run, mesh=mesh, in_specs=(P("devices"), P()), out_specs=P("devices"),
+                          check_vma=False)
+  compiled = jax.jit(sharded, out_shardings=split).lower(state, jax.random.PRNGKey(0)).compile()
   holder = {"state": jax.block_until_ready(compiled(state, jax.random.PRNGKey(0))), "i": 0}
 
   def rates(repeats: int) -> list[float]:
@@ -126,7 +135,8 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
   env = imitation.make_env(clip_list, imitation.env_config_for(config, env_config))
   ppo = config.ppo
   print(f"[{name}] {len(clip_list)} clips, {ppo.num_envs} envs x {ppo.unroll_length} steps", flush=True)
-  bare_rates = make_bare_env_run(env, ppo.num_envs, ppo.unroll_length, config.network.init_std)
+  bare_rates = make_bare_env_run(env, ppo.num_envs, ppo.unroll_length, config.network.init_std,
+                                ppo.num_devices)
   before = bare_rates(BARE_REPEATS)
   print(f"[{name}] bare env: median {np.median(before):.0f}, best {max(before):.0f} env steps/s", flush=True)
   run_dir = runs / name
@@ -141,6 +151,10 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
   rates = metrics["train/env_steps_per_s"][np.isfinite(metrics["train/env_steps_per_s"])]
   train_rate = float(np.median(rates)) if rates.size else math.nan
   train_best = float(np.max(rates)) if rates.size else math.nan
+  # Wall-clock rate after the first (compiling) iteration: host-loop time (logging), slow iterations and
+  # evaluations all count, so it is a lower bound of the training rate (exact with --eval-every 0).
+  steps, wall = metrics["train/env_steps"], metrics["train/walltime_s"]
+  train_wall = float((steps[-1] - steps[0]) / (wall[-1] - wall[0])) if len(steps) > 1 else math.nan
   write_curves(metrics, out / f"{name}_curve.csv", out / f"{name}_curve.png", bare,
                f"{name}: {len(clip_list)} clips, {summary['iterations']} iterations")
   result = evaluate.evaluate_imitation(run_dir, json_path=out / f"{name}_eval.json")
@@ -151,7 +165,9 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
       "iterations": summary["iterations"], "env_steps": summary["env_steps"],
       "bare_env_steps_per_s": bare, "train_env_steps_per_s": train_rate, "ratio": train_rate / bare,
       "bare_env_steps_per_s_best": bare_best, "train_env_steps_per_s_best": train_best,
-      "ratio_best": train_best / bare_best, "bare_rates_before": before, "bare_rates_after": after,
+      "ratio_best": train_best / bare_best, "train_env_steps_per_s_wall": train_wall,
+      "ratio_wall": train_wall / bare, "devices": config.ppo.num_devices or jax.device_count(),
+      "bare_rates_before": before, "bare_rates_after": after,
       "train_normalized_return_first": float(np.nanmean(ret[:k])),
       "train_normalized_return_last": float(np.nanmean(ret[-k:])),
       "eval": {n: result[n] for n in result["meta"]["clips"]},
@@ -176,7 +192,8 @@ def markdown(records: list[dict], meta: dict) -> str:
               f"{r['env_steps'] / 1e6:.2f} M env steps", "",
               f"Throughput (medians): training {r['train_env_steps_per_s']:.0f} env steps/s vs bare env "
               f"{r['bare_env_steps_per_s']:.0f} = **{100 * r['ratio']:.0f} %** (goal >= 80 %; best vs best "
-              f"{100 * r['ratio_best']:.0f} %). "
+              f"{100 * r['ratio_best']:.0f} %; wall clock incl. logging and evaluations "
+              f"{r['train_env_steps_per_s_wall']:.0f} = {100 * r['ratio_wall']:.0f} %; {r['devices']} device(s)). "
               f"Normalized return of training episodes {r['train_normalized_return_first']:.3f} -> "
               f"{r['train_normalized_return_last']:.3f}.", "",
               "| clip | gait | return (nominal) | success | joint RMSE rad | root err m | return (rand.) "
@@ -205,7 +222,11 @@ def main():
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
   parser.add_argument("--out", default="benchmarks/results/learn_imitation")
   parser.add_argument("--runs-dir", default="benchmarks/runs/learn_imitation")
+  parser.add_argument("--cpu-devices", type=int, default=None,
+                      help="forced XLA-CPU devices to split the envs over (vqloco --cpu-devices)")
   args = parser.parse_args()
+  if args.cpu_devices is not None:
+    _runtime.set_cpu_devices(args.cpu_devices)
   out, runs = Path(args.out), Path(args.runs_dir)
   out.mkdir(parents=True, exist_ok=True)
   meta = dict(cpu_count=os.cpu_count(), platform=platform.platform(), jax=jax.__version__,

@@ -3,6 +3,11 @@
 * ``XLA_FLAGS``: XLA-CPU can deadlock on the first run of a program at batch >= 256 (it compiles, then hangs
   at 0 % CPU). Disabling the concurrency-optimised scheduler fixes it, so we set that flag by default —
   unless the user already set ``XLA_FLAGS`` themselves, in which case we leave it alone.
+* ``VQLOCO_CPU_DEVICES=N`` (or ``vqloco --cpu-devices N``): N forced XLA-CPU host devices, so data-parallel
+  training (one shard per device) keeps more than one core busy. With the scheduler flag above one XLA-CPU
+  program keeps only ~1.1 cores busy; 2 devices x 64 envs ran the stage-1 rollout 2x and a whole iteration
+  1.3x faster on the 2-core dev machine (benchmarks/RESULTS.md). Added to ``XLA_FLAGS`` (the user's too)
+  unless that already forces a device count.
 * Persistent compilation cache: compile time dominates CPU runs, so compiled programs are cached on disk
   (``$VQLOCO_JAX_CACHE`` or ``~/.cache/vqloco/jax``; set ``VQLOCO_JAX_CACHE=off`` to disable).
 * ``import mujoco.mjx`` prints a harmless "Failed to import warp" twice; :func:`import_mjx` hides it.
@@ -23,21 +28,67 @@ import sys
 from pathlib import Path
 
 SAFE_XLA_FLAGS = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+CPU_DEVICES_ENV_VAR = "VQLOCO_CPU_DEVICES"
+FORCE_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def _backends_initialized() -> bool:
+  if "jax" not in sys.modules:
+    return False
+  try:
+    import jax._src.xla_bridge as xb  # noqa: PLC0415
+
+    return bool(xb.backends_are_initialized())
+  except Exception:  # pragma: no cover - private API moved
+    return False
+
+
+def parse_cpu_devices(value: str | int | None, where: str = CPU_DEVICES_ENV_VAR) -> int | None:
+  """The forced CPU device count ``value`` (None or "" = not set).
+
+  Raises:
+    ValueError: not an integer >= 1 (the message names ``where``).
+  """
+  if value is None or value == "":
+    return None
+  try:
+    count = int(value)
+  except (TypeError, ValueError):
+    count = 0
+  if isinstance(value, bool) or count < 1 or str(count) != str(value).strip():
+    raise ValueError(f"{where}: expected an integer >= 1 (forced XLA-CPU devices), got {value!r}")
+  return count
 
 
 def configure_xla_flags() -> None:
-  """Sets the deadlock-avoiding XLA-CPU flag unless the user set ``XLA_FLAGS``."""
-  if "XLA_FLAGS" in os.environ:
-    return
-  if "jax" in sys.modules:
-    try:
-      import jax._src.xla_bridge as xb  # noqa: PLC0415
+  """Sets the deadlock-avoiding XLA-CPU flag unless the user set ``XLA_FLAGS``, and the forced CPU device
+  count of ``$VQLOCO_CPU_DEVICES`` (if set) unless ``XLA_FLAGS`` already forces one."""
+  if _backends_initialized():
+    return  # too late to influence this process
+  if "XLA_FLAGS" not in os.environ:
+    os.environ["XLA_FLAGS"] = SAFE_XLA_FLAGS
+  count = parse_cpu_devices(os.environ.get(CPU_DEVICES_ENV_VAR))
+  if count is not None and FORCE_DEVICES_FLAG not in os.environ["XLA_FLAGS"]:
+    os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {FORCE_DEVICES_FLAG}={count}".strip()
 
-      if xb.backends_are_initialized():
-        return  # too late to influence this process
-    except Exception:  # pragma: no cover - private API moved
-      pass
-  os.environ["XLA_FLAGS"] = SAFE_XLA_FLAGS
+
+def set_cpu_devices(count: int) -> None:
+  """Asks for ``count`` forced XLA-CPU devices in this process (see the module docstring).
+
+  Raises:
+    ValueError: ``count`` is not an integer >= 1.
+    RuntimeError: JAX's backend is already initialised, or ``XLA_FLAGS`` forces another device count.
+  """
+  count = parse_cpu_devices(count, "cpu devices")
+  if _backends_initialized():
+    raise RuntimeError("set_cpu_devices: JAX's backend is already initialised; set "
+                       f"{CPU_DEVICES_ENV_VAR}={count} before the first JAX computation instead")
+  flags = os.environ.get("XLA_FLAGS", "")
+  forced = [f for f in flags.split() if f.startswith(FORCE_DEVICES_FLAG + "=")]
+  if forced and forced[-1] != f"{FORCE_DEVICES_FLAG}={count}":
+    raise RuntimeError(f"set_cpu_devices({count}): XLA_FLAGS already has {forced[-1]}")
+  os.environ[CPU_DEVICES_ENV_VAR] = str(count)
+  configure_xla_flags()
 
 
 def configure_compilation_cache() -> None:

@@ -1,5 +1,6 @@
 """The ``vqloco`` command: a thin layer over the library.
 
+  vqloco [--cpu-devices N] COMMAND ...   (N forced XLA-CPU devices for data-parallel training, see README)
   vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S]
   vqloco motions info PATH... [--plot stats.png]
   vqloco motions plot LIB --clip NAME --out fig.png
@@ -282,6 +283,9 @@ def _add_gait_commands(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
+  parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
+                      help="split training over N forced XLA-CPU devices (2 keeps both cores of a 2-core "
+                           "machine busy; same as VQLOCO_CPU_DEVICES=N)")
   sub = parser.add_subparsers(dest="command", required=True)
 
   demo = sub.add_parser("demo", help="the end-to-end story on built-in data (stage 1, demos, stage 2, stick)")
@@ -363,8 +367,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
   args = build_parser().parse_args(argv)
   try:
+    if args.cpu_devices is not None:
+      from vqloco import _runtime  # noqa: PLC0415
+
+      _runtime.set_cpu_devices(args.cpu_devices)
     return int(args.func(args) or 0)
-  except (FileNotFoundError, ValueError) as err:
+  except (FileNotFoundError, ValueError, RuntimeError) as err:
     print(f"vqloco: error: {err}", file=sys.stderr)
     return 2
 

@@ -109,6 +109,19 @@ def test_targets_in_range(first):
   assert np.ptp(_yaw(first)) > 4.0
 
 
+def test_sit_targets_can_have_their_own_speed_range(physics):
+  cfg = ga.GaitActivationEnvConfig(targets=ga.TargetConfig(sit_speed_range=(0.0, 0.2)))
+  env = ga.GaitActivationEnv(cfg, physics=physics)
+  t = jax.jit(jax.vmap(env.sample_targets))(jax.random.split(jax.random.PRNGKey(1), 600))
+  speed, height = np.asarray(t.speed), np.asarray(t.height)
+  sit = np.isclose(height, 0.1)
+  assert 150 < sit.sum() < 250  # still a third of the targets
+  assert np.all((speed[sit] >= 0) & (speed[sit] <= 0.2))
+  assert speed[~sit].max() > 2.5  # the other classes keep U(0, 3)
+  with pytest.raises(ValueError, match="sit_speed_range"):
+    ga.TargetConfig(sit_speed_range=(-0.5, 0.2))
+
+
 def _stand_action(obs: dict, home: jnp.ndarray) -> jnp.ndarray:
   """Δq̇ that makes the PD controller pull towards the home pose: q̇* = (q_home − q) / Δt."""
   q, qd = obs["state"][:, 60:72], obs["state"][:, 72:84]  # the latest proprio state's q, q̇

@@ -81,3 +81,22 @@ def test_bad_demo_files_raise_clear_errors(demo_file, tmp_path):
   with pytest.raises(ValueError, match="'meta' is not JSON"):
     demos.load_demos(write("meta", meta=np.asarray("{")))
   assert json.loads(str(good["meta"]))["control_dt"] == pytest.approx(1 / 30)
+
+
+def test_gait_balanced_demo_sampling_draws_every_gait_equally():
+  import jax
+  import jax.numpy as jnp
+
+  from vqloco.training import gait_loop
+
+  gait = np.array([0] * 90 + [2] * 9 + [4] * 1)  # stand-dominated, like a weak tracker's demos
+  assert gait_loop.demo_sampling_cdf(gait, balance_gaits=False) is None
+  cdf = gait_loop.demo_sampling_cdf(gait, balance_gaits=True)
+  np.testing.assert_allclose(cdf[[89, 98, 99]], [1 / 3, 2 / 3, 1.0], atol=1e-6)
+  pairs = gait_loop.DemoPairs(jnp.zeros((100, 3)), jnp.zeros((100, 2)), jnp.asarray(cdf))
+  index = np.asarray(gait_loop.sample_demo_indices(pairs, jax.random.PRNGKey(0), (30000,)))
+  assert index.min() >= 0 and index.max() <= 99
+  share = np.bincount(gait[index], minlength=5)[[0, 2, 4]] / index.size
+  np.testing.assert_allclose(share, [1 / 3] * 3, atol=0.015)
+  uniform = np.asarray(gait_loop.sample_demo_indices(pairs._replace(cdf=None), jax.random.PRNGKey(0), (30000,)))
+  assert abs(np.mean(gait[uniform] == 0) - 0.9) < 0.015

@@ -27,6 +27,9 @@ def test_default_grid_is_the_papers_and_one_batch():
   np.testing.assert_allclose(grid[:16, 0], np.radians(np.arange(16) * 22.5), rtol=1e-6)
   np.testing.assert_allclose(grid[::16, 1], [0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
   np.testing.assert_array_equal(headings[cols["grid"]], grid[:, 0])  # start facing the target
+  height = commands[0, cols["height"]]  # sits are tested standing still, the others at height_speed
+  np.testing.assert_allclose(height[:, 2], np.repeat([0.1, 0.3, 0.5], 4))
+  np.testing.assert_allclose(height[:, 1], [0.0] * 4 + [1.0] * 8)
   switch = commands[:, cols["switch"]]
   k = int(round(config.switch_s / DT))
   np.testing.assert_allclose(switch[k - 1, 0, 1:], [1.0, 0.3])  # walk_to_run before ...

@@ -2,7 +2,7 @@
 history and domain randomization, no reference clip; the robot is asked to follow context targets.
 
 Targets (world frame): direction θᵈ ~ U(0, 2π) rad, horizontal speed vᵈ ~ U(0, 3) m/s, height hᵈ drawn from
-{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`). Each target holds for U(1.5, 4) s and is
+{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`; optionally a separate speed range for sits). Each target holds for U(1.5, 4) s and is
 then re-sampled inside the episode, so the policy learns transitions, not only steady states. An
 *external* target (:meth:`GaitActivationEnv.set_targets`, :meth:`GaitActivationEnv.reset_external`) is never
 re-sampled: a stick or scripted command (vqloco.commands) drives it, one [3] command (θᵈ rad, vᵈ m/s, hᵈ m)
@@ -79,6 +79,10 @@ class TargetConfig:
     height_probabilities: probability of each height class (uniform in the paper).
     resample_interval_s: each target holds U(lo, hi) s before it is re-sampled.
     random_initial_heading: start episodes facing U(0, 2π) (else facing world +x).
+    sit_speed_range: vᵈ ~ U(lo, hi) m/s for the lowest height class (the sit) instead of ``speed_range``;
+      None = the paper (one speed range for every class). Beyond the paper: with vᵈ ~ U(0, 3) a sit target
+      usually pays more for walking on (exp(−|v − vᵈ|) exp(−0.2)) than for sitting (exp(−vᵈ)), so sitting
+      is rarely learned; a dog sits still.
   """
 
   direction_range: tuple[float, float] = (0.0, 2.0 * math.pi)
@@ -87,9 +91,15 @@ class TargetConfig:
   height_probabilities: tuple[float, ...] = (1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0)
   resample_interval_s: tuple[float, float] = (1.5, 4.0)
   random_initial_heading: bool = True
+  sit_speed_range: tuple[float, float] | None = None
 
   def __post_init__(self):
-    for name, low in (("direction_range", -math.inf), ("speed_range", 0.0), ("resample_interval_s", 1e-9)):
+    ranges = [("direction_range", -math.inf), ("speed_range", 0.0), ("resample_interval_s", 1e-9)]
+    if self.sit_speed_range is not None:
+      ranges.append(("sit_speed_range", 0.0))
+    for name, low in ranges:
+      if len(getattr(self, name)) != 2:
+        raise ValueError(f"TargetConfig.{name} must be (lo, hi), got {getattr(self, name)}")
       lo, hi = getattr(self, name)
       if not low <= lo <= hi:
         raise ValueError(f"TargetConfig.{name} must be (lo, hi) with {low} <= lo <= hi, got {(lo, hi)}")
@@ -294,6 +304,10 @@ class GaitActivationEnv(base.RobotEnv):
     key_dir, key_speed, key_height, key_hold = jax.random.split(key, 4)
     height_id = jax.random.choice(key_height, len(cfg.heights), p=jnp.asarray(cfg.height_probabilities))
     (dir_lo, dir_hi), (speed_lo, speed_hi) = cfg.direction_range, cfg.speed_range
+    if cfg.sit_speed_range is not None:
+      sit = height_id == int(np.argmin(cfg.heights))
+      speed_lo = jnp.where(sit, cfg.sit_speed_range[0], speed_lo)
+      speed_hi = jnp.where(sit, cfg.sit_speed_range[1], speed_hi)
     return Targets(
         direction=jax.random.uniform(key_dir, (), minval=dir_lo, maxval=dir_hi),
         speed=jax.random.uniform(key_speed, (), minval=speed_lo, maxval=speed_hi),

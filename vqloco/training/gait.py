@@ -39,7 +39,7 @@ from vqloco.training import checkpoint, demos as demos_lib, imitation, policy_io
 from vqloco.training import logging as logging_lib
 from vqloco.training.gait_config import GaitTrainConfig, check_env_matches_stage1, gait_env_config_from_dict
 from vqloco.training.gait_config import gait_env_config_from_stage1
-from vqloco.training.gait_loop import DemoPairs, make_gait_train
+from vqloco.training.gait_loop import DemoPairs, demo_sampling_cdf, make_gait_train
 
 RUN_KIND = "gait_activation"
 PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
@@ -212,7 +212,9 @@ def train_gait_activation(
   start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
-  pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action)))
+  cdf = demo_sampling_cdf(demo_data.gait, config.amp.balance_gaits)
+  pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action),
+                                   None if cdf is None else jnp.asarray(cdf)))
   state, start, extra = _initial_state(trainer, run, run_dir, start_step)
   total = int(seconds) if seconds is not None else iterations
   loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,

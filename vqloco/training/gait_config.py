@@ -45,6 +45,9 @@ class AMPConfig:
     max_grad_norm: global-norm clip of the discriminator gradient.
     hidden: hidden widths of D (the paper: 256, 256).
     normalize_inputs: running-statistics normalisation of x = [s^p, a] (real and fake).
+    balance_gaits: draw real pairs with the same total probability for every gait label in the demos
+      (beyond the paper: a tracker that falls early in runs and jumps records mostly standing, and the
+      discriminator then pays for standing).
   """
 
   scale_adversarial: float = 1.0
@@ -58,6 +61,7 @@ class AMPConfig:
   max_grad_norm: float = 1.0
   hidden: tuple[int, ...] = (256, 256)
   normalize_inputs: bool = True
+  balance_gaits: bool = False
 
   def __post_init__(self):
     objectives = tuple(o.value for o in adversarial_lib.DiscriminatorObjective)

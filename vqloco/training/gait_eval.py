@@ -8,8 +8,9 @@ All runs use the deterministic policy (most likely code), randomization off, and
   exp(cos(θ − θᵈ) − 1) · exp(−|v − vᵈ|) (the context reward without its height factor) averaged over the
   horizon, steps after a fall counting 0;
 * ``mean_context_reward``: the full r_c averaged the same way over the grid;
-* ``height``: per target height (0.1, 0.3, 0.5 m) at ``height_speed`` m/s in four directions, the mean root
-  height after the first ``settle_s`` s (alive steps only; None when all four fell before);
+* ``height``: per target height (0.1, 0.3, 0.5 m) at ``height_speed`` m/s (sits at ``sit_speed``, 0) in four
+  directions, the mean root height after the first ``settle_s`` s (alive steps only; None when all four
+  fell before);
 * ``switch``: a target change at ``switch_s`` (walk→run, run→walk, stand→sit, walk→jump); the switch time is
   the first time after the change when the measured speed or height is nearer the new target than the value
   held in the 0.5 s before the change (None when it never is).
@@ -111,7 +112,9 @@ class GaitEvalConfig:
     directions_deg: grid target directions, deg (world frame; the robot starts facing them).
     seconds: horizon of every run, s.
     heights: target heights of the height test, m.
-    height_speed: speed of the height test, m/s.
+    height_speed: speed of the height test's walk/run and jump targets, m/s.
+    sit_speed: speed of its sit targets (below the gait env's sit height threshold), m/s: a dog sits still,
+      and at 1 m/s walking on scores more context reward than sitting.
     settle_s: the height test ignores the first this many seconds.
     switch_s: time of the target change of the switch tests, s (< seconds).
     seed: PRNG seed (resets).
@@ -122,6 +125,7 @@ class GaitEvalConfig:
   seconds: float = 5.0
   heights: tuple[float, ...] = gait_env.TARGET_HEIGHTS
   height_speed: float = 1.0
+  sit_speed: float = 0.0
   settle_s: float = 1.0
   switch_s: float = 2.5
   seed: int = 0
@@ -138,7 +142,9 @@ def build_commands(config: GaitEvalConfig, dt: float) -> tuple[np.ndarray, np.nd
   """(commands [T, B, 3], headings [B] rad, {"grid", "height", "switch": column slices}) of one rollout."""
   steps = int(round(config.seconds / dt))
   cells = [(math.radians(d), s, WALK_HEIGHT) for s in config.speeds for d in config.directions_deg]
-  heights = [(math.radians(d), config.height_speed, h) for h in config.heights for d in (0, 90, 180, 270)]
+  sit_below = gait_env.GaitTerminationConfig().sit_height_threshold
+  heights = [(math.radians(d), config.sit_speed if h < sit_below else config.height_speed, h)
+             for h in config.heights for d in (0, 90, 180, 270)]
   before = [(0.0, sp, h) for sp, h, _, _, _ in SWITCHES.values()]
   after = [(0.0, sp, h) for _, _, sp, h, _ in SWITCHES.values()]
   constant = np.asarray(cells + heights + before, np.float32)

@@ -8,7 +8,7 @@ vqloco.training.ppo_loop) =
    r = r_c + γ r_g with r_g = -log(1 - D(s^p_t, a_t)) from the discriminator *before* this iteration's update;
 2. discriminator update: the input normaliser sees this rollout's fake pairs and as many demo pairs; then
    ``amp.update_epochs`` x ``amp.num_minibatches`` Adam steps of the AMP loss (fakes of this rollout,
-   reals drawn uniformly from the demos);
+   reals drawn uniformly from the demos, or with equal weight per gait under ``amp.balance_gaits``);
 3. GAE and ``ppo.update_epochs`` x ``ppo.num_minibatches`` PPO steps on the categorical policy (ratio, entropy
    and KL of the code choice); then the observation statistics update.
 
@@ -42,10 +42,34 @@ from vqloco.training.ppo_loop import AXIS
 
 
 class DemoPairs(NamedTuple):
-  """Real (s^p, a) pairs of the stage-1 tracker: proprio [N, P], action [N, A]."""
+  """Real (s^p, a) pairs of the stage-1 tracker: proprio [N, P], action [N, A], and optionally the
+  cumulative sampling distribution ``cdf`` [N] of the real draws (None: uniform over the pairs; see
+  :func:`demo_sampling_cdf`)."""
 
   proprio: jnp.ndarray
   action: jnp.ndarray
+  cdf: jnp.ndarray | None = None
+
+
+def demo_sampling_cdf(gait: np.ndarray, balance_gaits: bool) -> np.ndarray | None:
+  """[N] cumulative draw probabilities of the demo pairs with gait labels ``gait`` [N]: every gait present
+  gets the same total probability (uniform within a gait); None (uniform over pairs) when not balancing."""
+  if not balance_gaits:
+    return None
+  gait = np.asarray(gait, np.int64)
+  counts = np.bincount(gait)
+  weights = 1.0 / counts[gait]
+  cdf = np.cumsum(weights)
+  return (cdf / cdf[-1]).astype(np.float32)
+
+
+def sample_demo_indices(demos: DemoPairs, key: jax.Array, shape: tuple[int, ...]) -> jnp.ndarray:
+  """Indices ``shape`` of real pairs drawn from ``demos`` (uniformly, or by ``demos.cdf``)."""
+  n = demos.proprio.shape[0]
+  if demos.cdf is None:
+    return jax.random.randint(key, shape, 0, n)
+  index = jnp.searchsorted(demos.cdf, jax.random.uniform(key, shape), side="right")
+  return jnp.minimum(index, n - 1)
 
 
 class GaitTransition(NamedTuple):
@@ -202,7 +226,7 @@ def update_discriminator(
   device_key = jax.random.fold_in(key, jax.lax.axis_index(AXIS))
   key_norm, key_epochs = jax.random.split(device_key)
   if disc.normalizer is not None:
-    real = jax.random.randint(key_norm, (num_fake,), 0, demos.proprio.shape[0])
+    real = sample_demo_indices(demos, key_norm, (num_fake,))
     x = jnp.concatenate([model.disc_nets.make_inputs(None, fake.proprio, fake.action),
                          model.disc_nets.make_inputs(None, demos.proprio[real], demos.action[real])])
     disc = disc.replace(normalizer=running_statistics.update(disc.normalizer, x, pmap_axis_name=AXIS))
@@ -210,7 +234,7 @@ def update_discriminator(
   def epoch(d, k):
     key_perm, key_real = jax.random.split(k)
     order = jax.random.permutation(key_perm, num_fake)[: mb * amp_cfg.num_minibatches]
-    real = jax.random.randint(key_real, (amp_cfg.num_minibatches, mb), 0, demos.proprio.shape[0])
+    real = sample_demo_indices(demos, key_real, (amp_cfg.num_minibatches, mb))
     shaped = jax.tree.map(lambda a: a[order].reshape((amp_cfg.num_minibatches, mb) + a.shape[1:]), fake)
     batches = amp_lib.DiscriminatorBatch(demos.proprio[real], demos.action[real], shaped.proprio, shaped.action)
     return jax.lax.scan(lambda c, b: _disc_minibatch(model, c, b), d, batches)
