@@ -118,6 +118,8 @@ def main() -> None:
   budget.add_argument("--iterations", type=int, default=None, help="train this many iterations instead")
   parser.add_argument("--demo-seconds", type=float, default=10.0, help="demo rollout per clip, s")
   parser.add_argument("--eval-seconds", type=float, default=5.0, help="horizon of each evaluation run, s")
+  parser.add_argument("--config", default=None,
+                      help="JSON/TOML gait config file or a bundled config name (e.g. stage2_cpu)")
   parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
   parser.add_argument("--out", default="benchmarks/results/learn_gait")
   parser.add_argument("--runs-dir", default="benchmarks/runs/learn_gait")
@@ -131,7 +133,7 @@ def main() -> None:
   demo_info["seconds"] = time.perf_counter() - t0
   print(f"demos: {demo_info['pairs']} pairs {demo_info['steps_per_gait']} ({demo_info['seconds']:.0f} s)")
   stage1_env = policy_io.load_run_config(args.stage1_run).env
-  config, env_config = gait_config.load_gait_configs(None, args.set, stage1_env)
+  config, env_config = gait_config.load_gait_configs(args.config, args.set, stage1_env)
   summary = gait.train_gait_activation(config, args.stage1_run, demos=demo_info["path"], run_dir=runs / "gait",
                                        minutes=None if args.iterations else args.minutes,
                                        iterations=args.iterations, env_config=env_config)
@@ -145,7 +147,7 @@ def main() -> None:
   rates = rates[np.isfinite(rates)]  # the first iteration of a session (compilation) logs no rate
   record = {
       "stage1_run": str(args.stage1_run), "minutes": None if args.iterations else args.minutes,
-      "overrides": args.set,
+      "config_file": args.config, "overrides": args.set,
       "machine": f"{platform.node()} ({jax.devices()[0].platform}, {jax.device_count()} devices)",
       "demos": {k: demo_info[k] for k in ("pairs", "steps_per_gait", "seconds")},
       "train": {"iterations": summary["iterations"], "env_steps": summary["env_steps"],

@@ -34,6 +34,7 @@ def test_wheel_contains_assets(tmp_path):
   names = zipfile.ZipFile(wheel).namelist()
   assert "vqloco/assets/quadruped.xml" in names and "vqloco/assets/scene.xml" in names
   assert "vqloco/configs/stage1_cpu.toml" in names  # the bundled training configs ship too
+  assert "vqloco/configs/stage2_cpu.toml" in names
 
 
 def test_atomic_writes_keep_the_old_file_on_error(tmp_path):

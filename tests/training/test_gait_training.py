@@ -254,3 +254,9 @@ def test_gait_config_file_json_and_toml(tmp_path):
     gait_config.load_gait_configs(path, [], stage1_env)
   with pytest.raises(FileNotFoundError, match="config file not found"):
     gait_config.load_gait_configs(tmp_path / "missing.json", [], stage1_env)
+
+
+def test_bundled_stage2_config_by_name():
+  train, env = gait_config.load_gait_configs("stage2_cpu", ["num_envs=16"], imitation_env.default_config())
+  assert train.ppo.num_envs == 16 and train.amp.balance_gaits and train.amp.scale_adversarial == 0.5
+  assert env.targets.sit_speed_range == (0.0, 0.3)
