@@ -60,6 +60,12 @@ def parse_cpu_devices(value: str | int | None, where: str = CPU_DEVICES_ENV_VAR)
   return count
 
 
+def _forced_device_flag(flags: str) -> str | None:
+  """The last ``--xla_force_host_platform_device_count=...`` in ``flags``, or None."""
+  forced = [f for f in flags.split() if f.startswith(FORCE_DEVICES_FLAG + "=")]
+  return forced[-1] if forced else None
+
+
 def configure_xla_flags() -> None:
   """Sets the deadlock-avoiding XLA-CPU flag unless the user set ``XLA_FLAGS``, and the forced CPU device
   count of ``$VQLOCO_CPU_DEVICES`` (if set) unless ``XLA_FLAGS`` already forces one."""
@@ -68,7 +74,7 @@ def configure_xla_flags() -> None:
   if "XLA_FLAGS" not in os.environ:
     os.environ["XLA_FLAGS"] = SAFE_XLA_FLAGS
   count = parse_cpu_devices(os.environ.get(CPU_DEVICES_ENV_VAR))
-  if count is not None and FORCE_DEVICES_FLAG not in os.environ["XLA_FLAGS"]:
+  if count is not None and _forced_device_flag(os.environ["XLA_FLAGS"]) is None:
     os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {FORCE_DEVICES_FLAG}={count}".strip()
 
 
@@ -83,10 +89,9 @@ def set_cpu_devices(count: int) -> None:
   if _backends_initialized():
     raise RuntimeError("set_cpu_devices: JAX's backend is already initialised; set "
                        f"{CPU_DEVICES_ENV_VAR}={count} before the first JAX computation instead")
-  flags = os.environ.get("XLA_FLAGS", "")
-  forced = [f for f in flags.split() if f.startswith(FORCE_DEVICES_FLAG + "=")]
-  if forced and forced[-1] != f"{FORCE_DEVICES_FLAG}={count}":
-    raise RuntimeError(f"set_cpu_devices({count}): XLA_FLAGS already has {forced[-1]}")
+  forced = _forced_device_flag(os.environ.get("XLA_FLAGS", ""))
+  if forced is not None and forced != f"{FORCE_DEVICES_FLAG}={count}":
+    raise RuntimeError(f"set_cpu_devices({count}): XLA_FLAGS already has {forced}")
   os.environ[CPU_DEVICES_ENV_VAR] = str(count)
   configure_xla_flags()
 

@@ -2,8 +2,8 @@
 history and domain randomization, no reference clip; the robot is asked to follow context targets.
 
 Targets (world frame): direction θᵈ ~ U(0, 2π) rad, horizontal speed vᵈ ~ U(0, 3) m/s, height hᵈ drawn from
-{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`; optionally a separate speed range for sits). Each target holds for U(1.5, 4) s and is
-then re-sampled inside the episode, so the policy learns transitions, not only steady states. An
+{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`; optionally a separate speed range for sits).
+Each target holds for U(1.5, 4) s and is then re-sampled inside the episode, so the policy learns transitions, not only steady states. An
 *external* target (:meth:`GaitActivationEnv.set_targets`, :meth:`GaitActivationEnv.reset_external`) is never
 re-sampled: a stick or scripted command (vqloco.commands) drives it, one [3] command (θᵈ rad, vᵈ m/s, hᵈ m)
 per control step.
@@ -79,7 +79,8 @@ class TargetConfig:
     height_probabilities: probability of each height class (uniform in the paper).
     resample_interval_s: each target holds U(lo, hi) s before it is re-sampled.
     random_initial_heading: start episodes facing U(0, 2π) (else facing world +x).
-    sit_speed_range: vᵈ ~ U(lo, hi) m/s for the lowest height class (the sit) instead of ``speed_range``;
+    sit_speed_range: vᵈ ~ U(lo, hi) m/s for sit targets (heights below the env's
+      ``termination.sit_height_threshold``) instead of ``speed_range``;
       None = the paper (one speed range for every class). Beyond the paper: with vᵈ ~ U(0, 3) a sit target
       usually pays more for walking on (exp(−|v − vᵈ|) exp(−0.2)) than for sitting (exp(−vᵈ)), so sitting
       is rarely learned; a dog sits still.
@@ -305,7 +306,7 @@ class GaitActivationEnv(base.RobotEnv):
     height_id = jax.random.choice(key_height, len(cfg.heights), p=jnp.asarray(cfg.height_probabilities))
     (dir_lo, dir_hi), (speed_lo, speed_hi) = cfg.direction_range, cfg.speed_range
     if cfg.sit_speed_range is not None:
-      sit = height_id == int(np.argmin(cfg.heights))
+      sit = jnp.asarray(cfg.heights)[height_id] < self._config.termination.sit_height_threshold
       speed_lo = jnp.where(sit, cfg.sit_speed_range[0], speed_lo)
       speed_hi = jnp.where(sit, cfg.sit_speed_range[1], speed_hi)
     return Targets(

@@ -212,9 +212,8 @@ def train_gait_activation(
   start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
-  cdf = demo_sampling_cdf(demo_data.gait, config.amp.balance_gaits)
-  pairs = jax.device_put(DemoPairs(jnp.asarray(demo_data.proprio), jnp.asarray(demo_data.action),
-                                   None if cdf is None else jnp.asarray(cdf)))
+  pairs = jax.device_put(DemoPairs(demo_data.proprio, demo_data.action,
+                                   demo_sampling_cdf(demo_data.gait, config.amp.balance_gaits)))
   state, start, extra = _initial_state(trainer, run, run_dir, start_step)
   total = int(seconds) if seconds is not None else iterations
   loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,
