@@ -100,3 +100,64 @@ def test_gait_balanced_demo_sampling_draws_every_gait_equally():
   np.testing.assert_allclose(share, [1 / 3] * 3, atol=0.015)
   uniform = np.asarray(gait_loop.sample_demo_indices(pairs._replace(cdf=None), jax.random.PRNGKey(0), (30000,)))
   assert abs(np.mean(gait[uniform] == 0) - 0.9) < 0.015
+
+
+def test_recorded_demos_carry_stage1_codes_and_commands(demo_file):
+  loaded = demos.load_demos(demo_file)
+  n = len(loaded)
+  assert loaded.code.shape == (n,) and loaded.code.min() >= 0 and loaded.code.max() < 8  # the tiny codebook
+  assert loaded.context.shape == (n, 6)
+  stand, walk = loaded.clip_id == 0, loaded.clip_id == 1
+  target_speed = np.linalg.norm(loaded.context[:, 3:5], axis=-1)
+  assert np.all(target_speed[stand] < 0.05), target_speed[stand].max()  # the stand clip asks for 0 m/s
+  # the walk's target speed is the reference root's mean horizontal speed over the next 0.5 s (steps 1/30 s)
+  from vqloco.training import imitation
+
+  clip = imitation.read_run_clips(helpers.stage1_run())[1]
+  frame_t = np.arange(clip.root_pos.shape[0]) / clip.fps
+  t = np.arange(int(walk.sum())) / 30.0
+  at = lambda u: np.stack([np.interp(u, frame_t, clip.root_pos[:, i]) for i in range(2)], -1)  # noqa: E731
+  expected = np.linalg.norm(at(t + demos.TARGET_WINDOW_S) - at(t), axis=-1) / demos.TARGET_WINDOW_S
+  np.testing.assert_allclose(target_speed[walk], expected, atol=2e-3)
+  np.testing.assert_allclose(loaded.context[:, 5], 0.3)  # stand and walk: the walk/run height class
+  assert np.all((loaded.context[:, 2] > 0.05) & (loaded.context[:, 2] < 0.5))  # the robot's own root height (it sinks)
+
+
+def test_demo_context_by_hand():
+  import jax.numpy as jnp
+
+  from vqloco.motion.clip import GAITS
+
+  qpos = jnp.zeros(19).at[:3].set(jnp.array([5.0, 1.0, 0.22])).at[3:7].set(jnp.array([1.0, 0, 0, 0]))
+  qvel = jnp.zeros(18).at[:3].set(jnp.array([0.7, -0.1, 0.3]))
+  # the reference moves 0.5 m along +y in TARGET_WINDOW_S = 0.5 s: 1 m/s to the robot's left; it sits
+  context = demos.demo_context(qpos, qvel, 0, 0, jnp.array([5.0, 1.0, 0.3]), jnp.array([5.0, 1.5, 0.3]),
+                               jnp.asarray(GAITS.index("sit")))
+  np.testing.assert_allclose(np.asarray(context), [0.7, -0.1, 0.22, 0.0, 1.0, 0.1], atol=1e-6)
+  assert demos.GAIT_TARGET_HEIGHT["jump"] == 0.5 and set(demos.GAIT_TARGET_HEIGHT) == set(GAITS)
+
+
+def test_demo_codes_are_optional_but_complete_and_required_for_kickstarting(demo_file, tmp_path):
+  from vqloco.training import gait, gait_config
+
+  good = _arrays(demo_file)
+  legacy = tmp_path / "legacy.npz"
+  np.savez(legacy, **{k: v for k, v in good.items() if k not in ("code", "context")})
+  old = demos.load_demos(legacy)
+  assert old.code is None and old.context is None
+  half = tmp_path / "half.npz"
+  np.savez(half, **{k: v for k, v in good.items() if k != "context"})
+  with pytest.raises(ValueError, match="only one of 'code' / 'context'"):
+    demos.load_demos(half)
+  bad = tmp_path / "bad_context.npz"
+  np.savez(bad, **{**good, "context": good["context"][:, :5]})
+  with pytest.raises(ValueError, match=r"'context' must be finite \[N=\d+, 6\]"):
+    demos.load_demos(bad)
+  kick = gait_config.GaitTrainConfig().with_overrides(["ppo.teacher_coef=1"])
+  with pytest.raises(ValueError, match="has no 'code' / 'context' arrays; re-record"):
+    gait.make_demo_pairs(old, kick, legacy, num_codes=8)
+  with pytest.raises(ValueError, match="the stage-1 codebook has 4 codes"):
+    gait.make_demo_pairs(demos.load_demos(demo_file), kick, demo_file, num_codes=min(4, int(good["code"].max())))
+  pairs = gait.make_demo_pairs(demos.load_demos(demo_file), kick, demo_file, num_codes=8)
+  assert pairs.code.shape == pairs.proprio.shape[:1] and pairs.context.shape[1] == 6
+  assert gait.make_demo_pairs(old, gait_config.GaitTrainConfig(), legacy, num_codes=8).code is None

@@ -173,9 +173,10 @@ class ToyContextEnv:
                     target, jnp.where(done > 0, 0, t))
 
 
-def train_toy(iterations: int = 40, num_devices: int = 1):
+def train_toy(iterations: int = 40, num_devices: int = 1, overrides: tuple[str, ...] = (),
+              kickstart: bool = False):
   """The stage-2 loop on :class:`ToyContextEnv`: (trainer, final state, frozen decoder, per-iteration r_c, last
-  metrics)."""
+  metrics); ``kickstart`` labels the demos with each code's context and index (for ``ppo.teacher_coef``)."""
   k, p = 6, 4
   stage1 = networks.make_vq_policy_networks(p, 2, 3, action_size=3, latent_size=2, num_codes=k,
                                             encoder_hidden=(8,), decoder_hidden=(16,), value_hidden=(8,),
@@ -187,14 +188,18 @@ def train_toy(iterations: int = 40, num_devices: int = 1):
   config = gait_config.GaitTrainConfig().with_overrides(
       ["num_envs=16", "unroll_length=8", "ppo.num_minibatches=2", "ppo.update_epochs=4", "amp.num_minibatches=2",
        "ppo.learning_rate=3e-3", "ppo.lr_schedule=constant", "ppo.entropy_coef=0",
-       "ppo.normalize_observations=false", f"ppo.num_devices={num_devices}"])
+       "ppo.normalize_observations=false", f"ppo.num_devices={num_devices}", *overrides])
   trainer = gait_loop.make_gait_train(config, ToyContextEnv(code_actions, p), nets, disc_nets, frozen)
   demo_pairs = gait_loop.DemoPairs(jnp.zeros((k, p)), code_actions)  # every code's action is "real": r_g is no hint
+  if kickstart:  # demo k: the context that asks for code k, labelled with code k
+    demo_pairs = demo_pairs._replace(code=jnp.arange(k), context=jnp.eye(k))
   state = trainer.init(jax.random.PRNGKey(1))
-  rewards = []
+  rewards, history = [], []
   for _ in range(iterations):
     state, metrics = trainer.step(state, demo_pairs)
     rewards.append(float(metrics["reward/reward_context"]))
+    history.append({key: float(v) for key, v in metrics.items() if key.startswith("train/teacher")})
+  metrics["history"] = history
   return trainer, state, frozen, rewards, metrics
 
 
@@ -211,6 +216,24 @@ def test_seeded_gait_loop_learns_to_pick_the_code_the_context_asks_for():
   assert float(metrics["reward/adversarial"]) > 0
   for name in ("codebook", "log_std"):  # the frozen part went through 40 jitted iterations unchanged
     np.testing.assert_array_equal(np.asarray(state.frozen.params[name]), np.asarray(frozen.params[name]))
+
+
+def test_kickstarting_from_demo_codes_teaches_the_context_encoder_before_any_reward():
+  """ppo.teacher_coef > 0: the cross-entropy against the demos' stage-1 codes pulls the encoder to the code
+  each context asks for, so the toy task is solved in a few iterations; the weight decays linearly to 0."""
+  fast = ("ppo.learning_rate=1e-2",)
+  kick = fast + ("ppo.teacher_coef=2", "ppo.teacher_iterations=8")
+  _, _, _, rewards, metrics = train_toy(10, overrides=kick, kickstart=True)
+  history = metrics["history"]
+  print("kickstart r_c", np.round(rewards, 3), "teacher loss", [round(h["train/teacher_loss"], 3) for h in history])
+  np.testing.assert_allclose([h["train/teacher_weight"] for h in history[:9]], 2 * (1 - np.arange(9) / 8), atol=1e-5)
+  assert history[0]["train/teacher_loss"] > 1.5  # ~log 6 = 1.79 at the near-uniform start
+  assert history[7]["train/teacher_loss"] < 0.5 and history[7]["train/teacher_accuracy"] == 1.0
+  _, _, _, plain, _ = train_toy(10, overrides=fast)
+  print("plain r_c", np.round(plain, 3))
+  assert np.mean(rewards[-3:]) > 0.8 and np.mean(rewards[-3:]) > np.mean(plain[-3:]) + 0.2, (rewards, plain)
+  with pytest.raises(TypeError):  # kickstarting without labelled demos cannot silently run
+    train_toy(1, overrides=kick, kickstart=False)
 
 
 TWO_DEVICE_SCRIPT = r"""

@@ -15,6 +15,15 @@ File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pick
     clip_names  [C]    str
     gait_names  [G]    str       vqloco.motion.clip.GAITS
     meta        []     str       JSON: stage-1 run, checkpoint step, seconds_per_clip, randomization, ...
+    code        [N]    int32     (optional) the stage-1 encoder's code index k_t at t
+    context     [N, 6] float32   (optional) s^c_t as the gait env defines it (vqloco.envs.gait_activation):
+                                 the robot's heading-frame velocity and root height, and as targets what the
+                                 reference does: its mean horizontal velocity over the next
+                                 ``TARGET_WINDOW_S`` s and its gait's height class (:data:`GAIT_TARGET_HEIGHT`)
+
+``code`` and ``context`` label each pair with the code the stage-1 tracker chose and the command that
+would ask for that motion; stage 2 can kickstart its context encoder on them (``ppo.teacher_coef`` of
+vqloco.training.gait_config). Files written before they existed still load (both None).
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vqloco import fileio
+from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
 from vqloco.motion.clip import GAITS
 from vqloco.motion.sampling import sample_reference
@@ -37,6 +47,10 @@ from vqloco.networks import policy as policy_lib
 from vqloco.training import evaluate, policy_io
 
 DEMO_KEYS: tuple[str, ...] = ("proprio", "action", "gait", "clip_id", "clip_names", "gait_names", "meta")
+OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
+TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
+# The target height class (m, gait_env.TARGET_HEIGHTS) that asks for each gait of vqloco.motion.clip.GAITS.
+GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "jump": 0.5, "sit": 0.1}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +64,8 @@ class Demos:
   clip_names: tuple[str, ...]
   gait_names: tuple[str, ...]
   meta: dict[str, Any]
+  code: np.ndarray | None = None
+  context: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.proprio.shape[0])
@@ -59,9 +75,31 @@ class Demos:
     return {name: int(c) for name, c in zip(self.gait_names, counts)}
 
 
+def demo_context(
+    qpos: jnp.ndarray, qvel: jnp.ndarray, root_qpos_adr: int, root_qvel_adr: int,
+    ref_root_now: jnp.ndarray, ref_root_ahead: jnp.ndarray, gait: jnp.ndarray,
+) -> jnp.ndarray:
+  """s^c [6] of one demo step: the robot's velocity and height, the reference's motion as the targets.
+
+  Args:
+    qpos, qvel: the robot's state.
+    root_qpos_adr, root_qvel_adr: where its free joint starts in them.
+    ref_root_now, ref_root_ahead: [3] reference root positions now and ``TARGET_WINDOW_S`` s ahead, m.
+    gait: [] int GAITS label of the reference now.
+  """
+  r, v = root_qpos_adr, root_qvel_adr
+  shift = (ref_root_ahead - ref_root_now)[:2] / TARGET_WINDOW_S
+  heights = jnp.asarray([GAIT_TARGET_HEIGHT[g] for g in GAITS], jnp.float32)
+  targets = gait_env.Targets(direction=jnp.arctan2(shift[1], shift[0]), speed=jnp.linalg.norm(shift),
+                             height=heights[gait], steps_left=jnp.zeros((), jnp.int32),
+                             external=jnp.ones((), bool))
+  return gait_env.compute_context(qpos[r + 3 : r + 7], qvel[v : v + 3], qpos[r + 2], targets)
+
+
 def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolicyNetworks, num_steps: int):
-  """Jitted ``(params, normalizer, clip_ids [B], key) -> (proprio [T, B, P], action, gait, keep [T, B])``."""
-  lib = env.library
+  """Jitted ``(params, normalizer, clip_ids [B], key) -> (proprio [T, B, P], action, gait, keep [T, B],
+  code [T, B], context [T, B, 6])``."""
+  lib, robot = env.library, env.physics.robot
   proprio_size = nets.observation_sizes[0]
 
   def run(params, normalizer, clip_ids, key):
@@ -71,12 +109,17 @@ def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolic
     def step(carry, _):
       state, alive = carry
       obs = policy_lib.make_observation(state.obs, proprio_size)
-      action = nets.apply(params, normalizer, obs).mean
-      gait = sample_reference(lib, state.clip_id, state.clip_time).gait
-      nxt = jax.vmap(env.step)(state, action)
+      out = nets.apply(params, normalizer, obs)
+      ref = sample_reference(lib, state.clip_id, state.clip_time)
+      ahead = sample_reference(lib, state.clip_id, state.clip_time + TARGET_WINDOW_S)
+      data = state.pipeline_state
+      context = jax.vmap(demo_context, in_axes=(0, 0, None, None, 0, 0, 0))(
+          data.qpos, data.qvel, robot.root_qpos_adr, robot.root_qvel_adr, ref.root_pos, ahead.root_pos, ref.gait)
+      nxt = jax.vmap(env.step)(state, out.mean)
       done = nxt.done > 0
       fell = done & ~(nxt.truncation > 0)
-      return (nxt, alive & ~done), (obs.proprio, action, gait.astype(jnp.int32), alive & ~fell)
+      return (nxt, alive & ~done), (obs.proprio, out.mean, ref.gait.astype(jnp.int32), alive & ~fell,
+                                    out.quantized.index.astype(jnp.int32), context)
 
     _, out = jax.lax.scan(step, (state, jnp.ones(clip_ids.shape, bool)), None, length=num_steps)
     return out
@@ -125,7 +168,7 @@ def record_demos(
                                    env.physics)
   clip_ids = jnp.repeat(jnp.arange(len(clips), dtype=jnp.int32), episodes_per_clip)
   rollout = _make_demo_rollout(env, policy.nets, num_steps)
-  proprio, action, gait, keep = jax.device_get(
+  proprio, action, gait, keep, code, context = jax.device_get(
       rollout(policy.params, policy.normalizer, clip_ids, jax.random.PRNGKey(seed)))
   keep = np.asarray(keep)
   if not keep.any():
@@ -139,6 +182,7 @@ def record_demos(
       action=np.asarray(action)[keep].astype(np.float32), gait=np.asarray(gait)[keep].astype(np.int32),
       clip_id=ids[keep].astype(np.int32), clip_names=np.asarray([c.name for c in clips]),
       gait_names=np.asarray(GAITS), meta=np.asarray(json.dumps(meta)),
+      code=np.asarray(code)[keep].astype(np.int32), context=np.asarray(context)[keep].astype(np.float32),
   )
   demos = load_demos(path)
   per_clip = np.bincount(demos.clip_id, minlength=len(clips))
@@ -168,7 +212,7 @@ def load_demos(path: str | Path, proprio_size: int | None = None, action_size: i
   try:
     with np.load(path, allow_pickle=False) as data:
       files = list(data.files)
-      arrays = {k: data[k] for k in DEMO_KEYS if k in files}
+      arrays = {k: data[k] for k in DEMO_KEYS + OPTIONAL_DEMO_KEYS if k in files}
   except Exception as err:  # noqa: BLE001  (zipfile.BadZipFile, a plain .npy, pickled objects, ...)
     raise ValueError(f"demos file {path}: not a readable .npz of arrays ({type(err).__name__}: {err})") from err
   missing = [k for k in DEMO_KEYS if k not in files]
@@ -197,9 +241,19 @@ def _validate(path: Path, a: dict[str, np.ndarray], proprio_size: int | None, ac
     _fail(path, f"'gait' labels must be in [0, {len(gait_names)}) (gait_names {gait_names})")
   if np.any(clip_id < 0) or np.any(clip_id >= len(clip_names)):
     _fail(path, f"'clip_id' must be in [0, {len(clip_names)}) (clip_names)")
+  code, context = a.get("code"), a.get("context")
+  if (code is None) != (context is None):
+    _fail(path, "has only one of 'code' / 'context'; a file holds both or neither")
+  if code is not None:
+    if code.shape != (n,) or not np.issubdtype(code.dtype, np.integer) or np.any(code < 0):
+      _fail(path, f"'code' must be a non-negative integer array [N={n}], got {code.dtype} {code.shape}")
+    if context.shape != (n, gait_env.CONTEXT_SIZE) or not np.all(np.isfinite(context)):
+      _fail(path, f"'context' must be finite [N={n}, {gait_env.CONTEXT_SIZE}], got shape {context.shape}")
+    code, context = code.astype(np.int32), context.astype(np.float32)
   try:
     meta = json.loads(str(a["meta"]))
   except json.JSONDecodeError as err:
     raise ValueError(f"demos file {path}: 'meta' is not JSON ({err})") from err
   return Demos(proprio=proprio.astype(np.float32), action=action.astype(np.float32), gait=gait.astype(np.int32),
-               clip_id=clip_id.astype(np.int32), clip_names=clip_names, gait_names=gait_names, meta=meta)
+               clip_id=clip_id.astype(np.int32), clip_names=clip_names, gait_names=gait_names, meta=meta,
+               code=code, context=context)

@@ -167,6 +167,25 @@ def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int |
   return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
 
 
+def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: Path, num_codes: int) -> DemoPairs:
+  """The device-ready demos: pairs, the real-draw distribution and, when kickstarting, codes and contexts.
+
+  Raises:
+    ValueError: kickstarting (``ppo.teacher_coef`` > 0) with a demos file that has no codes and contexts, or
+      codes outside the stage-1 codebook.
+  """
+  cdf = demo_sampling_cdf(demo_data.gait, config.amp.balance_gaits)
+  if config.ppo.teacher_coef <= 0:
+    return DemoPairs(demo_data.proprio, demo_data.action, cdf)
+  if demo_data.code is None:
+    raise ValueError(f"config ppo.teacher_coef > 0 kickstarts from the demos' stage-1 codes, but demos file "
+                     f"{path} has no 'code' / 'context' arrays; re-record it with `vqloco record-demos`")
+  if int(demo_data.code.max()) >= num_codes:
+    raise ValueError(f"demos file {path}: 'code' holds index {int(demo_data.code.max())}, the stage-1 codebook "
+                     f"has {num_codes} codes")
+  return DemoPairs(demo_data.proprio, demo_data.action, cdf, demo_data.code, demo_data.context)
+
+
 def train_gait_activation(
     config: GaitTrainConfig,
     stage1_run: str | Path,
@@ -212,8 +231,7 @@ def train_gait_activation(
   start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
-  pairs = jax.device_put(DemoPairs(demo_data.proprio, demo_data.action,
-                                   demo_sampling_cdf(demo_data.gait, config.amp.balance_gaits)))
+  pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
   state, start, extra = _initial_state(trainer, run, run_dir, start_step)
   total = int(seconds) if seconds is not None else iterations
   loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,

@@ -109,7 +109,9 @@ class GaitTrainConfig(config_lib.SectionedConfig):
   Attributes:
     seed: master PRNG seed.
     checkpoint_every: iterations between checkpoints (0: only the final one).
-    ppo: PPO settings (vqloco.training.config.PPOConfig; ``entropy_coef`` weighs the categorical entropy).
+    ppo: PPO settings (vqloco.training.config.PPOConfig; ``entropy_coef`` weighs the categorical entropy;
+      ``teacher_coef`` / ``teacher_iterations`` kickstart the context encoder from the demos' stage-1 codes,
+      vqloco.training.gait_loop, beyond the paper, off by default).
     amp: discriminator and adversarial reward.
     network: context encoder / value sizes.
   """

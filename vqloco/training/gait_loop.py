@@ -10,7 +10,10 @@ vqloco.training.ppo_loop) =
    ``amp.update_epochs`` x ``amp.num_minibatches`` Adam steps of the AMP loss (fakes of this rollout,
    reals drawn uniformly from the demos, or with equal weight per gait under ``amp.balance_gaits``);
 3. GAE and ``ppo.update_epochs`` x ``ppo.num_minibatches`` PPO steps on the categorical policy (ratio, entropy
-   and KL of the code choice); then the observation statistics update.
+   and KL of the code choice); then the observation statistics update. With ``ppo.teacher_coef`` > 0 each
+   step also kickstarts the context encoder from the demos (beyond the paper): the cross-entropy of its
+   logits on demo (s^p, s^c) against the code the stage-1 encoder chose there, weighted by ``teacher_coef``
+   decayed linearly to 0 over ``ppo.teacher_iterations`` (the stage-1 loop's kickstarting schedule).
 
 The frozen decoder (:class:`~vqloco.networks.context.FrozenDecoder`) is a field of the state that nothing
 writes: it is not in any optimizer state and is read through ``stop_gradient``. Demos are an argument of
@@ -44,11 +47,14 @@ from vqloco.training.ppo_loop import AXIS
 class DemoPairs(NamedTuple):
   """Real (s^p, a) pairs of the stage-1 tracker: proprio [N, P], action [N, A], and optionally the
   cumulative sampling distribution ``cdf`` [N] of the real draws (None: uniform over the pairs; see
-  :func:`demo_sampling_cdf`)."""
+  :func:`demo_sampling_cdf`) and, for kickstarting, each pair's stage-1 ``code`` [N] int32 and s^c
+  ``context`` [N, X] (vqloco.training.demos)."""
 
   proprio: jnp.ndarray
   action: jnp.ndarray
   cdf: jnp.ndarray | None = None
+  code: jnp.ndarray | None = None
+  context: jnp.ndarray | None = None
 
 
 def demo_sampling_cdf(gait: np.ndarray, balance_gaits: bool) -> np.ndarray | None:
@@ -89,6 +95,27 @@ class GaitTransition(NamedTuple):
   episode_return: jnp.ndarray
   episode_length: jnp.ndarray
   env_metrics: dict
+
+
+class KickstartBatch(NamedTuple):
+  """Demo samples [M] for the kickstarting term: s^p, s^c, the stage-1 code, and the term's weight []."""
+
+  proprio: jnp.ndarray
+  context: jnp.ndarray
+  code: jnp.ndarray
+  weight: jnp.ndarray
+
+
+def compute_kickstart_loss(
+    params: dict, normalizer: Any, batch: KickstartBatch, *, nets: context_lib.ContextPolicyNetworks
+) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
+  """(weight * mean cross-entropy of the context encoder's logits against the stage-1 codes, metrics)."""
+  critic = jnp.zeros(batch.proprio.shape[:-1] + (nets.observation_sizes[2],), batch.proprio.dtype)
+  logits = nets.logits(params, normalizer, context_lib.GaitObservation(batch.proprio, batch.context, critic))
+  cross_entropy = -jnp.mean(context_lib.categorical_log_prob(logits, batch.code))
+  accuracy = jnp.mean((jnp.argmax(logits, axis=-1) == batch.code).astype(jnp.float32))
+  return batch.weight * cross_entropy, {"train/teacher_loss": cross_entropy, "train/teacher_weight": batch.weight,
+                                        "train/teacher_accuracy": accuracy}
 
 
 class GaitBatch(NamedTuple):
@@ -152,9 +179,10 @@ def make_disc_optimizer(config: GaitTrainConfig) -> optax.GradientTransformation
 
 def compute_gait_ppo_loss(
     params: dict, normalizer: Any, batch: GaitBatch, *, nets: context_lib.ContextPolicyNetworks,
-    coefs: ppo_lib.LossConfig, axis_name: str | None = None,
+    coefs: ppo_lib.LossConfig, axis_name: str | None = None, kickstart: KickstartBatch | None = None,
 ) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
-  """PPO on the code choice: surrogate + value_coef * value loss - entropy_coef * categorical entropy."""
+  """PPO on the code choice: surrogate + value_coef * value loss - entropy_coef * categorical entropy
+  (+ the kickstarting term of ``kickstart``, :func:`compute_kickstart_loss`)."""
   logits = nets.logits(params, normalizer, batch.obs)
   log_prob = context_lib.categorical_log_prob(logits, batch.code_index)
   advantages = batch.advantage
@@ -166,8 +194,12 @@ def compute_gait_ppo_loss(
   entropy = jnp.mean(context_lib.categorical_entropy(logits))
   loss = policy_loss + coefs.value_coef * value_loss - coefs.entropy_coef * entropy
   kl = jnp.mean(context_lib.categorical_kl(batch.logits, logits))
+  kick_metrics = {}
+  if kickstart is not None:
+    kick_loss, kick_metrics = compute_kickstart_loss(params, normalizer, kickstart, nets=nets)
+    loss = loss + kick_loss
   return loss, {"train/total_loss": loss, "train/entropy": entropy, "train/kl": kl, **policy_metrics,
-                **value_metrics}
+                **value_metrics, **kick_metrics}
 
 
 def rollout(model: GaitModel, state: GaitTrainState, key: jax.Array) -> tuple[GaitTrainState, GaitTransition]:
@@ -256,16 +288,19 @@ def make_batch(config: GaitTrainConfig, data: GaitTransition) -> GaitBatch:
 
 
 def minibatch_step(
-    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch
+    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch, kickstart: KickstartBatch | None = None
 ) -> tuple[GaitLearnerState, dict[str, jnp.ndarray]]:
   """One PPO gradient step on a per-device minibatch; gradients averaged over devices."""
   cfg = model.config
   grads, metrics = jax.grad(compute_gait_ppo_loss, has_aux=True)(
-      carry.params, carry.normalizer, batch, nets=model.nets, coefs=cfg.loss_config(), axis_name=AXIS)
+      carry.params, carry.normalizer, batch, nets=model.nets, coefs=cfg.loss_config(), axis_name=AXIS,
+      kickstart=kickstart)
   grads, metrics = jax.lax.pmean((grads, metrics), AXIS)
   opt_state = carry.opt_state
   if cfg.ppo.lr_schedule == "adaptive_kl":
     lr = ppo_loop.adapt_learning_rate(cfg.ppo, opt_state.hyperparams["learning_rate"], metrics["train/kl"])
+    if kickstart is not None:  # kickstarting moves the logits on purpose: hold the rate until it ends
+      lr = jnp.where(kickstart.weight > 0, cfg.ppo.learning_rate, lr)
     opt_state = opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
   updates, opt_state = ppo_loop.make_optimizer(cfg.ppo).update(grads, opt_state, carry.params)
   metrics = {**metrics, "train/learning_rate": opt_state.hyperparams["learning_rate"],
@@ -273,11 +308,22 @@ def minibatch_step(
   return carry.replace(params=optax.apply_updates(carry.params, updates), opt_state=opt_state), metrics
 
 
+def kickstart_minibatches(
+    demos: DemoPairs, key: jax.Array, shape: tuple[int, int], weight: jnp.ndarray
+) -> KickstartBatch:
+  """[num_minibatches, M] demo samples (drawn as the discriminator's reals, per device) for kickstarting."""
+  index = sample_demo_indices(demos, jax.random.fold_in(key, jax.lax.axis_index(AXIS)), shape)
+  return KickstartBatch(demos.proprio[index], demos.context[index], demos.code[index],
+                        jnp.full(shape[:1], weight))
+
+
 def sgd_step(
-    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch
+    model: GaitModel, carry: GaitLearnerState, batch: GaitBatch, demos: DemoPairs | None = None,
+    kickstart_weight: jnp.ndarray | None = None,
 ) -> tuple[GaitLearnerState, dict[str, jnp.ndarray]]:
-  """One epoch: the stage-1 loop's device-count-independent minibatch split, then scanned steps."""
-  key_perm, key_next = jax.random.split(carry.key)
+  """One epoch: the stage-1 loop's device-count-independent minibatch split, then scanned steps (each with
+  a kickstarting batch of as many demo samples when ``kickstart_weight`` is given)."""
+  key_perm, key_kick, key_next = jax.random.split(carry.key, 3)
   carry = carry.replace(key=key_next)
   unroll, num_mb = model.config.ppo.unroll_length, model.config.ppo.num_minibatches
   num_samples = batch.advantage.shape[0]
@@ -285,7 +331,10 @@ def sgd_step(
   order = jnp.argsort(ppo_loop.minibatch_labels(key_perm, env_ids, unroll, num_mb).reshape(-1), stable=True)
   shape = (num_mb, num_samples // num_mb)
   minibatches = jax.tree.map(lambda x: x[order].reshape(shape + x.shape[1:]), batch)
-  return jax.lax.scan(lambda c, mb: minibatch_step(model, c, mb), carry, minibatches)
+  if kickstart_weight is None:
+    return jax.lax.scan(lambda c, mb: minibatch_step(model, c, mb), carry, minibatches)
+  kick = kickstart_minibatches(demos, key_kick, shape, kickstart_weight)
+  return jax.lax.scan(lambda c, xs: minibatch_step(model, c, *xs), carry, (minibatches, kick))
 
 
 def gait_train_step(
@@ -299,8 +348,9 @@ def gait_train_step(
   fake = DemoPairs(flat(data.obs.proprio), flat(data.action))
   disc, disc_metrics = update_discriminator(model, state.disc, fake, demos, key_disc)
   batch = make_batch(model.config, data)
-  learner, sgd_metrics = jax.lax.scan(lambda c, _: sgd_step(model, c, batch), state.learner, None,
-                                      length=model.config.ppo.update_epochs)
+  weight = ppo_loop.teacher_weight(model.config, state.iteration) if model.config.ppo.teacher_coef > 0 else None
+  learner, sgd_metrics = jax.lax.scan(lambda c, _: sgd_step(model, c, batch, demos, weight), state.learner,
+                                      None, length=model.config.ppo.update_epochs)
   if learner.normalizer is not None:
     learner = learner.replace(normalizer=running_statistics.update(learner.normalizer, data.obs,
                                                                    pmap_axis_name=AXIS))
