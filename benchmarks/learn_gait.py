@@ -117,6 +117,8 @@ def main() -> None:
                       help="stage-2 training budget in wall time (the first iteration includes compilation)")
   budget.add_argument("--iterations", type=int, default=None, help="train this many iterations instead")
   parser.add_argument("--demo-seconds", type=float, default=10.0, help="demo rollout per clip, s")
+  parser.add_argument("--demo-starts", type=int, default=1,
+                      help="demo start times per clip, spread evenly over it (record_demos starts_per_clip)")
   parser.add_argument("--eval-seconds", type=float, default=5.0, help="horizon of each evaluation run, s")
   parser.add_argument("--config", default=None,
                       help="JSON/TOML gait config file or a bundled config name (e.g. stage2_cpu)")
@@ -129,7 +131,8 @@ def main() -> None:
   shutil.rmtree(runs, ignore_errors=True)
   runs.mkdir(parents=True)
   t0 = time.perf_counter()
-  demo_info = demos.record_demos(args.stage1_run, runs / "demos.npz", seconds_per_clip=args.demo_seconds)
+  demo_info = demos.record_demos(args.stage1_run, runs / "demos.npz", seconds_per_clip=args.demo_seconds,
+                                 starts_per_clip=args.demo_starts)
   demo_info["seconds"] = time.perf_counter() - t0
   print(f"demos: {demo_info['pairs']} pairs {demo_info['steps_per_gait']} ({demo_info['seconds']:.0f} s)")
   stage1_env = policy_io.load_run_config(args.stage1_run).env

@@ -9,7 +9,7 @@
                          [--minutes M | --iterations N] [--resume] [--eval-every N]
   vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off]
   vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
-  vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--randomization]
+  vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--starts-per-clip N] [--randomization]
   vqloco train-gait --stage1 STAGE1_RUN --demos demos.npz --out RUN_DIR [--config F] [--set k=v ...]
                     [--minutes M | --iterations N] [--resume]
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
@@ -191,7 +191,7 @@ def _cmd_record_demos(args: argparse.Namespace) -> int:
 
   info = demos.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
                             randomization=args.randomization, episodes_per_clip=args.episodes_per_clip,
-                            seed=args.seed)
+                            seed=args.seed, starts_per_clip=args.starts_per_clip)
   gaits = ", ".join(f"{g} {n}" for g, n in info["steps_per_gait"].items() if n)
   print(f"recorded {info['pairs']} (s^p, a) pairs ({gaits}) -> {info['path']}")
   return 0
@@ -249,6 +249,8 @@ def _add_gait_commands(sub) -> None:
   rec.add_argument("--out", required=True, help="demos .npz to write")
   rec.add_argument("--seconds-per-clip", type=float, default=10.0)
   rec.add_argument("--episodes-per-clip", type=int, default=1)
+  rec.add_argument("--starts-per-clip", type=int, default=1,
+                   help="start times per clip, spread evenly over it (1: the first frame only)")
   rec.add_argument("--randomization", action="store_true", help="domain randomization and pushes on")
   rec.add_argument("--seed", type=int, default=0)
   rec.set_defaults(func=_cmd_record_demos)

@@ -161,3 +161,18 @@ def test_demo_codes_are_optional_but_complete_and_required_for_kickstarting(demo
   pairs = gait.make_demo_pairs(demos.load_demos(demo_file), kick, demo_file, num_codes=8)
   assert pairs.code.shape == pairs.proprio.shape[:1] and pairs.context.shape[1] == 6
   assert gait.make_demo_pairs(old, gait_config.GaitTrainConfig(), legacy, num_codes=8).code is None
+
+
+def test_demos_from_several_start_times_reach_the_middle_of_a_clip(tmp_path):
+  path = tmp_path / "starts.npz"
+  info = demos.record_demos(helpers.stage1_run(), path, seconds_per_clip=0.2, starts_per_clip=2)
+  loaded = demos.load_demos(path)
+  assert loaded.meta["starts_per_clip"] == 2 and len(loaded) <= 2 * 2 * 6 and info["pairs"] == len(loaded)
+  speed = np.linalg.norm(loaded.context[:, 3:5], axis=-1)
+  walk = loaded.clip_id == 1
+  # walk_straight: the reference stands for its first 1.1 s and walks at ~0.4 m/s mid-clip, which only the
+  # second start (half the clip's duration) reaches within 0.2 s
+  assert speed[walk].min() < 0.05 and speed[walk].max() > 0.25, speed[walk]
+  assert np.all(speed[~walk] < 0.05)
+  with pytest.raises(ValueError, match="starts_per_clip >= 1"):
+    demos.record_demos(helpers.stage1_run(), path, starts_per_clip=0)

@@ -3,7 +3,9 @@
 :func:`record_demos` rolls the stage-1 policy deterministically (mean action of the nearest code) over its
 own motion library in the stage-1 env: every clip starts at its first frame, ``episodes_per_clip`` times
 (different domain parameters and pushes when ``randomization`` is on), for up to ``seconds_per_clip`` s or
-until the episode ends. A step (s^p_t, a_t) is kept only while the episode is alive and when it does not
+until the episode ends; with ``starts_per_clip`` = S > 1 also at S − 1 more times spread evenly over the clip
+(k / S of its duration), so the later parts of a clip (the jumps after the run-up) are recorded even when the
+tracker falls before it gets there. A step (s^p_t, a_t) is kept only while the episode is alive and when it does not
 end in a fall (the step that terminates is dropped), so the demos never show falling.
 
 File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pickled objects)::
@@ -97,14 +99,15 @@ def demo_context(
 
 
 def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolicyNetworks, num_steps: int):
-  """Jitted ``(params, normalizer, clip_ids [B], key) -> (proprio [T, B, P], action, gait, keep [T, B],
+  """Jitted ``(params, normalizer, clip_ids [B], start_times [B] s, key) -> (proprio [T, B, P], action, gait,
+  keep [T, B],
   code [T, B], context [T, B, 6])``."""
   lib, robot = env.library, env.physics.robot
   proprio_size = nets.observation_sizes[0]
 
-  def run(params, normalizer, clip_ids, key):
+  def run(params, normalizer, clip_ids, start_times, key):
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(clip_ids.shape[0]))
-    state = jax.vmap(lambda k, c: evaluate.reset_to(env, k, c, jnp.zeros(())))(keys, clip_ids)
+    state = jax.vmap(lambda k, c, t: evaluate.reset_to(env, k, c, t))(keys, clip_ids, start_times)
 
     def step(carry, _):
       state, alive = carry
@@ -135,6 +138,7 @@ def record_demos(
     randomization: bool = False,
     episodes_per_clip: int = 1,
     seed: int = 0,
+    starts_per_clip: int = 1,
 ) -> dict[str, Any]:
   """Records the stage-1 tracker's (s^p, a) pairs to ``out_path`` (module docstring).
 
@@ -143,8 +147,9 @@ def record_demos(
     out_path: the ``.npz`` to write (atomically).
     seconds_per_clip: longest rollout per episode, s (shorter clips end at their end).
     randomization: domain randomization and pushes on.
-    episodes_per_clip: episodes per clip (only useful with randomization).
+    episodes_per_clip: episodes per clip and start time (only useful with randomization).
     seed: PRNG seed of the resets.
+    starts_per_clip: S start times per clip, k / S of its duration for k = 0..S−1.
 
   Returns:
     ``{"path", "pairs", "steps_per_gait", "steps_per_clip"}``.
@@ -155,9 +160,9 @@ def record_demos(
   """
   from vqloco.training import imitation  # noqa: PLC0415  (imitation imports evaluate, as we do)
 
-  if not seconds_per_clip > 0 or episodes_per_clip < 1:
-    raise ValueError(f"record_demos needs seconds_per_clip > 0 and episodes_per_clip >= 1, got "
-                     f"{seconds_per_clip} and {episodes_per_clip}")
+  if not seconds_per_clip > 0 or episodes_per_clip < 1 or starts_per_clip < 1:
+    raise ValueError(f"record_demos needs seconds_per_clip > 0, episodes_per_clip >= 1 and starts_per_clip >= 1, "
+                     f"got {seconds_per_clip}, {episodes_per_clip} and {starts_per_clip}")
   policy = policy_io.load_policy(stage1_run)
   clips = imitation.read_run_clips(stage1_run)
   config = policy.run.env
@@ -166,17 +171,23 @@ def record_demos(
                                randomization)
   env = imitation_env.ImitationEnv(env.library, dataclasses.replace(env.config, max_episode_steps=num_steps),
                                    env.physics)
-  clip_ids = jnp.repeat(jnp.arange(len(clips), dtype=jnp.int32), episodes_per_clip)
+  durations = np.asarray([c.root_pos.shape[0] / c.fps for c in clips], np.float32)
+  per_clip = starts_per_clip * episodes_per_clip
+  clip_ids = np.repeat(np.arange(len(clips), dtype=np.int32), per_clip)
+  fractions = np.tile(np.repeat(np.arange(starts_per_clip) / starts_per_clip, episodes_per_clip), len(clips))
+  start_times = (durations[clip_ids] * fractions).astype(np.float32)
   rollout = _make_demo_rollout(env, policy.nets, num_steps)
   proprio, action, gait, keep, code, context = jax.device_get(
-      rollout(policy.params, policy.normalizer, clip_ids, jax.random.PRNGKey(seed)))
+      rollout(policy.params, policy.normalizer, jnp.asarray(clip_ids), jnp.asarray(start_times),
+              jax.random.PRNGKey(seed)))
   keep = np.asarray(keep)
   if not keep.any():
     raise ValueError(f"record_demos: the stage-1 policy of {stage1_run} fell at the first step of every clip")
   ids = np.broadcast_to(np.asarray(clip_ids)[None], keep.shape)
   meta = {"stage1_run": str(Path(stage1_run).resolve()), "stage1_step": policy.step,
           "seconds_per_clip": seconds_per_clip, "randomization": randomization,
-          "episodes_per_clip": episodes_per_clip, "seed": seed, "control_dt": config.pd.control_dt}
+          "episodes_per_clip": episodes_per_clip, "starts_per_clip": starts_per_clip, "seed": seed,
+          "control_dt": config.pd.control_dt}
   path = fileio.savez_atomic(
       out_path, proprio=np.asarray(proprio)[keep].astype(np.float32),
       action=np.asarray(action)[keep].astype(np.float32), gait=np.asarray(gait)[keep].astype(np.int32),
