@@ -323,7 +323,7 @@ def sgd_step(
 ) -> tuple[GaitLearnerState, dict[str, jnp.ndarray]]:
   """One epoch: the stage-1 loop's device-count-independent minibatch split, then scanned steps (each with
   a kickstarting batch of as many demo samples when ``kickstart_weight`` is given)."""
-  key_perm, key_kick, key_next = jax.random.split(carry.key, 3)
+  key_perm, key_next = jax.random.split(carry.key)
   carry = carry.replace(key=key_next)
   unroll, num_mb = model.config.ppo.unroll_length, model.config.ppo.num_minibatches
   num_samples = batch.advantage.shape[0]
@@ -333,7 +333,7 @@ def sgd_step(
   minibatches = jax.tree.map(lambda x: x[order].reshape(shape + x.shape[1:]), batch)
   if kickstart_weight is None:
     return jax.lax.scan(lambda c, mb: minibatch_step(model, c, mb), carry, minibatches)
-  kick = kickstart_minibatches(demos, key_kick, shape, kickstart_weight)
+  kick = kickstart_minibatches(demos, jax.random.fold_in(key_perm, 1), shape, kickstart_weight)
   return jax.lax.scan(lambda c, xs: minibatch_step(model, c, *xs), carry, (minibatches, kick))
 
 
