@@ -13,6 +13,7 @@
   vqloco train-gait --stage1 STAGE1_RUN --demos demos.npz --out RUN_DIR [--config F] [--set k=v ...]
                     [--minutes M | --iterations N] [--resume]
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
+  vqloco compare-gait A/eval.json B/eval.json --labels "Δq̇" "Δq" --out fig9_side_by_side.png
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
 """
 
@@ -234,6 +235,24 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cmd_compare_gait(args: argparse.Namespace) -> int:
+  from vqloco.training import gait_eval  # noqa: PLC0415
+
+  labels = args.labels or [Path(p).parent.name or str(p) for p in args.eval_json]
+  if len(labels) != len(args.eval_json):
+    raise ValueError(f"--labels: expected one label per JSON ({len(args.eval_json)}), got {len(labels)}")
+  grids = {label: gait_eval.read_eval_grid(path) for label, path in zip(labels, args.eval_json)}
+  out = gait_eval.plot_polar_grids(grids, args.out)
+  for label, rows in grids.items():
+    by_speed = gait_eval.mean_by_speed(rows)
+    slow = [r["reward"] for r in rows if r["speed"] <= 1.5 + 1e-9]
+    cells = " / ".join(f"{v:.3f}" for v in by_speed.values())
+    print(f"{label}: mean {sum(r['reward'] for r in rows) / len(rows):.3f}, at <= 1.5 m/s "
+          f"{sum(slow) / max(1, len(slow)):.3f}; per speed {' / '.join(f'{k:g}' for k in by_speed)} m/s: {cells}")
+  print(f"wrote {out}")
+  return 0
+
+
 def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
@@ -274,6 +293,12 @@ def _add_gait_commands(sub) -> None:
   ev.add_argument("--out-dir", default=None, help="folder for grid.csv and the polar PNG")
   ev.add_argument("--seconds", type=float, default=5.0, help="horizon of every run (target switch at half)")
   ev.set_defaults(func=_cmd_evaluate_gait)
+
+  cmp = sub.add_parser("compare-gait", help="Fig. 9 polar maps of several evaluate-gait JSONs side by side")
+  cmp.add_argument("eval_json", nargs="+", help="evaluate-gait JSON files (e.g. the Δq̇ and Δq policies)")
+  cmp.add_argument("--labels", nargs="+", default=None, help="one panel title per JSON (default: its folder)")
+  cmp.add_argument("--out", required=True, help="PNG to write")
+  cmp.set_defaults(func=_cmd_compare_gait)
 
   stick = sub.add_parser("stick", help="follow a stick command; plots commanded vs achieved")
   stick.add_argument("run_dir", help="run directory of train-gait")

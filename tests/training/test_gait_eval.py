@@ -69,3 +69,29 @@ def test_evaluate_gait_cli_uses_the_full_grid(tmp_path, capsys):
   assert len(result["grid"]) == 96 and {"grid", "mean_context_reward", "height", "switch_times"} <= set(result)
   assert "velocity tracking reward" in capsys.readouterr().out
   assert cli.main(["evaluate-gait", str(tmp_path / "nope"), "--json", str(out)]) == 2
+
+
+def test_compare_gait_plots_grids_side_by_side_with_per_speed_means(tmp_path, capsys):
+  def grid(scale):  # reward falls with speed, scaled per policy
+    return [{"speed": s, "direction_deg": d, "reward": scale * (1.0 - s / 4)} for s in (0.5, 1.0, 1.5, 2.0)
+            for d in (0.0, 90.0, 180.0, 270.0)]
+
+  files = []
+  for name, scale in (("dqdot", 1.0), ("dq", 0.5)):
+    path = tmp_path / name / "eval.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps({"grid": grid(scale), "mean_context_reward": 0.1}))
+    files.append(str(path))
+  out = tmp_path / "side.png"
+  assert cli.main(["compare-gait", *files, "--labels", "Δq̇", "Δq", "--out", str(out)]) == 0
+  printed = capsys.readouterr().out
+  # Δq̇: speeds 0.5..1.5 -> 0.875, 0.75, 0.625, mean 0.75; Δq half of it
+  assert "Δq̇: mean 0.688, at <= 1.5 m/s 0.750; per speed 0.5 / 1 / 1.5 / 2 m/s: 0.875 / 0.750 / 0.625 / 0.500" in printed
+  assert "Δq: mean 0.344, at <= 1.5 m/s 0.375" in printed
+  assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  wide = gait_eval.plot_polar_grids({"a": grid(1.0)}, tmp_path / "one.png")
+  assert out.stat().st_size > wide.stat().st_size  # two panels
+  (tmp_path / "bad.json").write_text(json.dumps({"grid": [{"speed": 1.0}]}))
+  with pytest.raises(ValueError, match=r"bad.json: field 'grid' must be"):
+    gait_eval.read_eval_grid(tmp_path / "bad.json")
+  assert cli.main(["compare-gait", files[0], "--labels", "a", "b", "--out", str(out)]) == 2

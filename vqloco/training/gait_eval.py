@@ -25,7 +25,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -199,13 +199,8 @@ def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, sl
           "switch_times": {k: v["seconds"] for k, v in switch.items()}}
 
 
-def plot_polar_grid(rows: Sequence[dict[str, float]], path: str | Path, title: str = "velocity tracking") -> Path:
-  """The Fig. 9 polar heat map (pcolormesh on a polar axis: angle = direction, radius = speed) as PNG."""
-  import matplotlib  # noqa: PLC0415
-
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt  # noqa: PLC0415
-
+def _polar_values(rows: Sequence[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """(theta edges [D+1] rad, radius edges [S+1] m/s, values [S, D]) of a Fig. 9 grid."""
   speeds = sorted({r["speed"] for r in rows})
   dirs = sorted({r["direction_deg"] for r in rows})
   values = np.full((len(speeds), len(dirs)), np.nan)
@@ -215,16 +210,66 @@ def plot_polar_grid(rows: Sequence[dict[str, float]], path: str | Path, title: s
   s_step = speeds[1] - speeds[0] if len(speeds) > 1 else 0.5
   theta = np.radians(np.append(np.asarray(dirs) - d_step / 2, dirs[-1] + d_step / 2))
   radius = np.append(np.asarray(speeds) - s_step / 2, speeds[-1] + s_step / 2)
-  fig = plt.figure(figsize=(5, 5))
-  ax = fig.add_subplot(projection="polar")
-  mesh = ax.pcolormesh(theta, radius, values, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
-  fig.colorbar(mesh, ax=ax, shrink=0.8, label="reward")
-  ax.set_title(f"{title} (radius: target speed m/s)")
+  return theta, radius, values
+
+
+def plot_polar_grids(grids: Mapping[str, Sequence[dict[str, float]]], path: str | Path,
+                     title: str = "velocity tracking") -> Path:
+  """Fig. 9 polar heat maps side by side (one panel per ``{label: grid rows}``, e.g. the Δq̇ and Δq
+  policies; angle = target direction, radius = target speed, one shared 0-1 colour scale) as PNG."""
+  import matplotlib  # noqa: PLC0415
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # noqa: PLC0415
+
+  if not grids:
+    raise ValueError("plot_polar_grids needs at least one grid")
+  fig = plt.figure(figsize=(5 * len(grids) + 0.8, 5))
+  for i, (label, rows) in enumerate(grids.items()):
+    ax = fig.add_subplot(1, len(grids), i + 1, projection="polar")
+    theta, radius, values = _polar_values(rows)
+    mesh = ax.pcolormesh(theta, radius, values, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
+    ax.set_title(label if len(grids) > 1 else f"{title} (radius: target speed m/s)")
+  fig.colorbar(mesh, ax=fig.axes, shrink=0.8, label="reward")
+  if len(grids) > 1:
+    fig.suptitle(f"{title} (radius: target speed m/s)")
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   fig.savefig(path, dpi=120, bbox_inches="tight")
   plt.close(fig)
   return path
+
+
+def plot_polar_grid(rows: Sequence[dict[str, float]], path: str | Path, title: str = "velocity tracking") -> Path:
+  """The Fig. 9 polar heat map (pcolormesh on a polar axis: angle = direction, radius = speed) as PNG."""
+  return plot_polar_grids({title: rows}, path, title)
+
+
+def mean_by_speed(rows: Sequence[dict[str, float]]) -> dict[float, float]:
+  """{target speed m/s: mean reward over the directions} of a Fig. 9 grid."""
+  speeds = sorted({r["speed"] for r in rows})
+  return {s: float(np.mean([r["reward"] for r in rows if r["speed"] == s])) for s in speeds}
+
+
+def read_eval_grid(path: str | Path) -> list[dict[str, float]]:
+  """The ``grid`` rows of an ``evaluate-gait`` JSON.
+
+  Raises:
+    FileNotFoundError: no such file.
+    ValueError: not JSON, or no ``grid`` list of ``{speed, direction_deg, reward}`` (the message names the file).
+  """
+  path = Path(path)
+  if not path.is_file():
+    raise FileNotFoundError(f"evaluate-gait JSON not found: {path}")
+  try:
+    grid = json.loads(path.read_text()).get("grid")
+  except (json.JSONDecodeError, AttributeError) as err:
+    raise ValueError(f"{path}: not an evaluate-gait JSON object ({err})") from err
+  keys = ("speed", "direction_deg", "reward")
+  if not isinstance(grid, list) or not grid or not all(isinstance(r, dict) and all(k in r for k in keys)
+                                                       for r in grid):
+    raise ValueError(f"{path}: field 'grid' must be a non-empty list of {{speed, direction_deg, reward}} objects")
+  return [{k: float(r[k]) for k in keys} for r in grid]
 
 
 def write_grid_csv(rows: Sequence[dict[str, float]], path: str | Path) -> None:
