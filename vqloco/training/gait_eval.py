@@ -224,12 +224,13 @@ def plot_polar_grids(grids: Mapping[str, Sequence[dict[str, float]]], path: str 
 
   if not grids:
     raise ValueError("plot_polar_grids needs at least one grid")
-  fig = plt.figure(figsize=(5 * len(grids) + 0.8, 5))
+  fig = plt.figure(figsize=(5.6 * len(grids) + 0.8, 5))
   for i, (label, rows) in enumerate(grids.items()):
     ax = fig.add_subplot(1, len(grids), i + 1, projection="polar")
     theta, radius, values = _polar_values(rows)
     mesh = ax.pcolormesh(theta, radius, values, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
     ax.set_title(label if len(grids) > 1 else f"{title} (radius: target speed m/s)")
+  fig.subplots_adjust(wspace=0.45)
   fig.colorbar(mesh, ax=fig.axes, shrink=0.8, label="reward")
   if len(grids) > 1:
     fig.suptitle(f"{title} (radius: target speed m/s)")
