@@ -80,8 +80,7 @@ def _fmt(x, digits: int = 3) -> str:
 def markdown(record: dict) -> str:
   """The result table (paste into benchmarks/RESULTS.md)."""
   ev, tr = record["eval"], record["train"]
-  heights = ev["height"]
-  sep = None if heights.get("0.5") is None or heights.get("0.1") is None else heights["0.5"] - heights["0.1"]
+  heights, apex = ev["height"], ev.get("height_apex", {})
   lines = [
       f"Stage 2 (gait activation) on `{record['stage1_run']}`, "
       f"{record['minutes'] or record['train']['iterations']} {'min budget' if record['minutes'] else 'iterations'}, "
@@ -98,8 +97,9 @@ def markdown(record: dict) -> str:
       f"| Fig. 9 mean context reward / fall fraction | {_fmt(ev['mean_context_reward'])} / "
       f"{_fmt(ev['fall_fraction'], 2)} |",
   ]
-  lines += [f"| root height at target {h} m | {_fmt(v)} m |" for h, v in heights.items()]
-  lines.append(f"| height separation (jump - sit target) | {_fmt(sep)} m |")
+  lines += [f"| root height at target {h} m: mean / apex | {_fmt(v)} / {_fmt(apex.get(h))} m |"
+            for h, v in heights.items()]
+  lines.append(f"| heights separated (sit mean < walk mean, jump apex > walk apex) | {ev.get('height_separated')} |")
   lines += [f"| switch time {name} | {_fmt(s, 2)} s |" for name, s in ev["switch_times"].items()]
   return "\n".join(lines) + "\n"
 

@@ -231,7 +231,9 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   heights = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height"].items())
   print(f"velocity tracking reward {result['mean_velocity_tracking_reward']:.3f} over {len(result['grid'])} "
         f"cells, context reward {result['mean_context_reward']:.3f}, falls {result['fall_fraction']:.2f}")
-  print(f"  root height per target: {heights}; wrote {args.json}")
+  apex = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height_apex"].items())
+  print(f"  root height per target: {heights}; apex {apex}; separated: {result['height_separated']}; "
+        f"wrote {args.json}")
   return 0
 
 

@@ -50,7 +50,10 @@ def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
   rewards = np.array([r["reward"] for r in result["grid"]])
   assert np.all((rewards >= 0) & (rewards <= 1))
   assert 0.0 <= result["mean_context_reward"] <= 1.0
-  assert set(result["height"]) == {"0.1", "0.3", "0.5"}
+  assert set(result["height"]) == {"0.1", "0.3", "0.5"} == set(result["height_apex"])
+  for key, mean in result["height"].items():
+    assert mean is None or result["height_apex"][key] >= mean - 1e-6
+  assert result["height_separated"] in (True, False, None)
   assert set(result["switch_times"]) == set(gait_eval.SWITCHES)
   assert result["meta"]["num_envs"] == 6 + 12 + 4 and result["meta"]["step"] == 4
   assert json.loads((tmp_path / "e.json").read_text())["grid"] == result["grid"]
@@ -95,3 +98,11 @@ def test_compare_gait_plots_grids_side_by_side_with_per_speed_means(tmp_path, ca
   with pytest.raises(ValueError, match=r"bad.json: field 'grid' must be"):
     gait_eval.read_eval_grid(tmp_path / "bad.json")
   assert cli.main(["compare-gait", files[0], "--labels", "a", "b", "--out", str(out)]) == 2
+
+
+def test_height_separation_by_hand():
+  mean = {"0.1": 0.20, "0.3": 0.31, "0.5": 0.30}  # a jump's mean can sit below walking (crouch, landing)
+  assert gait_eval.height_separation(mean, {"0.1": 0.25, "0.3": 0.33, "0.5": 0.45}) is True
+  assert gait_eval.height_separation(mean, {"0.1": 0.25, "0.3": 0.33, "0.5": 0.33}) is False  # no higher apex
+  assert gait_eval.height_separation({**mean, "0.1": 0.31}, {"0.1": 0.3, "0.3": 0.33, "0.5": 0.45}) is False
+  assert gait_eval.height_separation({**mean, "0.5": None}, {"0.1": 0.3, "0.3": 0.33, "0.5": None}) is None

@@ -10,7 +10,10 @@ All runs use the deterministic policy (most likely code), randomization off, and
 * ``mean_context_reward``: the full r_c averaged the same way over the grid;
 * ``height``: per target height (0.1, 0.3, 0.5 m) at ``height_speed`` m/s (sits at ``sit_speed``, 0) in four
   directions, the mean root height after the first ``settle_s`` s (alive steps only; None when all four
-  fell before);
+  fell before); ``height_apex``: the highest root height after ``settle_s`` (alive steps), mean over the four
+  runs that lived past it: a jump's apex, which its mean height (crouch, flight, landing) hides;
+  ``height_separated``: sit mean < walk/run mean and jump apex > walk/run apex (the issue's sit < walk < jump
+  apex; None when a target fell);
 * ``switch``: a target change at ``switch_s`` (walk→run, run→walk, stand→sit, walk→jump); the switch time is
   the first time after the change when the measured speed or height is nearer the new target than the value
   held in the 0.5 s before the change (None when it never is).
@@ -179,11 +182,14 @@ def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, sl
       i += 1
   settle = int(round(config.settle_s / dt))
   h_cols = np.arange(columns["height"].start, columns["height"].stop).reshape(len(config.heights), 4)
-  height = {}
+  height, apex = {}, {}
   for target, cols in zip(config.heights, h_cols):
     w = alive[settle:, cols]
     total = float(np.sum(w))  # None when every run fell before settling
     height[f"{target:.1f}"] = float(np.sum(w * rec.height[settle:, cols]) / total) if total > 0 else None
+    lived = np.any(w > 0, axis=0)
+    peaks = np.max(np.where(w > 0, rec.height[settle:, cols], -np.inf), axis=0)[lived]
+    apex[f"{target:.1f}"] = float(np.mean(peaks)) if peaks.size else None
   start = int(round(config.switch_s / dt))
   switch = {}
   for j, (name, (sp0, h0, sp1, h1, what)) in enumerate(SWITCHES.items()):
@@ -195,8 +201,22 @@ def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, sl
                     "fell": fell}
   return {"grid": rows, "mean_velocity_tracking_reward": float(np.mean(tracking)),
           "mean_context_reward": float(np.mean(alive[:, grid] * rec.context_reward[:, grid])),
-          "fall_fraction": float(1.0 - np.mean(rec.alive[-1, grid])), "height": height, "switch": switch,
+          "fall_fraction": float(1.0 - np.mean(rec.alive[-1, grid])), "height": height, "height_apex": apex,
+          "height_separated": height_separation(height, apex), "switch": switch,
           "switch_times": {k: v["seconds"] for k, v in switch.items()}}
+
+
+def height_separation(height: Mapping[str, float | None], apex: Mapping[str, float | None]) -> bool | None:
+  """sit mean < walk/run mean and jump apex > walk/run apex, keyed by the lowest / middle / highest target
+  (None when one of them has no value, e.g. every run of a target fell)."""
+  keys = sorted(height, key=float)
+  if len(keys) < 3:
+    return None
+  sit, walk, jump = keys[0], keys[len(keys) // 2], keys[-1]
+  values = (height[sit], height[walk], apex[walk], apex[jump])
+  if any(v is None for v in values):
+    return None
+  return bool(values[0] < values[1] and values[3] > values[2])
 
 
 def _polar_values(rows: Sequence[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
