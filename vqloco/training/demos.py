@@ -5,8 +5,8 @@ own motion library in the stage-1 env: every clip starts at its first frame, ``e
 (different domain parameters and pushes when ``randomization`` is on), for up to ``seconds_per_clip`` s or
 until the episode ends; with ``starts_per_clip`` = S > 1 also at S − 1 more times spread evenly over the clip
 (k / S of its duration), so the later parts of a clip (the jumps after the run-up) are recorded even when the
-tracker falls before it gets there. A step (s^p_t, a_t) is kept only while the episode is alive and when it does not
-end in a fall (the step that terminates is dropped), so the demos never show falling.
+tracker falls before it gets there. A step (s^p_t, a_t) is kept only while the episode is alive and when it
+does not end in a fall (the step that terminates is dropped), so the demos never show falling.
 
 File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pickled objects)::
 
@@ -100,8 +100,7 @@ def demo_context(
 
 def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolicyNetworks, num_steps: int):
   """Jitted ``(params, normalizer, clip_ids [B], start_times [B] s, key) -> (proprio [T, B, P], action, gait,
-  keep [T, B],
-  code [T, B], context [T, B, 6])``."""
+  keep [T, B], code [T, B], context [T, B, 6])``."""
   lib, robot = env.library, env.physics.robot
   proprio_size = nets.observation_sizes[0]
 
