@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import vqloco  # noqa: F401  (XLA flags before JAX starts)
 

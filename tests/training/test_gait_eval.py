@@ -98,6 +98,8 @@ def test_compare_gait_plots_grids_side_by_side_with_per_speed_means(tmp_path, ca
   with pytest.raises(ValueError, match=r"bad.json: field 'grid' must be"):
     gait_eval.read_eval_grid(tmp_path / "bad.json")
   assert cli.main(["compare-gait", files[0], "--labels", "a", "b", "--out", str(out)]) == 2
+  assert cli.main(["compare-gait", *files, "--out", str(out)]) == 0  # labels default to the folders
+  assert "dqdot: mean 0.688" in capsys.readouterr().out
 
 
 def test_height_separation_by_hand():
