@@ -223,16 +223,20 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
   return 0
 
 
+def _format_heights(per_target: dict) -> str:
+  """'0.1 m -> 0.250 m, ...' for a target-height -> root-height map (None: every run fell)."""
+  return ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in per_target.items())
+
+
 def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait_eval  # noqa: PLC0415
 
   config = gait_eval.GaitEvalConfig(seconds=args.seconds, switch_s=args.seconds / 2,
                                     settle_s=min(1.0, args.seconds / 4))
   result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config)
-  heights = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height"].items())
   print(f"velocity tracking reward {result['mean_velocity_tracking_reward']:.3f} over {len(result['grid'])} "
         f"cells, context reward {result['mean_context_reward']:.3f}, falls {result['fall_fraction']:.2f}")
-  apex = ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in result["height_apex"].items())
+  heights, apex = _format_heights(result["height"]), _format_heights(result["height_apex"])
   print(f"  root height per target: {heights}; apex {apex}; separated: {result['height_separated']}; "
         f"wrote {args.json}")
   return 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -132,6 +133,19 @@ def test_gait_of_nearer_frame(lib, sample_fn):
   # Clip 0 switches walk -> run at t = 1 s (frame 60).
   ref = sample_fn(lib, jnp.zeros(3, jnp.int32), np.array([0.99, 59.4 / 60, 59.6 / 60]))
   np.testing.assert_array_equal(ref.gait, [GAITS.index("walk"), GAITS.index("walk"), GAITS.index("run")])
+
+
+def test_root_height_alone_matches_the_full_sample(robot, sample_fn):
+  bobbing = []
+  for name, loop in (("bob", False), ("bob_loop", True)):  # the root bobs 0.3 + 0.1 sin(2 pi t) m
+    clip = circle_clip(name, 2.0, loop=loop)
+    z = 0.3 + 0.1 * np.sin(2 * np.pi * np.arange(clip.root_pos.shape[0]) / clip.fps)
+    bobbing.append(dataclasses.replace(clip, root_pos=np.concatenate([clip.root_pos[:, :2], z[:, None]], 1)))
+  lib = MotionLibrary.from_clips(bobbing, robot)
+  clip_ids, times = jnp.array([0, 0, 1, 1]), np.array([0.013, 1.7, 0.4, 5.3])  # 5.3 s: a later loop cycle
+  heights = jax.jit(sampling.sample_root_height)(lib, clip_ids, times)
+  np.testing.assert_allclose(heights, sample_fn(lib, clip_ids, times).root_pos[:, 2], atol=1e-6)
+  np.testing.assert_allclose(heights, 0.3 + 0.1 * np.sin(2 * np.pi * np.array([0.013, 1.7, 0.4, 1.3])), atol=2e-3)
 
 
 def test_vmap_and_future_offsets(lib):

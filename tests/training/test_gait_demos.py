@@ -132,9 +132,52 @@ def test_demo_context_by_hand():
   qvel = jnp.zeros(18).at[:3].set(jnp.array([0.7, -0.1, 0.3]))
   # the reference moves 0.5 m along +y in TARGET_WINDOW_S = 0.5 s: 1 m/s to the robot's left; it sits
   context = demos.demo_context(qpos, qvel, 0, 0, jnp.array([5.0, 1.0, 0.3]), jnp.array([5.0, 1.5, 0.3]),
-                               jnp.asarray(GAITS.index("sit")))
+                               jnp.asarray(0.1))
   np.testing.assert_allclose(np.asarray(context), [0.7, -0.1, 0.22, 0.0, 1.0, 0.1], atol=1e-6)
   assert demos.GAIT_TARGET_HEIGHT["jump"] == 0.5 and set(demos.GAIT_TARGET_HEIGHT) == set(GAITS)
+
+
+def test_lookahead_target_height_asks_for_the_coming_sit_or_jump():
+  windows = [[0.32, 0.30, 0.19],  # sitting down: down by the window's end -> sit
+             [0.17, 0.16, 0.16],  # staying down -> sit
+             [0.16, 0.25, 0.32],  # getting up -> walk
+             [0.32, 0.23, 0.55],  # the take-off crouch with the apex in view -> jump
+             [0.32, 0.33, 0.31],  # standing, walking, running -> walk
+             [0.45, 0.32, 0.18]]  # a landing, then down: the sit wins
+  heights = demos.lookahead_target_height(np.array(windows))
+  np.testing.assert_allclose(np.asarray(heights), [0.1, 0.1, 0.3, 0.5, 0.3, 0.1])
+
+
+def test_sit_and_jump_targets_lead_the_builtin_references(robot):
+  """The sit command starts before the reference is down and gives way to walk before it is up; the jump
+  command covers each take-off crouch and flight."""
+  import jax.numpy as jnp
+
+  from vqloco.motion import builtin
+  from vqloco.motion.clip import MotionLibrary
+
+  clips = {c.name: c for c in builtin.builtin_clips()}
+  lib = MotionLibrary.from_clips([clips["sit"], clips["jump_standing"]], robot)
+  for clip_id, name in enumerate(("sit", "jump_standing")):
+    clip = clips[name]
+    t = np.arange(0.0, clip.root_pos.shape[0] / clip.fps, 1 / 30)
+    z = np.interp(t, np.arange(clip.root_pos.shape[0]) / clip.fps, clip.root_pos[:, 2])
+    target = np.asarray(demos.target_height_ahead(lib, jnp.full(t.shape, clip_id), jnp.asarray(t), 1 / 30))
+    lead = demos.HEIGHT_LOOKAHEAD_S
+    if name == "sit":
+      down = z < demos.SIT_BELOW_M
+      starts, ends = t[1:][down[1:] & ~down[:-1]], t[:-1][down[:-1] & ~down[1:]]
+      assert len(starts) == len(ends) == 2  # the clip sits twice
+      for a, b in zip(starts, ends):
+        np.testing.assert_allclose(target[(t > a - lead + 0.05) & (t < b - lead - 0.05)], 0.1)  # down, staying
+        np.testing.assert_allclose(target[(t > b - lead + 0.05) & (t < b + 0.5)], 0.3)  # getting up: walk
+      assert np.all(target[t < starts[0] - lead - 0.05] == np.float32(0.3))  # standing before it
+    else:
+      apexes = t[1:-1][(z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]) & (z[1:-1] > 0.5)]
+      assert len(apexes) == 6
+      for apex in apexes:
+        np.testing.assert_allclose(target[(t > apex - lead + 0.1) & (t <= apex)], 0.5)  # crouch, take-off, flight
+      assert set(np.unique(target)) == {np.float32(0.3), np.float32(0.5)}
 
 
 def test_demo_codes_are_optional_but_complete_and_required_for_kickstarting(demo_file, tmp_path):

@@ -70,7 +70,9 @@ def test_evaluate_gait_cli_uses_the_full_grid(tmp_path, capsys):
   assert cli.main(["evaluate-gait", str(a), "--json", str(out), "--seconds", "0.2"]) == 0
   result = json.loads(out.read_text())
   assert len(result["grid"]) == 96 and {"grid", "mean_context_reward", "height", "switch_times"} <= set(result)
-  assert "velocity tracking reward" in capsys.readouterr().out
+  printed = capsys.readouterr().out
+  assert "velocity tracking reward" in printed and "root height per target: 0.1 m -> " in printed
+  assert cli._format_heights({"0.1": 0.25, "0.5": None}) == "0.1 m -> 0.250 m, 0.5 m -> fell"
   assert cli.main(["evaluate-gait", str(tmp_path / "nope"), "--json", str(out)]) == 2
 
 

@@ -116,6 +116,13 @@ def sample_reference(lib: MotionLibrary, clip_id: jnp.ndarray, time: jnp.ndarray
   )
 
 
+def sample_root_height(lib: MotionLibrary, clip_id: jnp.ndarray, time: jnp.ndarray) -> jnp.ndarray:
+  """[...] m: the reference root height of clip ``clip_id`` [...] at ``time`` [...] s, as
+  :func:`sample_reference` gives it (cycles of a looping clip keep their heights), without the rest."""
+  f0, f1, blend, _ = compute_frame_blend(lib, clip_id, time)
+  return (1.0 - blend) * lib.root_pos[f0, 2] + blend * lib.root_pos[f1, 2]
+
+
 def sample_references_ahead(
     lib: MotionLibrary, clip_id: jnp.ndarray, time: jnp.ndarray, offsets: jnp.ndarray
 ) -> ReferenceState:

@@ -21,7 +21,9 @@ File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pick
     context     [N, 6] float32   (optional) s^c_t as the gait env defines it (vqloco.envs.gait_activation):
                                  the robot's heading-frame velocity and root height, and as targets what the
                                  reference does: its mean horizontal velocity over the next
-                                 ``TARGET_WINDOW_S`` s and its gait's height class (:data:`GAIT_TARGET_HEIGHT`)
+                                 ``TARGET_WINDOW_S`` s, and the height class of what its root does over the
+                                 next ``HEIGHT_LOOKAHEAD_S`` s (:func:`lookahead_target_height`: sit when it
+                                 is down by then, jump when it rises above a jump's height, else walk)
 
 ``code`` and ``context`` label each pair with the code the stage-1 tracker chose and the command that
 would ask for that motion; stage 2 can kickstart its context encoder on them (``ppo.teacher_coef`` of
@@ -44,7 +46,8 @@ from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
 from vqloco.motion.clip import GAITS
-from vqloco.motion.sampling import sample_reference
+from vqloco.motion.clip import MotionLibrary
+from vqloco.motion.sampling import sample_reference, sample_root_height
 from vqloco.networks import policy as policy_lib
 from vqloco.training import evaluate, policy_io
 
@@ -53,6 +56,12 @@ OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
 TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
 # The target height class (m, gait_env.TARGET_HEIGHTS) that asks for each gait of vqloco.motion.clip.GAITS.
 GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "jump": 0.5, "sit": 0.1}
+# The demo's target height class comes from the reference's root height over the next HEIGHT_LOOKAHEAD_S s, so
+# the steps that lower the trunk or gather for a take-off carry the command that asks for them, and getting up
+# from a sit carries the walk command (the built-in clips label the whole sit segment, rise included, "sit").
+HEIGHT_LOOKAHEAD_S = 0.75  # s
+SIT_BELOW_M = 0.2  # the reference sits when its root is this low at the window's end (GaitLabelConfig.sit_height)
+JUMP_ABOVE_M = 0.4  # a jump when its root rises above this in the window (GaitLabelConfig.jump_window_height)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,9 +86,29 @@ class Demos:
     return {name: int(c) for name, c in zip(self.gait_names, counts)}
 
 
+def lookahead_target_height(ref_heights: jnp.ndarray) -> jnp.ndarray:
+  """[...] m: the target height class that asks for what the reference does over the coming window.
+
+  ``ref_heights`` [..., W] reference root heights from now (index 0) to ``HEIGHT_LOOKAHEAD_S`` ahead, m.
+  Sit (0.1 m) when the reference is below ``SIT_BELOW_M`` at the window's end (sitting down or staying
+  down), else jump (0.5 m) when it rises above ``JUMP_ABOVE_M`` within the window (take-off and flight), else
+  the walk/run class (0.3 m: standing, walking, running, getting up).
+  """
+  sit, walk, jump = (GAIT_TARGET_HEIGHT[g] for g in ("sit", "walk", "jump"))
+  jumping = jnp.max(ref_heights, axis=-1) > JUMP_ABOVE_M
+  return jnp.where(ref_heights[..., -1] < SIT_BELOW_M, sit, jnp.where(jumping, jump, walk)).astype(jnp.float32)
+
+
+def target_height_ahead(lib: MotionLibrary, clip_id: jnp.ndarray, time: jnp.ndarray, dt: float) -> jnp.ndarray:
+  """[...] m: :func:`lookahead_target_height` of clip ``clip_id`` [...] at ``time`` [...] s, from its root
+  height sampled every ``dt`` s over the next ``HEIGHT_LOOKAHEAD_S`` s."""
+  offsets = jnp.arange(0.0, HEIGHT_LOOKAHEAD_S + 1e-6, dt)  # [W] s
+  return lookahead_target_height(sample_root_height(lib, clip_id[..., None], time[..., None] + offsets))
+
+
 def demo_context(
     qpos: jnp.ndarray, qvel: jnp.ndarray, root_qpos_adr: int, root_qvel_adr: int,
-    ref_root_now: jnp.ndarray, ref_root_ahead: jnp.ndarray, gait: jnp.ndarray,
+    ref_root_now: jnp.ndarray, ref_root_ahead: jnp.ndarray, target_height: jnp.ndarray,
 ) -> jnp.ndarray:
   """s^c [6] of one demo step: the robot's velocity and height, the reference's motion as the targets.
 
@@ -87,13 +116,12 @@ def demo_context(
     qpos, qvel: the robot's state.
     root_qpos_adr, root_qvel_adr: where its free joint starts in them.
     ref_root_now, ref_root_ahead: [3] reference root positions now and ``TARGET_WINDOW_S`` s ahead, m.
-    gait: [] int GAITS label of the reference now.
+    target_height: [] the target height class, m (:func:`lookahead_target_height`).
   """
   r, v = root_qpos_adr, root_qvel_adr
   shift = (ref_root_ahead - ref_root_now)[:2] / TARGET_WINDOW_S
-  heights = jnp.asarray([GAIT_TARGET_HEIGHT[g] for g in GAITS], jnp.float32)
   targets = gait_env.Targets(direction=jnp.arctan2(shift[1], shift[0]), speed=jnp.linalg.norm(shift),
-                             height=heights[gait], steps_left=jnp.zeros((), jnp.int32),
+                             height=jnp.asarray(target_height, jnp.float32), steps_left=jnp.zeros((), jnp.int32),
                              external=jnp.ones((), bool))
   return gait_env.compute_context(qpos[r + 3 : r + 7], qvel[v : v + 3], qpos[r + 2], targets)
 
@@ -116,7 +144,8 @@ def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolic
       ahead = sample_reference(lib, state.clip_id, state.clip_time + TARGET_WINDOW_S)
       data = state.pipeline_state
       context = jax.vmap(demo_context, in_axes=(0, 0, None, None, 0, 0, 0))(
-          data.qpos, data.qvel, robot.root_qpos_adr, robot.root_qvel_adr, ref.root_pos, ahead.root_pos, ref.gait)
+          data.qpos, data.qvel, robot.root_qpos_adr, robot.root_qvel_adr, ref.root_pos, ahead.root_pos,
+          target_height_ahead(lib, state.clip_id, state.clip_time, env.dt))
       nxt = jax.vmap(env.step)(state, out.mean)
       done = nxt.done > 0
       fell = done & ~(nxt.truncation > 0)
