@@ -45,8 +45,8 @@ import numpy as np
 from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
-from vqloco.motion.clip import GAITS
-from vqloco.motion.clip import MotionLibrary
+from vqloco.motion.clip import GAITS, MotionLibrary
+from vqloco.motion.labels import GaitLabelConfig
 from vqloco.motion.sampling import sample_reference, sample_root_height
 from vqloco.networks import policy as policy_lib
 from vqloco.training import evaluate, policy_io
@@ -60,8 +60,8 @@ GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "
 # the steps that lower the trunk or gather for a take-off carry the command that asks for them, and getting up
 # from a sit carries the walk command (the built-in clips label the whole sit segment, rise included, "sit").
 HEIGHT_LOOKAHEAD_S = 0.75  # s
-SIT_BELOW_M = 0.2  # the reference sits when its root is this low at the window's end (GaitLabelConfig.sit_height)
-JUMP_ABOVE_M = 0.4  # a jump when its root rises above this in the window (GaitLabelConfig.jump_window_height)
+SIT_BELOW_M = GaitLabelConfig().sit_height  # m: the reference sits when its root is this low at the window's end
+JUMP_ABOVE_M = GaitLabelConfig().jump_window_height  # m: a jump when its root rises above this in the window
 
 
 @dataclasses.dataclass(frozen=True)
