@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,6 +103,35 @@ def test_gait_balanced_demo_sampling_draws_every_gait_equally():
   assert abs(np.mean(gait[uniform] == 0) - 0.9) < 0.015
 
 
+def test_kickstart_draws_can_balance_the_commanded_heights():
+  import jax
+  import jax.numpy as jnp
+
+  from vqloco.training import gait, gait_config, gait_loop
+
+  n = 200
+  height = np.array([0.3] * 180 + [0.5] * 18 + [0.1] * 2, np.float32)  # few sit commands, as recorded
+  gait_label = np.zeros(n, np.int32)
+  context = np.zeros((n, 6), np.float32)
+  context[:, 5] = height
+  code = np.round(height * 10).astype(np.int32)  # 3 / 5 / 1: the code tells the draw's class
+  loaded = demos.Demos(proprio=np.zeros((n, 126), np.float32), action=np.zeros((n, 12), np.float32),
+                       gait=gait_label, clip_id=np.zeros(n, np.int32), clip_names=("x",), gait_names=GAITS, meta={},
+                       code=code, context=context)
+  kick = gait_config.GaitTrainConfig().with_overrides(["ppo.teacher_coef=1", "amp.balance_gaits=true"])
+  assert gait.make_demo_pairs(loaded, kick, Path("d.npz"), num_codes=8).code_cdf is None
+  balanced = jax.device_put(gait.make_demo_pairs(loaded, kick.with_overrides(["kickstart_balance_targets=true"]),
+                                                 Path("d.npz"), num_codes=8))
+
+  def draw(pairs):
+    batch = jax.vmap(lambda _: gait_loop.kickstart_minibatches(pairs, jax.random.PRNGKey(0), (4, 7500), 1.0),
+                     axis_name=gait_loop.AXIS)(jnp.zeros(1))
+    return np.bincount(np.asarray(batch.code).reshape(-1), minlength=8)[[1, 3, 5]] / 30000
+
+  np.testing.assert_allclose(draw(balanced), [1 / 3] * 3, atol=0.015)  # sit, walk, jump
+  np.testing.assert_allclose(draw(balanced._replace(code_cdf=None)), [0.01, 0.9, 0.09], atol=0.01)
+
+
 def test_recorded_demos_carry_stage1_codes_and_commands(demo_file):
   loaded = demos.load_demos(demo_file)
   n = len(loaded)
@@ -138,19 +168,24 @@ def test_demo_context_by_hand():
 
 
 def test_lookahead_target_height_asks_for_the_coming_sit_or_jump():
-  windows = [[0.32, 0.30, 0.19],  # sitting down: down by the window's end -> sit
-             [0.17, 0.16, 0.16],  # staying down -> sit
-             [0.16, 0.25, 0.32],  # getting up -> walk
-             [0.32, 0.23, 0.55],  # the take-off crouch with the apex in view -> jump
-             [0.32, 0.33, 0.31],  # standing, walking, running -> walk
-             [0.45, 0.32, 0.18]]  # a landing, then down: the sit wins
-  heights = demos.lookahead_target_height(np.array(windows))
-  np.testing.assert_allclose(np.asarray(heights), [0.1, 0.1, 0.3, 0.5, 0.3, 0.1])
+  # windows every 0.25 s from now to SIT_LOOKAHEAD_S = 1.5 s ahead; SIT_RELEASE_S = 0.25 s is index 1 and the
+  # jump window (JUMP_LOOKAHEAD_S = 0.75 s) indices 0-3
+  assert (demos.SIT_LOOKAHEAD_S, demos.SIT_RELEASE_S, demos.JUMP_LOOKAHEAD_S) == (1.5, 0.25, 0.75)
+  windows = [[0.32, 0.32, 0.31, 0.29, 0.26, 0.22, 0.19],  # at rest, down 1.5 s from now -> sit
+             [0.17, 0.17, 0.17, 0.17, 0.17, 0.17, 0.17],  # staying down -> sit
+             [0.17, 0.18, 0.22, 0.30, 0.32, 0.32, 0.32],  # still down in 0.25 s -> sit
+             [0.18, 0.21, 0.26, 0.30, 0.32, 0.32, 0.32],  # getting up -> walk
+             [0.32, 0.23, 0.55, 0.40, 0.32, 0.32, 0.32],  # the take-off crouch with the apex in view -> jump
+             [0.32, 0.32, 0.32, 0.32, 0.32, 0.55, 0.32],  # a jump beyond the jump window -> walk
+             [0.32, 0.33, 0.31, 0.32, 0.33, 0.32, 0.31],  # standing, walking, running -> walk
+             [0.45, 0.32, 0.25, 0.22, 0.20, 0.19, 0.18]]  # a landing, then down: the sit wins
+  heights = demos.lookahead_target_height(np.array(windows), 0.25)
+  np.testing.assert_allclose(np.asarray(heights), [0.1, 0.1, 0.1, 0.3, 0.5, 0.3, 0.3, 0.1])
 
 
 def test_sit_and_jump_targets_lead_the_builtin_references(robot):
-  """The sit command starts before the reference is down and gives way to walk before it is up; the jump
-  command covers each take-off crouch and flight."""
+  """The sit command starts before the reference moves down (the robot still at rest) and gives way to walk
+  before it is up; the jump command covers each take-off crouch and flight."""
   import jax.numpy as jnp
 
   from vqloco.motion import builtin
@@ -163,16 +198,19 @@ def test_sit_and_jump_targets_lead_the_builtin_references(robot):
     t = np.arange(0.0, clip.root_pos.shape[0] / clip.fps, 1 / 30)
     z = np.interp(t, np.arange(clip.root_pos.shape[0]) / clip.fps, clip.root_pos[:, 2])
     target = np.asarray(demos.target_height_ahead(lib, jnp.full(t.shape, clip_id), jnp.asarray(t), 1 / 30))
-    lead = demos.HEIGHT_LOOKAHEAD_S
     if name == "sit":
+      lead, release = demos.SIT_LOOKAHEAD_S, demos.SIT_RELEASE_S
       down = z < demos.SIT_BELOW_M
       starts, ends = t[1:][down[1:] & ~down[:-1]], t[:-1][down[:-1] & ~down[1:]]
       assert len(starts) == len(ends) == 2  # the clip sits twice
       for a, b in zip(starts, ends):
-        np.testing.assert_allclose(target[(t > a - lead + 0.05) & (t < b - lead - 0.05)], 0.1)  # down, staying
-        np.testing.assert_allclose(target[(t > b - lead + 0.05) & (t < b + 0.5)], 0.3)  # getting up: walk
+        np.testing.assert_allclose(target[(t > a - lead + 0.05) & (t < b - release - 0.05)], 0.1)  # down, staying
+        np.testing.assert_allclose(target[(t > b - release + 0.05) & (t < b + 0.5)], 0.3)  # getting up: walk
       assert np.all(target[t < starts[0] - lead - 0.05] == np.float32(0.3))  # standing before it
+      first = np.argmax(target == np.float32(0.1))
+      assert z[first] > z[0] - 0.003  # the first sit command comes while the reference still stands
     else:
+      lead = demos.JUMP_LOOKAHEAD_S
       apexes = t[1:-1][(z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]) & (z[1:-1] > 0.5)]
       assert len(apexes) == 6
       for apex in apexes:

@@ -63,6 +63,7 @@ TRUNCATION_REASONS: tuple[str, ...] = ("time_limit",)
 TARGET_HEIGHTS: tuple[float, ...] = (0.1, 0.3, 0.5)  # m: sit, walk/run, jump
 HEIGHT_CLASS_NAMES: tuple[str, ...] = ("sit", "walk_run", "jump")
 CONTEXT_SIZE = 6
+CONTEXT_TARGET_HEIGHT = 5  # index of the target height in s^c (compute_context)
 COMMAND_SIZE = 3  # (direction rad, speed m/s, height m)
 _HIND_THIGHS = np.array([False, False, False, True, True])  # boxes: trunk, FR, FL, HR, HL thighs
 _NEVER = 2**20  # steps since the last sit target at reset: no sitting allowance

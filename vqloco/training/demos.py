@@ -21,9 +21,10 @@ File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pick
     context     [N, 6] float32   (optional) s^c_t as the gait env defines it (vqloco.envs.gait_activation):
                                  the robot's heading-frame velocity and root height, and as targets what the
                                  reference does: its mean horizontal velocity over the next
-                                 ``TARGET_WINDOW_S`` s, and the height class of what its root does over the
-                                 next ``HEIGHT_LOOKAHEAD_S`` s (:func:`lookahead_target_height`: sit when it
-                                 is down by then, jump when it rises above a jump's height, else walk)
+                                 ``TARGET_WINDOW_S`` s, and the height class of what its root does next
+                                 (:func:`lookahead_target_height`: sit from before it starts down until just
+                                 before it gets up, jump when it rises above a jump's height within
+                                 ``JUMP_LOOKAHEAD_S`` s, else walk)
 
 ``code`` and ``context`` label each pair with the code the stage-1 tracker chose and the command that
 would ask for that motion; stage 2 can kickstart its context encoder on them (``ppo.teacher_coef`` of
@@ -56,11 +57,16 @@ OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
 TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
 # The target height class (m, gait_env.TARGET_HEIGHTS) that asks for each gait of vqloco.motion.clip.GAITS.
 GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "jump": 0.5, "sit": 0.1}
-# The demo's target height class comes from the reference's root height over the next HEIGHT_LOOKAHEAD_S s, so
-# the steps that lower the trunk or gather for a take-off carry the command that asks for them, and getting up
-# from a sit carries the walk command (the built-in clips label the whole sit segment, rise included, "sit").
-HEIGHT_LOOKAHEAD_S = 0.75  # s
-SIT_BELOW_M = GaitLabelConfig().sit_height  # m: the reference sits when its root is this low at the window's end
+# The demo's target height class comes from the reference's root height ahead, so the command comes *before*
+# the motion it asks for, while the robot is still at rest, as a person's command would: the built-in sit
+# descent takes 1.25 s from standing to SIT_BELOW_M, so the sit command starts when the reference will be down
+# SIT_LOOKAHEAD_S ahead, and it gives way to walk SIT_RELEASE_S before the reference gets up (the built-in
+# clips label the whole sit segment, the standing before it and the rise included, "sit"). The jump command
+# covers the crouch, take-off and flight: a rise above JUMP_ABOVE_M within JUMP_LOOKAHEAD_S.
+SIT_LOOKAHEAD_S = 1.5  # s
+SIT_RELEASE_S = 0.25  # s
+JUMP_LOOKAHEAD_S = 0.75  # s
+SIT_BELOW_M = GaitLabelConfig().sit_height  # m: the reference sits when its root is this low
 JUMP_ABOVE_M = GaitLabelConfig().jump_window_height  # m: a jump when its root rises above this in the window
 
 
@@ -86,24 +92,28 @@ class Demos:
     return {name: int(c) for name, c in zip(self.gait_names, counts)}
 
 
-def lookahead_target_height(ref_heights: jnp.ndarray) -> jnp.ndarray:
-  """[...] m: the target height class that asks for what the reference does over the coming window.
+def lookahead_target_height(ref_heights: jnp.ndarray, dt: float) -> jnp.ndarray:
+  """[...] m: the target height class that asks for what the reference does next.
 
-  ``ref_heights`` [..., W] reference root heights from now (index 0) to ``HEIGHT_LOOKAHEAD_S`` ahead, m.
-  Sit (0.1 m) when the reference is below ``SIT_BELOW_M`` at the window's end (sitting down or staying
-  down), else jump (0.5 m) when it rises above ``JUMP_ABOVE_M`` within the window (take-off and flight), else
-  the walk/run class (0.3 m: standing, walking, running, getting up).
+  ``ref_heights`` [..., W] reference root heights every ``dt`` s from now (index 0) to ``SIT_LOOKAHEAD_S``
+  ahead, m. Sit (0.1 m) when the reference is below ``SIT_BELOW_M`` at ``SIT_RELEASE_S`` or at
+  ``SIT_LOOKAHEAD_S`` ahead (about to sit down, sitting, not yet getting up), else jump (0.5 m) when it rises
+  above ``JUMP_ABOVE_M`` within ``JUMP_LOOKAHEAD_S`` (take-off and flight), else the walk/run class (0.3 m:
+  standing, walking, running, getting up).
   """
   sit, walk, jump = (GAIT_TARGET_HEIGHT[g] for g in ("sit", "walk", "jump"))
-  jumping = jnp.max(ref_heights, axis=-1) > JUMP_ABOVE_M
-  return jnp.where(ref_heights[..., -1] < SIT_BELOW_M, sit, jnp.where(jumping, jump, walk)).astype(jnp.float32)
+  release, jump_window = round(SIT_RELEASE_S / dt), round(JUMP_LOOKAHEAD_S / dt) + 1
+  sitting = (ref_heights[..., release] < SIT_BELOW_M) | (ref_heights[..., -1] < SIT_BELOW_M)
+  jumping = jnp.max(ref_heights[..., :jump_window], axis=-1) > JUMP_ABOVE_M
+  return jnp.where(sitting, sit, jnp.where(jumping, jump, walk)).astype(jnp.float32)
 
 
 def target_height_ahead(lib: MotionLibrary, clip_id: jnp.ndarray, time: jnp.ndarray, dt: float) -> jnp.ndarray:
   """[...] m: :func:`lookahead_target_height` of clip ``clip_id`` [...] at ``time`` [...] s, from its root
-  height sampled every ``dt`` s over the next ``HEIGHT_LOOKAHEAD_S`` s."""
-  offsets = jnp.arange(0.0, HEIGHT_LOOKAHEAD_S + 1e-6, dt)  # [W] s
-  return lookahead_target_height(sample_root_height(lib, clip_id[..., None], time[..., None] + offsets))
+  height sampled every ``dt`` s over the next ``SIT_LOOKAHEAD_S`` s."""
+  offsets = jnp.arange(round(SIT_LOOKAHEAD_S / dt) + 1) * dt  # [W] s
+  heights = sample_root_height(lib, clip_id[..., None], time[..., None] + offsets)
+  return lookahead_target_height(heights, dt)
 
 
 def demo_context(

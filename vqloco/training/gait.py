@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.training.acme import running_statistics
 
 from vqloco import fileio
@@ -183,7 +184,11 @@ def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: P
   if int(demo_data.code.max()) >= num_codes:
     raise ValueError(f"demos file {path}: 'code' holds index {int(demo_data.code.max())}, the stage-1 codebook "
                      f"has {num_codes} codes")
-  return DemoPairs(demo_data.proprio, demo_data.action, cdf, demo_data.code, demo_data.context)
+  code_cdf = None
+  if config.kickstart_balance_targets:  # the same total probability for each commanded height class
+    _, height_class = np.unique(demo_data.context[:, gait_env.CONTEXT_TARGET_HEIGHT], return_inverse=True)
+    code_cdf = demo_sampling_cdf(height_class, True)
+  return DemoPairs(demo_data.proprio, demo_data.action, cdf, demo_data.code, demo_data.context, code_cdf)
 
 
 def train_gait_activation(

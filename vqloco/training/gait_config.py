@@ -114,6 +114,9 @@ class GaitTrainConfig(config_lib.SectionedConfig):
       vqloco.training.gait_loop, beyond the paper, off by default).
     amp: discriminator and adversarial reward.
     network: context encoder / value sizes.
+    kickstart_balance_targets: draw the kickstarting demo samples with the same total probability for each
+      target height class of their contexts (sit / walk / jump; beyond the paper: the demos hold few sit and
+      jump commands, and most of those given at rest); False: drawn as the discriminator's reals.
   """
 
   CONFIG_NAME = "gait config"
@@ -123,6 +126,7 @@ class GaitTrainConfig(config_lib.SectionedConfig):
   ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
   amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
   network: ContextNetworkConfig = dataclasses.field(default_factory=ContextNetworkConfig)
+  kickstart_balance_targets: bool = False
 
   def __post_init__(self):
     _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)

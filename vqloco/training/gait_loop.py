@@ -48,13 +48,15 @@ class DemoPairs(NamedTuple):
   """Real (s^p, a) pairs of the stage-1 tracker: proprio [N, P], action [N, A], and optionally the
   cumulative sampling distribution ``cdf`` [N] of the real draws (None: uniform over the pairs; see
   :func:`demo_sampling_cdf`) and, for kickstarting, each pair's stage-1 ``code`` [N] int32 and s^c
-  ``context`` [N, X] (vqloco.training.demos)."""
+  ``context`` [N, X] (vqloco.training.demos), and the kickstarting draws' own cumulative distribution
+  ``code_cdf`` [N] (None: drawn as the real pairs)."""
 
   proprio: jnp.ndarray
   action: jnp.ndarray
   cdf: jnp.ndarray | None = None
   code: jnp.ndarray | None = None
   context: jnp.ndarray | None = None
+  code_cdf: jnp.ndarray | None = None
 
 
 def demo_sampling_cdf(gait: np.ndarray, balance_gaits: bool) -> np.ndarray | None:
@@ -311,8 +313,10 @@ def minibatch_step(
 def kickstart_minibatches(
     demos: DemoPairs, key: jax.Array, shape: tuple[int, int], weight: jnp.ndarray
 ) -> KickstartBatch:
-  """[num_minibatches, M] demo samples (drawn as the discriminator's reals, per device) for kickstarting."""
-  index = sample_demo_indices(demos, jax.random.fold_in(key, jax.lax.axis_index(AXIS)), shape)
+  """[num_minibatches, M] demo samples (per device) for kickstarting, drawn by ``demos.code_cdf`` or, when
+  None, as the discriminator's reals."""
+  draws = demos if demos.code_cdf is None else demos._replace(cdf=demos.code_cdf)
+  index = sample_demo_indices(draws, jax.random.fold_in(key, jax.lax.axis_index(AXIS)), shape)
   return KickstartBatch(demos.proprio[index], demos.context[index], demos.code[index],
                         jnp.full(shape[:1], weight))
 
