@@ -89,6 +89,8 @@ def markdown(record: dict) -> str:
       f"| demo pairs (s^p, a) | {record['demos']['pairs']} ({record['demos']['seconds']:.0f} s to record) |",
       f"| iterations / env steps | {tr['iterations']} / {tr['env_steps']} |",
       f"| training env steps/s (median) | {_fmt(tr['median_env_steps_per_s'], 0)} |",
+      f"| host CPU steal during training, median / max | {_fmt(tr['cpu_steal']['median'])} / "
+      f"{_fmt(tr['cpu_steal']['max'])} |",
       f"| context reward r_c per step, first -> last 5 iterations | {_fmt(tr['context_first'])} -> "
       f"{_fmt(tr['context_last'])} |",
       f"| adversarial reward r_g per step, first -> last 5 | {_fmt(tr['adversarial_first'])} -> "
@@ -156,6 +158,7 @@ def main() -> None:
       "train": {"iterations": summary["iterations"], "env_steps": summary["env_steps"],
                 "walltime_s": summary["walltime_s"],
                 "median_env_steps_per_s": float(np.median(rates)) if len(rates) else None,
+                "cpu_steal": logging_lib.steal_summary(metrics),
                 "context_first": c0, "context_last": c1, "adversarial_first": a0, "adversarial_last": a1},
       "eval": {k: v for k, v in result.items() if k != "grid"},
   }

@@ -167,7 +167,7 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
       "bare_env_steps_per_s_best": bare_best, "train_env_steps_per_s_best": train_best,
       "ratio_best": train_best / bare_best, "train_env_steps_per_s_wall": train_wall,
       "ratio_wall": train_wall / bare, "devices": config.ppo.num_devices or jax.device_count(),
-      "bare_rates_before": before, "bare_rates_after": after,
+      "bare_rates_before": before, "bare_rates_after": after, "cpu_steal": logging_lib.steal_summary(metrics),
       "train_normalized_return_first": float(np.nanmean(ret[:k])),
       "train_normalized_return_last": float(np.nanmean(ret[-k:])),
       "eval": {n: result[n] for n in result["meta"]["clips"]},
@@ -179,6 +179,11 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
         f"{record['train_normalized_return_first']:.3f} -> {record['train_normalized_return_last']:.3f}; "
         f"eval {result['mean_normalized_return']:.3f}, success {result['mean_success_rate']:.2f}", flush=True)
   return record
+
+
+def _steal(record: dict, which: str) -> str:
+  value = record.get("cpu_steal", {}).get(which)
+  return "n/a" if value is None else f"{100 * value:.0f} %"
 
 
 def markdown(records: list[dict], meta: dict) -> str:
@@ -193,7 +198,8 @@ def markdown(records: list[dict], meta: dict) -> str:
               f"Throughput (medians): training {r['train_env_steps_per_s']:.0f} env steps/s vs bare env "
               f"{r['bare_env_steps_per_s']:.0f} = **{100 * r['ratio']:.0f} %** (goal >= 80 %; best vs best "
               f"{100 * r['ratio_best']:.0f} %; wall clock incl. logging and evaluations "
-              f"{r['train_env_steps_per_s_wall']:.0f} = {100 * r['ratio_wall']:.0f} %; {r['devices']} device(s)). "
+              f"{r['train_env_steps_per_s_wall']:.0f} = {100 * r['ratio_wall']:.0f} %; {r['devices']} device(s); "
+              f"host CPU steal median / max {_steal(r, 'median')} / {_steal(r, 'max')}). "
               f"Normalized return of training episodes {r['train_normalized_return_first']:.3f} -> "
               f"{r['train_normalized_return_last']:.3f}.", "",
               "| clip | gait | return (nominal) | success | joint RMSE rad | root err m | return (rand.) "

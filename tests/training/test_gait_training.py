@@ -26,7 +26,7 @@ from vqloco.envs import imitation as imitation_env
 from vqloco.training import checkpoint, gait, gait_config, gait_loop, policy_io
 from vqloco.training import logging as logging_lib
 
-TIMING = ("train/env_steps_per_s", "train/walltime_s")
+TIMING = ("train/env_steps_per_s", "train/walltime_s", "host/cpu_steal_fraction")
 
 
 @pytest.fixture(scope="module")

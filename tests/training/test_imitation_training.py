@@ -23,7 +23,7 @@ CLIPS = "builtin:stand,walk_straight"
 TINY = ["num_envs=2", "unroll_length=4", "num_minibatches=1", "update_epochs=1", "checkpoint_every=2",
         "latent_size=4", "num_codes=8", "encoder_hidden=16", "decoder_hidden=16", "value_hidden=16"]
 ITERATIONS = 4
-TIMING = ("train/env_steps_per_s", "train/walltime_s")
+TIMING = ("train/env_steps_per_s", "train/walltime_s", "host/cpu_steal_fraction")
 
 
 @pytest.fixture(scope="module")

@@ -134,14 +134,26 @@ def test_tensorboard_events_hold_the_scalars_and_the_resume_purge(tmp_path):
 
 
 def test_throughput_meter_with_a_fake_clock():
-  now = [10.0]
-  meter = log_lib.ThroughputMeter(env_steps=1000, walltime_s=50.0, clock=lambda: now[0])
-  now[0] = 12.0
+  now, cpu = [10.0], [(0.0, 100.0)]
+  meter = log_lib.ThroughputMeter(env_steps=1000, walltime_s=50.0, clock=lambda: now[0], cpu_times=lambda: cpu[0])
+  now[0], cpu[0] = 12.0, (50.0, 300.0)
   meter.mark(1500)  # e.g. the first (compiling) iteration: counted in walltime, left out of the rate
-  now[0] = 16.0
+  now[0], cpu[0] = 16.0, (80.0, 700.0)
   m = meter.metrics(3500)
-  # (3500 - 1500) steps / (16 - 12) s = 500 steps/s; walltime 50 + 2 + 4 = 56 s
-  assert m == {"train/env_steps_per_s": 500.0, "train/walltime_s": 56.0, "train/env_steps": 3500.0}
+  # (3500 - 1500) steps / (16 - 12) s = 500 steps/s; walltime 50 + 2 + 4 = 56 s; steal (80 - 50) / (700 - 300)
+  assert m == {"train/env_steps_per_s": 500.0, "train/walltime_s": 56.0, "train/env_steps": 3500.0,
+               "host/cpu_steal_fraction": 0.075}
+  cpu[0] = None  # no /proc/stat
+  assert math.isnan(meter.metrics(3600)["host/cpu_steal_fraction"])
+
+
+def test_cpu_steal_is_read_from_proc_stat(tmp_path):
+  stat = tmp_path / "stat"
+  stat.write_text("cpu  100 5 20 800 10 0 3 62 0 0\ncpu0 50 2 10 400 5 0 1 31 0 0\n")
+  assert log_lib.read_cpu_steal(str(stat)) == (62.0, 1000.0)
+  stat.write_text("intr 1 2 3\n")
+  assert log_lib.read_cpu_steal(str(stat)) is None
+  assert log_lib.read_cpu_steal(str(tmp_path / "missing")) is None
 
 
 def test_progress_bar_disabled_and_enabled():
@@ -156,3 +168,9 @@ def test_progress_bar_disabled_and_enabled():
   text = out.getvalue()
   assert "5/10" in text and "episode_return=12.35" in text and "perplexity=7" in text
   assert "kl=" not in text  # only the selected keys are shown
+
+
+def test_steal_summary_skips_unmeasured_rows():
+  rows = {"step": np.arange(4), "host/cpu_steal_fraction": np.array([np.nan, 0.0, 0.3, 0.1])}
+  assert log_lib.steal_summary(rows) == {"median": 0.1, "max": 0.3}
+  assert log_lib.steal_summary({"step": np.arange(2)}) == {"median": None, "max": None}  # an older run

@@ -12,7 +12,9 @@ or with :func:`read_metrics`, which also merges rows logged for the same step. S
 TensorBoard event files under ``{run_dir}/tb/`` (tensorboardX).
 
 Keys are ``namespace/name``: ``train/``, ``reward/``, ``vq/``, ``eval/`` (and e.g. ``env/``), with
-``train/env_steps_per_s`` and ``train/walltime_s`` from :class:`ThroughputMeter`.
+``train/env_steps_per_s``, ``train/walltime_s`` and ``host/cpu_steal_fraction`` (the share of CPU time the
+hypervisor took from this VM over the interval, from ``/proc/stat``; nan where unreadable: wall-clock learning
+on a shared host compares only beside it) from :class:`ThroughputMeter`.
 
 Resuming from a checkpoint at step ``k`` (``MetricsLogger(run_dir, resume_from_step=k)``) drops the CSV
 rows with step > k, and the columns only they used, so the resumed run's CSV has the same rows and
@@ -126,6 +128,16 @@ def read_metrics(run_dir: PathLike) -> dict[str, np.ndarray]:
   for i, row in enumerate(index):  # rows are in logging order, so later rows overwrite earlier ones
     merged[row, present[i]] = values[i, present[i]]
   return {"step": unique, **{k: merged[:, j] for j, k in enumerate(keys)}}
+
+
+def steal_summary(metrics: dict[str, np.ndarray]) -> dict[str, float | None]:
+  """``{"median", "max"}`` of ``host/cpu_steal_fraction`` over a run's rows (:func:`read_metrics`); None
+  where it was never measured (older runs, hosts without ``/proc/stat``)."""
+  values = np.asarray(metrics.get("host/cpu_steal_fraction", []), np.float64)
+  values = values[np.isfinite(values)]
+  if not values.size:
+    return {"median": None, "max": None}
+  return {"median": float(np.median(values)), "max": float(np.max(values))}
 
 
 # ----------------------------------------------------------------------------------------- the logger
@@ -274,18 +286,37 @@ class MetricsLogger:
 # ------------------------------------------------------------------------------------ throughput, bar
 
 
+def read_cpu_steal(path: str = "/proc/stat") -> tuple[float, float] | None:
+  """(steal, total) CPU time in clock ticks since boot, summed over the host's CPUs, from the ``cpu`` line of
+  ``/proc/stat`` (user nice system idle iowait irq softirq steal ...); None where it cannot be read."""
+  try:
+    with open(path) as f:
+      fields = f.readline().split()
+  except OSError:
+    return None
+  if len(fields) < 9 or fields[0] != "cpu":
+    return None
+  ticks = [float(x) for x in fields[1:9]]
+  return ticks[7], sum(ticks)
+
+
 class ThroughputMeter:
-  """Env steps per second between calls, and wall time accumulated over resumed runs.
+  """Env steps per second between calls, the host's CPU steal over the same interval, and wall time
+  accumulated over resumed runs.
 
   Resume with the counts saved in the checkpoint so ``train/walltime_s`` continues instead of restarting.
   """
 
   def __init__(
-      self, *, env_steps: int = 0, walltime_s: float = 0.0, clock: Callable[[], float] = time.perf_counter
+      self, *, env_steps: int = 0, walltime_s: float = 0.0, clock: Callable[[], float] = time.perf_counter,
+      cpu_times: Callable[[], tuple[float, float] | None] = read_cpu_steal,
   ):
-    """Starts the clock now, at ``env_steps`` steps and ``walltime_s`` seconds already spent."""
+    """Starts the clock now, at ``env_steps`` steps and ``walltime_s`` seconds already spent; ``cpu_times``
+    gives (steal, total) CPU ticks (:func:`read_cpu_steal`)."""
     self._clock = clock
+    self._cpu_times = cpu_times
     self._t = clock()
+    self._cpu = cpu_times()
     self._steps = int(env_steps)
     self.walltime_s = float(walltime_s)
 
@@ -293,19 +324,24 @@ class ThroughputMeter:
     """Restarts the rate interval without reporting (e.g. to leave compilation out of the rate)."""
     now = self._clock()
     self.walltime_s += now - self._t
-    self._t, self._steps = now, int(env_steps)
+    self._t, self._steps, self._cpu = now, int(env_steps), self._cpu_times()
 
   def metrics(self, env_steps: int) -> dict[str, float]:
-    """``{"train/env_steps_per_s", "train/walltime_s", "train/env_steps"}`` at the total ``env_steps``."""
-    now = self._clock()
+    """``{"train/env_steps_per_s", "train/walltime_s", "train/env_steps", "host/cpu_steal_fraction"}`` at the
+    total ``env_steps``."""
+    now, cpu = self._clock(), self._cpu_times()
     dt = now - self._t
     rate = (int(env_steps) - self._steps) / dt if dt > 0 else math.nan
+    steal = math.nan
+    if cpu is not None and self._cpu is not None and cpu[1] > self._cpu[1]:
+      steal = (cpu[0] - self._cpu[0]) / (cpu[1] - self._cpu[1])
     self.walltime_s += dt
-    self._t, self._steps = now, int(env_steps)
+    self._t, self._steps, self._cpu = now, int(env_steps), cpu
     return {
         "train/env_steps_per_s": rate,
         "train/walltime_s": self.walltime_s,
         "train/env_steps": float(env_steps),
+        "host/cpu_steal_fraction": steal,
     }
 
 
