@@ -116,7 +116,7 @@ class GaitTrainConfig(config_lib.SectionedConfig):
     network: context encoder / value sizes.
     kickstart_balance_targets: draw the kickstarting demo samples with the same total probability for each
       target height class of their contexts (sit / walk / jump; beyond the paper: the demos hold few sit and
-      jump commands, and most of those given at rest); False: drawn as the discriminator's reals.
+      jump commands, e.g. 730 and 387 of 6868 pairs); False: drawn as the discriminator's reals.
   """
 
   CONFIG_NAME = "gait config"
