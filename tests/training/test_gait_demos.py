@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -130,6 +131,18 @@ def test_kickstart_draws_can_balance_the_commanded_heights():
 
   np.testing.assert_allclose(draw(balanced), [1 / 3] * 3, atol=0.015)  # sit, walk, jump
   np.testing.assert_allclose(draw(balanced._replace(code_cdf=None)), [0.01, 0.9, 0.09], atol=0.01)
+  rare = kick.with_overrides(['kickstart_heights=["sit", "jump"]'])  # walking left to PPO
+  np.testing.assert_allclose(draw(jax.device_put(gait.make_demo_pairs(loaded, rare, Path("d.npz"), num_codes=8))),
+                             [0.1, 0.0, 0.9], atol=0.01)  # as recorded among the sit and jump pairs
+  rare_balanced = rare.with_overrides(["kickstart_balance_targets=true"])
+  np.testing.assert_allclose(
+      draw(jax.device_put(gait.make_demo_pairs(loaded, rare_balanced, Path("d.npz"), num_codes=8))),
+      [0.5, 0.0, 0.5], atol=0.015)
+  with pytest.raises(ValueError, match="kickstart_heights"):
+    gait_config.GaitTrainConfig().with_overrides(['kickstart_heights=["sit", "trot"]'])
+  with pytest.raises(ValueError, match="no pair commanding"):
+    only_walk = dataclasses.replace(loaded, context=np.where(np.arange(6) == 5, 0.3, context).astype(np.float32))
+    gait.make_demo_pairs(only_walk, rare, Path("d.npz"), num_codes=8)
 
 
 def test_recorded_demos_carry_stage1_codes_and_commands(demo_file):

@@ -168,6 +168,12 @@ def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int |
   return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
 
 
+def demo_height_classes(context: np.ndarray) -> np.ndarray:
+  """[N] index into gait_env.HEIGHT_CLASS_NAMES of the target height nearest each context's [N, 6] (s^c)."""
+  heights = np.asarray(gait_env.TARGET_HEIGHTS)
+  return np.abs(np.asarray(context)[:, gait_env.CONTEXT_TARGET_HEIGHT, None] - heights).argmin(axis=1)
+
+
 def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: Path, num_codes: int) -> DemoPairs:
   """The device-ready demos: pairs, the real-draw distribution and, when kickstarting, codes and contexts.
 
@@ -184,10 +190,16 @@ def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: P
   if int(demo_data.code.max()) >= num_codes:
     raise ValueError(f"demos file {path}: 'code' holds index {int(demo_data.code.max())}, the stage-1 codebook "
                      f"has {num_codes} codes")
+  height_class = demo_height_classes(demo_data.context)
+  include = None
+  if set(config.kickstart_heights) != set(gait_env.HEIGHT_CLASS_NAMES):
+    include = np.isin(height_class, [gait_env.HEIGHT_CLASS_NAMES.index(n) for n in config.kickstart_heights])
+    if not include.any():
+      raise ValueError(f"config kickstart_heights {list(config.kickstart_heights)}: demos file {path} has no pair "
+                       f"commanding those heights")
   code_cdf = None
-  if config.kickstart_balance_targets:  # the same total probability for each commanded height class
-    _, height_class = np.unique(demo_data.context[:, gait_env.CONTEXT_TARGET_HEIGHT], return_inverse=True)
-    code_cdf = demo_sampling_cdf(height_class, True)
+  if config.kickstart_balance_targets or include is not None:  # per commanded height class
+    code_cdf = demo_sampling_cdf(height_class, config.kickstart_balance_targets, include)
   return DemoPairs(demo_data.proprio, demo_data.action, cdf, demo_data.code, demo_data.context, code_cdf)
 
 

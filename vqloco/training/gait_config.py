@@ -117,6 +117,9 @@ class GaitTrainConfig(config_lib.SectionedConfig):
     kickstart_balance_targets: draw the kickstarting demo samples with the same total probability for each
       target height class of their contexts (sit / walk / jump; beyond the paper: the demos hold few sit and
       jump commands, e.g. 730 and 387 of 6868 pairs); False: drawn as the discriminator's reals.
+    kickstart_heights: the commanded height classes (names of vqloco.envs.gait_activation.HEIGHT_CLASS_NAMES)
+      whose demo pairs the kickstarting term draws from; the others are left to PPO alone (beyond the paper:
+      e.g. ``["sit", "jump"]`` guides the rare gaits while walking and running learn from the rewards only).
   """
 
   CONFIG_NAME = "gait config"
@@ -127,8 +130,12 @@ class GaitTrainConfig(config_lib.SectionedConfig):
   amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
   network: ContextNetworkConfig = dataclasses.field(default_factory=ContextNetworkConfig)
   kickstart_balance_targets: bool = False
+  kickstart_heights: tuple[str, ...] = gait_env.HEIGHT_CLASS_NAMES
 
   def __post_init__(self):
+    _require(len(self.kickstart_heights) > 0 and set(self.kickstart_heights) <= set(gait_env.HEIGHT_CLASS_NAMES),
+             "kickstart_heights", f"a non-empty list of {list(gait_env.HEIGHT_CLASS_NAMES)}",
+             self.kickstart_heights)
     _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
     _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
 

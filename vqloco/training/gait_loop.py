@@ -59,14 +59,20 @@ class DemoPairs(NamedTuple):
   code_cdf: jnp.ndarray | None = None
 
 
-def demo_sampling_cdf(gait: np.ndarray, balance_gaits: bool) -> np.ndarray | None:
+def demo_sampling_cdf(gait: np.ndarray, balance_gaits: bool, include: np.ndarray | None = None) -> np.ndarray | None:
   """[N] cumulative draw probabilities of the demo pairs with gait labels ``gait`` [N]: every gait present
-  gets the same total probability (uniform within a gait); None (uniform over pairs) when not balancing."""
-  if not balance_gaits:
-    return None
+  gets the same total probability (uniform within a gait); None (uniform over pairs) when not balancing and
+  nothing is excluded. ``include`` [N] bool leaves the pairs where it is False out of the draws."""
   gait = np.asarray(gait, np.int64)
-  counts = np.bincount(gait)
-  weights = 1.0 / counts[gait]
+  if include is None:
+    if not balance_gaits:
+      return None
+    include = np.ones(gait.shape, bool)
+  include = np.asarray(include, bool)
+  if not include.any():
+    raise ValueError("demo_sampling_cdf: every demo pair is excluded")
+  counts = np.bincount(gait[include], minlength=int(gait.max()) + 1)
+  weights = np.where(include, 1.0 / np.maximum(counts[gait], 1) if balance_gaits else 1.0, 0.0)
   cdf = np.cumsum(weights)
   return (cdf / cdf[-1]).astype(np.float32)
 
