@@ -247,6 +247,14 @@ def test_config_differences():
   assert ckpt.config_differences(saved, {"ppo": {"num_envs": 4.0, "lr": 1e-3}, "seed": 0, "tags": (1, 2)}) == []
   other = {"ppo": {"num_envs": 8, "lr": 1e-3, "extra": 1}, "seed": 0}
   assert ckpt.config_differences(saved, other) == ["ppo.extra", "ppo.num_envs", "tags"]
+  # an option added after the run was saved: forgiven only at its default, and only when missing from the saved
+  newer = {"ppo": {"num_envs": 4, "lr": 1e-3, "heights": ("sit", "walk")}, "seed": 0, "tags": [1, 2]}
+  defaults = {"ppo": {"heights": ["sit", "walk"], "lr": 3e-4}}
+  assert ckpt.config_differences(saved, newer) == ["ppo.heights"]
+  assert ckpt.config_differences(saved, newer, defaults) == []
+  newer["ppo"]["heights"] = ["sit"]
+  assert ckpt.config_differences(saved, newer, defaults) == ["ppo.heights"]
+  assert ckpt.config_differences(saved, {**saved, "ppo": {"num_envs": 4, "lr": 3e-4}}, defaults) == ["ppo.lr"]
 
 
 def test_errors_name_the_path_and_problem(tmp_path, saved_run):

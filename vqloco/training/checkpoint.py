@@ -141,14 +141,24 @@ def read_run_config(run_dir: PathLike) -> dict[str, Any]:
   return _read_json(run_dir / RUN_CONFIG_FILE, "run config")
 
 
-def config_differences(saved: Mapping[str, Any], expected: Mapping[str, Any]) -> list[str]:
-  """Dotted keys whose JSON values differ between two configs (missing on one side counts), sorted."""
+def config_differences(
+    saved: Mapping[str, Any], expected: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
+) -> list[str]:
+  """Dotted keys whose JSON values differ between two configs (missing on one side counts), sorted.
+
+  ``defaults`` (same nesting, any subset of the keys) forgives a key the saved config lacks when the expected
+  value equals its default: a run saved before that option existed ran with the default.
+  """
   saved, expected = to_json_dict(saved, name="saved"), to_json_dict(expected, name="expected")
+  defaults = to_json_dict(defaults, name="defaults") if defaults else {}
   out = []
   for key in sorted(set(saved) | set(expected)):
     a, b = saved.get(key, _MISSING), expected.get(key, _MISSING)
     if isinstance(a, dict) and isinstance(b, dict):
-      out += [f"{key}.{sub}" for sub in config_differences(a, b)]
+      sub_defaults = defaults.get(key) if isinstance(defaults.get(key), dict) else None
+      out += [f"{key}.{sub}" for sub in config_differences(a, b, sub_defaults)]
+    elif a is _MISSING and key in defaults and defaults[key] == b:
+      continue
     elif a != b:  # after to_json_dict: tuples are lists; 4 == 4.0 counts as equal
       out.append(key)
   return out
@@ -159,13 +169,14 @@ _MISSING = object()
 
 def prepare_run_dir(
     run_dir: Path, config: Mapping[str, Any], resume: bool,
-    write_files: Callable[[Path], None] | None = None,
+    write_files: Callable[[Path], None] | None = None, defaults: Mapping[str, Any] | None = None,
 ) -> int | None:
   """Starts a run directory or checks it for a resume; returns the step to resume from (None: fresh start).
 
   A new run gets ``write_files(run_dir)`` (e.g. the clips) and then ``config.json``, which marks the folder
-  as holding a run and so is written last. A resume needs the same config; a folder with a config but no
-  complete checkpoint starts afresh.
+  as holding a run and so is written last. A resume needs the same config (keys the saved one lacks may hold
+  their ``defaults``, :func:`config_differences`); a folder with a config but no complete checkpoint starts
+  afresh.
 
   Raises:
     FileExistsError: the folder holds a run and ``resume`` is False.
@@ -175,7 +186,7 @@ def prepare_run_dir(
   if has_config and not resume:
     raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
   if has_config:
-    diff = config_differences(read_run_config(run_dir), config)
+    diff = config_differences(read_run_config(run_dir), config, defaults)
     if diff:
       raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
     step = latest_step(run_dir)
@@ -432,6 +443,7 @@ def load_checkpoint(
     target: Any | None = None,
     *,
     expected_config: Mapping[str, Any] | None = None,
+    config_defaults: Mapping[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
   """Restores a saved training state and the config saved with it.
 
@@ -443,6 +455,7 @@ def load_checkpoint(
       sharding go to the first local device). Without it: nested dicts/lists of arrays on the first
       local device, typed PRNG keys included.
     expected_config: when given, the saved config must equal it (see :func:`config_differences`).
+    config_defaults: defaults forgiven where the saved config lacks a key (:func:`config_differences`).
 
   Returns:
     ``(state, config)``.
@@ -455,7 +468,7 @@ def load_checkpoint(
   folder = _resolve_step(run_dir, step)
   config = _read_json(folder / CONFIG_ITEM / CONFIG_FILE, "checkpoint config")
   if expected_config is not None:
-    diff = config_differences(config, expected_config)
+    diff = config_differences(config, expected_config, config_defaults)
     if diff:
       raise ValueError(f"checkpoint {folder} was saved with a different config; differing keys: {diff}")
   return _restore_state(folder, target), config

@@ -45,6 +45,8 @@ from vqloco.training.gait_loop import DemoPairs, demo_sampling_cdf, make_gait_tr
 RUN_KIND = "gait_activation"
 PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
                  "vq/perplexity", "train/env_steps_per_s")
+# A run saved before a training option existed ran with its default: resuming it with the default is allowed.
+RUN_CONFIG_DEFAULTS = {"train": GaitTrainConfig().to_dict()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,7 +166,8 @@ def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int |
   if start_step is None:
     return trainer.init(key), 0, None
   target = jax.eval_shape(trainer.init, key)
-  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict())
+  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
+                                       config_defaults=RUN_CONFIG_DEFAULTS)
   return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
 
 
@@ -245,7 +248,7 @@ def train_gait_activation(
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
-  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume)
+  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
   pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
