@@ -252,6 +252,38 @@ def test_cli_resume_continues_with_the_run_config_and_clips(runs, tmp_path, caps
   assert policy_io.load_run_config(copy) == policy_io.load_run_config(b)
 
 
+def _drop_saved_key(run_dir, *keys):
+  """Removes the nested key ``keys`` from the run's config.json and from every checkpoint's saved config."""
+  folders = run_dir.glob(f"{checkpoint.CHECKPOINTS_DIR}/*/{checkpoint.CONFIG_ITEM}")
+  paths = [run_dir / checkpoint.RUN_CONFIG_FILE] + sorted(f / checkpoint.CONFIG_FILE for f in folders)
+  assert len(paths) >= 2, paths
+  for path in paths:
+    values = json.loads(path.read_text())
+    node = values
+    for key in keys[:-1]:
+      node = node[key]
+    del node[keys[-1]]
+    path.write_text(json.dumps(values))
+
+
+def test_resume_of_a_run_saved_before_an_option_existed(runs, tmp_path):
+  """A saved config lacking an option resumes when the option holds its default, and refuses otherwise."""
+  _, b, _, _ = runs
+  config = training.TrainConfig().with_overrides(TINY)
+  old = tmp_path / "old"
+  shutil.copytree(b, old)
+  _drop_saved_key(old, "train", "vq", "ema")  # default False, as the run used
+  _drop_saved_key(old, "env", "action_prior_gain")  # default value too
+  summary = imitation.train_imitation(config, clips=CLIPS, run_dir=old, iterations=5, resume=True,
+                                      progress=False)
+  assert (summary["start_iteration"], summary["iterations"]) == (ITERATIONS, 5)
+  changed = tmp_path / "changed"
+  shutil.copytree(b, changed)
+  _drop_saved_key(changed, "train", "network", "latent_size")  # the run used 4, not the default 32
+  with pytest.raises(ValueError, match=r"config differs in \['train.network.latent_size'\]"):
+    imitation.train_imitation(config, clips=CLIPS, run_dir=changed, iterations=5, resume=True, progress=False)
+
+
 def test_bundled_config_by_name():
   """``--config stage1_cpu`` reads vqloco/configs/stage1_cpu.toml; an unknown name lists the bundled ones."""
   train, env = imitation.load_configs("stage1_cpu", ["num_envs=16"])

@@ -233,15 +233,20 @@ def rollout(model: GaitModel, state: GaitTrainState, key: jax.Array) -> tuple[Ga
     final_obs = context_lib.make_gait_observation(ppo_loop.env_field(nxt, "final_obs"))
     transition = GaitTransition(
         obs=obs, code_index=index, log_prob=context_lib.categorical_log_prob(logits, index), logits=logits,
-        action=action, value=nets.value_apply(learner.params, learner.normalizer, obs),
-        next_value=nets.value_apply(learner.params, learner.normalizer, final_obs), reward=reward,
+        action=action, value=jnp.zeros_like(reward), next_value=jnp.zeros_like(reward),  # filled below
+        reward=reward,
         adversarial_reward=r_g, termination=done * (1.0 - truncation), truncation=truncation,
         episode_return=ep_return, episode_length=ep_length, env_metrics=dict(nxt.metrics),
     )
-    return (nxt, ep_return * (1.0 - done), ep_length * (1.0 - done)), transition
+    return (nxt, ep_return * (1.0 - done), ep_length * (1.0 - done)), (transition, final_obs)
 
   init = (state.env_state, state.episode_return, state.episode_length)
-  (env_state, ep_return, ep_length), data = jax.lax.scan(step, init, jnp.arange(model.config.ppo.unroll_length))
+  (env_state, ep_return, ep_length), (data, final_obs) = jax.lax.scan(
+      step, init, jnp.arange(model.config.ppo.unroll_length)
+  )
+  # The critic does not steer the rollout: one batched call on all [T, B] observations (ppo_loop.rollout).
+  data = data._replace(value=nets.value_apply(learner.params, learner.normalizer, data.obs),
+                       next_value=nets.value_apply(learner.params, learner.normalizer, final_obs))
   return state.replace(env_state=env_state, episode_return=ep_return, episode_length=ep_length), data
 
 

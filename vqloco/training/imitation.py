@@ -45,6 +45,11 @@ ClipsArg = str | Path | clip_lib.MotionClip | Sequence[str | Path | clip_lib.Mot
 PROGRESS_KEYS = ("train/episode_return", "episode/normalized_return", "eval/normalized_return",
                  "vq/perplexity", "train/env_steps_per_s")
 SUMMARY_FILE = "summary.json"
+# A run saved before a training or env option existed ran with its default: resuming it with the default is
+# allowed (vqloco.training.checkpoint.config_differences); a non-default value still refuses.
+RUN_CONFIG_DEFAULTS = {
+    "train": TrainConfig().to_dict(), "env": policy_io.env_config_to_dict(imitation_env.default_config())
+}
 
 
 # ------------------------------------------------------------------------------------- clips and env
@@ -326,7 +331,8 @@ def train_imitation(
   run = policy_io.RunConfig(train=config, env=env_cfg, network_kwargs=nets.kwargs,
                             clip_names=tuple(c.name for c in clip_list), clip_sources=sources)
   start_step = checkpoint.prepare_run_dir(
-      run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list)
+      run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list),
+      defaults=RUN_CONFIG_DEFAULTS,
   )
   # Train on the clips as read back from the run directory, so a resumed run's library is identical.
   env = make_env(read_run_clips(run_dir), env_cfg)
@@ -336,7 +342,8 @@ def train_imitation(
     state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
   else:
     target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
-    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict())
+    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
+                                          config_defaults=RUN_CONFIG_DEFAULTS)
     start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
   evaluator = None
   if eval_every:

@@ -243,16 +243,23 @@ def rollout(
     transition = Transition(
         obs=obs, action=action, log_prob=nets.distribution.log_prob((out.mean, out.std), action),
         mean=out.mean, std=out.std, code_index=out.quantized.index,
-        value=nets.value_apply(params, normalizer, obs),
-        next_value=nets.value_apply(params, normalizer, final_obs),
+        value=jnp.zeros_like(next_state.reward), next_value=jnp.zeros_like(next_state.reward),  # filled below
         reward=next_state.reward, termination=done * (1.0 - truncation), truncation=truncation,
         episode_return=ep_return, episode_length=ep_length, env_metrics=dict(next_state.metrics),
     )
     carry = (next_state, ep_return * (1.0 - done), ep_length * (1.0 - done))
-    return carry, transition
+    return carry, (transition, final_obs)
 
   init = (state.env_state, state.episode_return, state.episode_length)
-  (env_state, ep_return, ep_length), data = jax.lax.scan(step, init, jnp.arange(cfg.ppo.unroll_length))
+  (env_state, ep_return, ep_length), (data, final_obs) = jax.lax.scan(
+      step, init, jnp.arange(cfg.ppo.unroll_length)
+  )
+  # The critic does not steer the rollout: evaluating it once on all [T, B] observations after the scan
+  # is the same math as per step, as two large matmul chains instead of 2 T small ones in the sequence.
+  data = data._replace(
+      value=nets.value_apply(params, normalizer, data.obs),
+      next_value=nets.value_apply(params, normalizer, final_obs),
+  )
   state = state.replace(env_state=env_state, episode_return=ep_return, episode_length=ep_length)
   return state, data
 
