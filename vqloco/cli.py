@@ -7,7 +7,7 @@
   vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
   vqloco train-imitation [--config FILE] [--set key=value ...] --out RUN_DIR [--clips builtin|PATH ...]
                          [--minutes M | --iterations N] [--resume] [--eval-every N]
-  vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off]
+  vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off] [--friction F]
   vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
   vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--starts-per-clip N] [--randomization]
   vqloco train-gait --stage1 STAGE1_RUN --demos demos.npz --out RUN_DIR [--config F] [--set k=v ...]
@@ -153,6 +153,7 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
   settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
   result = evaluate.evaluate_imitation(
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
+      friction=args.friction,
   )
   print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s}")
   for name in result["meta"]["clips"]:
@@ -376,6 +377,9 @@ def build_parser() -> argparse.ArgumentParser:
   evaluate.add_argument("--clips", nargs="+", default=None, help="clips to evaluate (default: the run's own)")
   evaluate.add_argument("--episodes", type=int, default=4, help="episodes per clip with randomization on")
   evaluate.add_argument("--randomization", nargs="+", choices=["on", "off"], default=["on", "off"])
+  evaluate.add_argument("--friction", type=float, default=None,
+                        help="floor friction for every episode (default: randomized when on, the MJCF floor value "
+                             "(1.0) when off; the default training range is U(0.9, 2.0))")
   evaluate.set_defaults(func=_cmd_evaluate_imitation)
 
   rend = sub.add_parser("render", help="video of a stage-1 policy (dark) against its reference (ghost)")

@@ -146,6 +146,30 @@ def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path):
   np.testing.assert_allclose(result["summary"]["off"]["normalized_return"], logged, rtol=1e-5)
 
 
+def test_evaluate_at_a_fixed_floor_friction(runs, tmp_path):
+  """--friction at the MJCF floor's value reproduces the nominal evaluation; another value changes it; a value
+  below the feet's friction (which MuJoCo's max rule would ignore) is an error."""
+  a, _, _, _ = runs
+  robot = imitation.make_physics(policy_io.load_run_config(a).env).robot
+  floor = float(robot.model.geom_friction[robot.floor_geom_id, 0])
+  nominal = evaluate.evaluate_imitation(a, randomization=(False,))
+  same = evaluate.evaluate_imitation(a, randomization=(False,), friction=floor)
+  out = tmp_path / "eval.json"
+  assert cli.main(["evaluate-imitation", str(a), "--json", str(out), "--randomization", "off",
+                   "--friction", "2.0"]) == 0
+  at_two = json.loads(out.read_text())
+  assert at_two["meta"]["friction"] == 2.0 and same["meta"]["friction"] == floor
+  keys = ("normalized_return", "joint_rmse_rad", "root_pos_error_m", "episode_length_s")
+  for name in nominal["meta"]["clips"]:
+    for key in keys:
+      np.testing.assert_allclose(same[name][key], nominal[name][key], rtol=1e-6, err_msg=f"{name} {key}")
+  differs = [abs(at_two[n]["root_pos_error_m"] - nominal[n]["root_pos_error_m"]) > 1e-6
+             for n in nominal["meta"]["clips"]]
+  assert any(differs)
+  with pytest.raises(ValueError, match="below the foot friction"):
+    evaluate.evaluate_imitation(a, randomization=(False,), friction=0.5)
+
+
 @pytest.fixture(scope="module")
 def tiny_env():
   clips, _ = imitation.resolve_clips(CLIPS)

@@ -75,10 +75,24 @@ def make_eval_env(
     config: imitation_env.ImitationEnvConfig,
     randomization: bool,
     physics: Any | None = None,
+    friction: float | None = None,
 ) -> imitation_env.ImitationEnv:
-  """The env for evaluation: ``config`` with randomization on/off and episodes as long as the longest clip."""
+  """The env for evaluation: ``config`` with randomization on/off and episodes as long as the longest clip.
+
+  ``friction`` fixes the floor friction (default: randomized when on, the MJCF floor's when off). With
+  randomization off every other parameter stays nominal (the other ranges collapse to their nominal values),
+  so ``friction`` = the MJCF floor's value reproduces the plain nominal evaluation.
+  """
   rand = config.randomization
   rand = dataclasses.replace(rand, enabled=True) if randomization else rand.disabled()
+  if friction is not None:
+    rand = dataclasses.replace(rand, friction_range=(float(friction), float(friction)))
+    if not randomization:
+      limit = float(config.pd.torque_limit)
+      rand = dataclasses.replace(
+          rand, enabled=True, torque_limit_range=(limit, limit), push_force_range=(0.0, 0.0),
+          max_latency_steps=0, trunk_mass_fraction=0.0, pd_gain_fraction=0.0,
+      )
   horizon = int(clip_steps(library, config.pd.control_dt).max())
   config = dataclasses.replace(config, randomization=rand, max_episode_steps=horizon)
   return imitation_env.ImitationEnv(library, config, physics)
@@ -265,15 +279,17 @@ def make_evaluator(
     episodes: int = DEFAULT_EPISODES,
     seed: int = 0,
     physics: Any | None = None,
+    friction: float | None = None,
 ) -> Evaluator:
-  """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization).
+  """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization), at the
+  floor ``friction`` if given (:func:`make_eval_env`).
 
   Raises:
     ValueError: ``episodes`` < 1.
   """
   if episodes < 1:
     raise ValueError(f"evaluation episodes must be >= 1, got {episodes}")
-  env = make_eval_env(library, config, randomization, physics)
+  env = make_eval_env(library, config, randomization, physics, friction)
   count = episodes if randomization else 1
   clip_ids = np.repeat(np.arange(library.num_clips), count)
   rollout = make_rollout(env, nets, env.config.max_episode_steps)
@@ -289,6 +305,7 @@ def evaluate_imitation(
     step: int | None = None,
     seed: int = 0,
     json_path: str | Path | None = None,
+    friction: float | None = None,
 ) -> dict[str, Any]:
   """Evaluates a run's policy on every clip with domain randomization on and/or off.
 
@@ -300,6 +317,8 @@ def evaluate_imitation(
     step: checkpoint step (default: the latest).
     seed: PRNG seed of the randomized episodes.
     json_path: also write the result here.
+    friction: evaluate at this floor friction (both settings; :func:`make_eval_env`); default: the run's
+      randomized range when on, the MJCF floor's value when off.
 
   Returns:
     ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m",
@@ -309,7 +328,8 @@ def evaluate_imitation(
 
   Raises:
     FileNotFoundError: no run directory / config / checkpoint / clips.
-    ValueError: an empty ``randomization`` or bad ``episodes``.
+    ValueError: an empty ``randomization``, bad ``episodes``, or a ``friction`` below the feet's (MuJoCo
+      takes the larger of floor and foot friction, so a lower floor value would not act).
   """
   from vqloco.training import imitation, policy_io  # noqa: PLC0415  (imitation imports this module)
 
@@ -323,7 +343,7 @@ def evaluate_imitation(
   per_setting = {}
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,
-                               seed=seed, physics=physics)
+                               seed=seed, physics=physics, friction=friction)
     per_setting["on" if on else "off"] = evaluator(policy.params, policy.normalizer)
   headline = "off" if "off" in per_setting else "on"
   out: dict[str, Any] = {}
@@ -339,7 +359,7 @@ def evaluate_imitation(
   out["summary"] = summary
   out["meta"] = {
       "run_dir": str(run_dir), "step": policy.step, "episodes_randomized": episodes, "seed": seed,
-      "headline": f"randomization_{headline}", "clips": list(library.names),
+      "headline": f"randomization_{headline}", "clips": list(library.names), "friction": friction,
   }
   if json_path is not None:
     Path(json_path).parent.mkdir(parents=True, exist_ok=True)
