@@ -6,7 +6,9 @@ not compare. This script builds, in one process on the same env, the jitted trai
 and the bare env (``jit(scan(vmap(env.step)))``, Gaussian actions, same batch, unroll and device split as
 training: ``learn_imitation.make_bare_env_run``). It then times them in interleaved rounds (each round: bare,
 then every variant, ``--calls`` calls each), so drift hits all of them alike, and reports env steps/s
-(median and best over all calls) and the ratio training / bare (median / median).
+(median and best over all calls) and the ratio training / bare (median / median). Native MuJoCo
+(``mujoco.rollout`` of the same model, same batch and physics steps, ``env_step.native_rate``) is timed in the
+same process, once after the rounds, as the reference the project's ratios are taken against.
 
   python benchmarks/train_throughput.py --cpu-devices 2 --variant "" --variant ppo.update_epochs=2 \\
       --variant ppo.update_epochs=1 --json benchmarks/results/train_throughput.json
@@ -31,6 +33,7 @@ from vqloco import robot as robot_lib
 from vqloco.training import imitation, policy_io, ppo_loop
 
 sys.path.insert(0, str(Path(__file__).parent))
+import env_step  # noqa: E402
 import learn_imitation  # noqa: E402
 
 BUILTIN_CLIPS = "builtin:walk_*,trot_*"
@@ -86,22 +89,30 @@ def main() -> None:
     for name, runner in runners.items():
       rates[name] += time_calls(runner, args.calls)
     print(f"round {round_index + 1}/{args.rounds} done", flush=True)
+  substeps = env.physics.n_substeps
+  native_physics = env_step.native_rate(env.physics.robot.model, base.ppo.num_envs,
+                                        base.ppo.unroll_length * substeps, repeats=args.calls)
+  native = native_physics / substeps  # in control (env) steps/s
   bare_median = float(np.median(rates["bare env"]))
   rows = [
       dict(variant=name, median_env_steps_per_s=float(np.median(v)), best_env_steps_per_s=float(np.max(v)),
            median_over_bare=float(np.median(v)) / bare_median,
+           median_over_native=float(np.median(v)) / native,
            seconds_per_iteration=steps_per_iteration / float(np.median(v)))
       for name, v in rates.items()
   ]
-  print(f"{'variant':<40} {'median sps':>10} {'best sps':>9} {'s / it':>7} {'/ bare':>7}")
+  print(f"{'variant':<40} {'median sps':>10} {'best sps':>9} {'s / it':>7} {'/ bare':>7} {'/ native':>8}")
   for row in rows:
     print(f"{row['variant']:<40} {row['median_env_steps_per_s']:>10.0f} {row['best_env_steps_per_s']:>9.0f} "
-          f"{row['seconds_per_iteration']:>7.3f} {row['median_over_bare']:>7.2f}")
+          f"{row['seconds_per_iteration']:>7.3f} {row['median_over_bare']:>7.2f} {row['median_over_native']:>8.3f}")
+  print(f"native MuJoCo (mujoco.rollout, {os.cpu_count()} threads): {native:.0f} control steps/s "
+        f"({native_physics:.0f} physics steps/s)")
   if args.json:
     meta = dict(config=args.config, clips=args.clips, num_envs=base.ppo.num_envs,
                 unroll_length=base.ppo.unroll_length, rounds=args.rounds, calls=args.calls,
                 devices=[str(d) for d in jax.devices()], cpu_count=os.cpu_count(), platform=platform.platform(),
-                jax=jax.__version__, xla_flags=os.environ.get("XLA_FLAGS"))
+                jax=jax.__version__, xla_flags=os.environ.get("XLA_FLAGS"), substeps=substeps,
+                native_env_steps_per_s=native, native_physics_steps_per_s=native_physics)
     Path(args.json).write_text(json.dumps(dict(meta=meta, results=rows), indent=2) + "\n")
     print(f"wrote {args.json}")
 
