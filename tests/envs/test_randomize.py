@@ -131,3 +131,20 @@ def test_bad_config_raises(robot):
   with pytest.raises(ValueError, match="foot friction"):
     randomize.check_friction_range(randomize.RandomizationConfig(friction_range=(0.5, 2.0)), robot)
   randomize.check_friction_range(randomize.RandomizationConfig(), robot)
+
+
+def test_friction_power_skews_draws_to_the_slippery_end():
+  keys = jax.random.split(jax.random.PRNGKey(3), 20_000)
+  draw = jax.jit(jax.vmap(randomize.sample_friction, in_axes=(0, None, None, None)), static_argnums=3)
+  uniform, skewed = np.asarray(draw(keys, 0.9, 2.0, 1.0)), np.asarray(draw(keys, 0.9, 2.0, 2.0))
+  # power 1 is jax's uniform draw bit for bit (runs saved before the option existed replay unchanged).
+  np.testing.assert_array_equal(uniform, np.asarray(jax.vmap(
+      lambda k: jax.random.uniform(k, (), minval=0.9, maxval=2.0))(keys)))
+  for values in (uniform, skewed):
+    assert 0.9 <= values.min() and values.max() <= 2.0
+  # P(f < 1.2) = ((1.2 - 0.9) / 1.1)^(1/p): 0.273 uniform, 0.522 at p = 2; medians 1.45 and 1.175.
+  assert np.mean(uniform < 1.2) == pytest.approx(0.273, abs=0.01)
+  assert np.mean(skewed < 1.2) == pytest.approx(0.522, abs=0.01)
+  assert np.median(skewed) == pytest.approx(1.175, abs=0.01)
+  with pytest.raises(ValueError, match="friction_power"):
+    randomize.RandomizationConfig(friction_power=0.0)

@@ -1,6 +1,7 @@
 """Per-episode, per-env domain randomization (paper Sec. II-D) and its effect on the MJX model.
 
-Paper (on by default): floor friction U(0.9, 2.0); per-actuator torque limit U(16, 20) N m; a push of
+Paper (on by default): floor friction U(0.9, 2.0) (``friction_power`` p > 1, beyond the paper, keeps that
+range but draws lo + (hi − lo) u^p, u ~ U(0, 1), putting more episodes at the slippery end); per-actuator torque limit U(16, 20) N m; a push of
 magnitude U(0, 10) N, direction uniform on the sphere, on the trunk for 0.2 s, repeating every
 ``push_period_s``. Beyond the paper (off by default): action latency of 0..``max_latency_steps`` control
 steps, trunk mass × U(1 − f, 1 + f), per-actuator Kp and Kd × U(1 − f, 1 + f). ``enabled=False`` turns
@@ -35,6 +36,8 @@ class RandomizationConfig:
   Attributes:
     enabled: master switch; False gives nominal parameters and no pushes (evaluation).
     friction_range: floor sliding friction range.
+    friction_power: p of friction = lo + (hi − lo) u^p, u ~ U(0, 1); 1 is uniform (the paper), p > 1
+      puts more episodes at the slippery end (median lo + (hi − lo) 2^(−p)).
     torque_limit_range: per-actuator torque limit range, N m.
     push_force_range: push magnitude range, N (0 disables pushes).
     push_duration_s: how long each push lasts, s.
@@ -46,6 +49,7 @@ class RandomizationConfig:
 
   enabled: bool = True
   friction_range: tuple[float, float] = (0.9, 2.0)
+  friction_power: float = 1.0
   torque_limit_range: tuple[float, float] = robot_lib.TORQUE_LIMIT_RANGE
   push_force_range: tuple[float, float] = (0.0, 10.0)
   push_duration_s: float = 0.2
@@ -61,6 +65,8 @@ class RandomizationConfig:
         raise ValueError(
             f"RandomizationConfig.{name} must be (lo, hi) with 0 <= lo <= hi, got {(lo, hi)}"
         )
+    if not self.friction_power > 0:
+      raise ValueError(f"RandomizationConfig.friction_power must be > 0, got {self.friction_power!r}")
     if not 0 < self.push_duration_s <= self.push_period_s:
       raise ValueError(
           f"RandomizationConfig needs 0 < push_duration_s <= push_period_s, got "
@@ -130,6 +136,14 @@ def nominal_params(pd: robot_lib.PDConfig, friction: float) -> DomainParams:
   )
 
 
+def sample_friction(key: jax.Array, lo: float, hi: float, power: float) -> jnp.ndarray:
+  """[] floor friction lo + (hi − lo) u^power, u ~ U(0, 1) (power 1: bitwise jax.random.uniform(lo, hi))."""
+  u = jax.random.uniform(key, ())
+  if power != 1.0:
+    u = u**power
+  return jnp.maximum(lo, u * (hi - lo) + lo)
+
+
 def sample_params(
     config: RandomizationConfig, pd: robot_lib.PDConfig, nominal_friction: float, key: jax.Array
 ) -> DomainParams:
@@ -147,7 +161,7 @@ def sample_params(
   fric_lo, fric_hi = config.friction_range
   tau_lo, tau_hi = config.torque_limit_range
   return DomainParams(
-      friction=jax.random.uniform(k_fric, (), minval=fric_lo, maxval=fric_hi),
+      friction=sample_friction(k_fric, fric_lo, fric_hi, config.friction_power),
       torque_limit=jax.random.uniform(k_tau, (n,), minval=tau_lo, maxval=tau_hi),
       kp=nominal.kp * scale(k_kp, config.pd_gain_fraction, (n,)),
       kd=nominal.kd * scale(k_kd, config.pd_gain_fraction, (n,)),
