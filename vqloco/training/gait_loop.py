@@ -94,8 +94,8 @@ class GaitTransition(NamedTuple):
   log_prob: jnp.ndarray  # [B]
   logits: jnp.ndarray  # [B, K]
   action: jnp.ndarray  # [B, A] decoded (executed) action
-  value: jnp.ndarray  # [B]
-  next_value: jnp.ndarray  # [B]
+  value: jnp.ndarray | None  # [B]; None inside the rollout scan, filled after it
+  next_value: jnp.ndarray | None  # [B]; likewise
   reward: jnp.ndarray  # [B] r_c + γ r_g
   adversarial_reward: jnp.ndarray  # [B] r_g (unscaled)
   termination: jnp.ndarray
@@ -233,7 +233,7 @@ def rollout(model: GaitModel, state: GaitTrainState, key: jax.Array) -> tuple[Ga
     final_obs = context_lib.make_gait_observation(ppo_loop.env_field(nxt, "final_obs"))
     transition = GaitTransition(
         obs=obs, code_index=index, log_prob=context_lib.categorical_log_prob(logits, index), logits=logits,
-        action=action, value=jnp.zeros_like(reward), next_value=jnp.zeros_like(reward),  # filled below
+        action=action, value=None, next_value=None,  # no leaves in the scan; filled after it
         reward=reward,
         adversarial_reward=r_g, termination=done * (1.0 - truncation), truncation=truncation,
         episode_return=ep_return, episode_length=ep_length, env_metrics=dict(nxt.metrics),

@@ -72,8 +72,8 @@ class Transition(NamedTuple):
   mean: jnp.ndarray  # [B, A]
   std: jnp.ndarray  # [B, A]
   code_index: jnp.ndarray  # [B] int32
-  value: jnp.ndarray  # [B] V(s_t)
-  next_value: jnp.ndarray  # [B] V(true s_{t+1})
+  value: jnp.ndarray | None  # [B] V(s_t); None inside the rollout scan, filled after it
+  next_value: jnp.ndarray | None  # [B] V(true s_{t+1}); likewise
   reward: jnp.ndarray  # [B]
   termination: jnp.ndarray  # [B]
   truncation: jnp.ndarray  # [B]
@@ -243,7 +243,7 @@ def rollout(
     transition = Transition(
         obs=obs, action=action, log_prob=nets.distribution.log_prob((out.mean, out.std), action),
         mean=out.mean, std=out.std, code_index=out.quantized.index,
-        value=jnp.zeros_like(next_state.reward), next_value=jnp.zeros_like(next_state.reward),  # filled below
+        value=None, next_value=None,  # no leaves in the scan; filled after it
         reward=next_state.reward, termination=done * (1.0 - truncation), truncation=truncation,
         episode_return=ep_return, episode_length=ep_length, env_metrics=dict(next_state.metrics),
     )
