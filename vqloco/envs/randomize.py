@@ -4,8 +4,8 @@ Paper (on by default): floor friction U(0.9, 2.0) (``friction_power`` p > 1, bey
 range but draws lo + (hi − lo) u^p, u ~ U(0, 1), putting more episodes at the slippery end); per-actuator
 torque limit U(16, 20) N m; a push of magnitude U(0, 10) N, direction uniform on the sphere, on the trunk
 for 0.2 s, repeating every ``push_period_s``. Beyond the paper (off by default): action latency of
-0..``max_latency_steps`` control steps, trunk mass × U(1 − f, 1 + f), per-actuator Kp and Kd × U(1 − f, 1 + f). ``enabled=False`` turns
-everything off (nominal values, no push) for evaluation.
+0..``max_latency_steps`` control steps, trunk mass × U(1 − f, 1 + f), per-actuator Kp and Kd × U(1 − f, 1 + f).
+``enabled=False`` turns everything off (nominal values, no push) for evaluation.
 
 Friction acts through MuJoCo's contact rule friction = max(geom1, geom2): the feet have 0.8, below the
 range, so the floor's value decides. The randomized model fields are written into the (vmapped) MJX model
