@@ -22,11 +22,11 @@ from pathlib import Path
 import vqloco  # noqa: F401  (XLA flags, compile cache)
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 from vqloco import networks, robot as robot_lib
 from vqloco.envs import base
+from vqloco.motion import kinematics as kin
 from vqloco.training import evaluate, imitation, policy_io
 
 
@@ -42,18 +42,9 @@ def stance_slip(feet: np.ndarray, dt: float, stance_height: float) -> tuple[floa
 
 
 def reference_feet(clip, robot: robot_lib.RobotModel) -> np.ndarray:
-  """[T, 4, 3] foot centres of a clip's frames by forward kinematics (native MuJoCo)."""
-  model = robot.model
-  data = mujoco.MjData(model)
-  out = []
-  for pos, quat, joints in zip(clip.root_pos, clip.root_quat, clip.joint_pos):
-    data.qpos[:] = robot.home_qpos
-    r = robot.root_qpos_adr
-    data.qpos[r : r + 3], data.qpos[r + 3 : r + 7] = pos, quat
-    data.qpos[robot.joint_qpos_adr] = joints
-    mujoco.mj_kinematics(model, data)
-    out.append(data.geom_xpos[robot.foot_geom_ids].copy())
-  return np.asarray(out)
+  """[T, 4, 3] world foot centres of a clip's frames (vqloco.motion.kinematics.foot_positions)."""
+  fk = kin.make_forward_kinematics(robot)
+  return np.asarray(kin.foot_positions(fk, clip.root_pos, clip.root_quat, clip.joint_pos))
 
 
 def measure(policy, library, clip_id: int, physics: base.Physics, friction: float, steps: int,
