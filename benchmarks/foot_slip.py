@@ -41,6 +41,25 @@ def stance_slip(feet: np.ndarray, dt: float, stance_height: float) -> tuple[floa
   return float(stance.mean()), float(np.median(speed[stance])), float(np.percentile(speed[stance], 90))
 
 
+def contact_point_slip(feet: np.ndarray, rot: np.ndarray, dt: float, radius: float, stance_height: float
+                       ) -> tuple[float, float]:
+  """(median, p90 horizontal slip speed in m/s) of the foot sphere's material point at the bottom of the sphere
+  over the stance steps: unlike the centre's speed it is zero for a foot rolling or pivoting on the ground.
+
+  Args:
+    feet: [T, 4, 3] sphere centres, m; rot: [T, 4, 3, 3] the spheres' world rotation matrices.
+  """
+  z = feet[..., 2]
+  stance = (z[:-1] < stance_height) & (z[1:] < stance_height)
+  down = np.array([0.0, 0.0, -radius])
+  body_down = np.einsum("tfji,j->tfi", rot[:-1], down)  # the bottom point in the sphere's frame at t
+  moved = feet[1:] + np.einsum("tfij,tfj->tfi", rot[1:], body_down)  # that material point at t + dt
+  slip = np.linalg.norm((moved - (feet[:-1] + down))[..., :2], axis=-1) / dt
+  if not stance.any():
+    return float("nan"), float("nan")
+  return float(np.median(slip[stance])), float(np.percentile(slip[stance], 90))
+
+
 def reference_feet(clip, robot: robot_lib.RobotModel) -> np.ndarray:
   """[T, 4, 3] world foot centres of a clip's frames (vqloco.motion.kinematics.foot_positions)."""
   fk = kin.make_forward_kinematics(robot)
@@ -62,19 +81,22 @@ def measure(policy, library, clip_id: int, physics: base.Physics, friction: floa
       out = nets.apply(params, normalizer, networks.make_observation(s.obs, nets.observation_sizes[0]))
       nxt = env.step(s, out.mean)
       d = nxt.pipeline_state
-      return nxt, (d.qpos[r : r + 3], d.geom_xpos[feet_ids], nxt.done)
+      return nxt, (d.qpos[r : r + 3], d.geom_xpos[feet_ids], d.geom_xmat[feet_ids], nxt.done)
 
     return jax.lax.scan(step, state, None, length=steps)[1]
 
-  root, feet, done = jax.device_get(jax.jit(run)(policy.params, policy.normalizer))
+  root, feet, rot, done = jax.device_get(jax.jit(run)(policy.params, policy.normalizer))
   # The env resets inside the step that ends an episode, so that step's state is already the next episode's.
   end = int(np.argmax(done > 0)) if (done > 0).any() else steps
-  root, feet = root[:end], feet[:end]
+  root, feet, rot = root[:end], feet[:end], rot[:end].reshape(end, 4, 3, 3)
   share, median, p90 = stance_slip(feet, env.dt, stance_height)
+  radius = float(physics.robot.model.geom_size[physics.robot.foot_geom_ids[0], 0])
+  slip_median, slip_p90 = contact_point_slip(feet, rot, env.dt, radius, stance_height)
   return {
       "friction": friction, "steps": end, "of_steps": steps,  # steps before the one that ended the episode
       "trunk_speed_m_s": float(np.linalg.norm(np.diff(root[:, :2], axis=0), axis=1).mean() / env.dt),
       "stance_share": share, "stance_foot_speed_median_m_s": median, "stance_foot_speed_p90_m_s": p90,
+      "contact_slip_median_m_s": slip_median, "contact_slip_p90_m_s": slip_p90,
   }
 
 
@@ -116,7 +138,8 @@ def main(argv=None) -> int:
     rows.append(row)
     print(f"{args.clip} friction {friction} impratio {model.opt.impratio:g}: {row['steps']}/{steps} steps, trunk "
           f"{row['trunk_speed_m_s']:.2f} m/s, stance share {row['stance_share']:.2f}, stance feet median "
-          f"{row['stance_foot_speed_median_m_s']:.3f} / p90 {row['stance_foot_speed_p90_m_s']:.3f} m/s", flush=True)
+          f"{row['stance_foot_speed_median_m_s']:.3f} / p90 {row['stance_foot_speed_p90_m_s']:.3f} m/s; contact-point slip median "
+          f"{row['contact_slip_median_m_s']:.3f} / p90 {row['contact_slip_p90_m_s']:.3f} m/s", flush=True)
   if args.json:
     Path(args.json).write_text(json.dumps({
         "run_dir": str(args.run_dir), "clip": args.clip, "impratio": float(model.opt.impratio),

@@ -82,7 +82,8 @@ def make_trajectory_rollout(
       done = nxt.done > 0
       record = Trajectory(
           time_s=time_s, joint_pos=qpos[:, robot.joint_qpos_adr], ref_joint_pos=ref.joint_pos,
-          root_pos=qpos[:, r : r + 3], ref_root_pos=ref.root_pos, reward=nxt.reward / max_reward,
+          root_pos=qpos[:, r : r + 3], ref_root_pos=ref.root_pos,
+          reward=nxt.metrics["reward/imitation"] / max_reward,
           gait=ref.gait.astype(jnp.int32), alive=alive, fell=alive & done & (nxt.truncation <= 0),
       )
       return (nxt, alive & ~done), record

@@ -4,6 +4,7 @@ run. Every step-based test shares one jitted reset/step at NUM_ENVS envs (one co
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import vqloco  # noqa: F401
@@ -12,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from vqloco import rewards as vq_rewards
 from vqloco import robot as robot_lib
 from vqloco.envs import imitation, observations
 from vqloco.motion import kinematics as kin
@@ -339,9 +341,49 @@ def test_feedback_policy_stands_on_the_standing_clip(env, fns, first):
     state = fns["step"](state, action)
     rewards.append(np.asarray(state.reward))
   rewards = np.stack(rewards)
-  print(f"standing feedback policy: mean reward {rewards.mean():.3f}, min {rewards.min():.3f}")
+  print(f"standing feedback policy: mean reward {rewards.mean():.3f}, min {rewards.min():.3f}, stance-foot slip "
+        f"{float(jnp.mean(state.metrics['env/stance_slip_speed'])):.4f} m/s")
   assert float(jnp.sum(state.metrics["episode/done"])) == 0.0 and np.all(np.asarray(state.clip_id) == STAND)
   assert rewards.mean() > 0.85
+  # The foot-slip shaping term is off by default: the reward is the imitation reward alone.
+  np.testing.assert_array_equal(np.asarray(state.metrics["reward/reward_foot_slip"]), 0.0)
+  np.testing.assert_allclose(np.asarray(state.reward), np.asarray(state.metrics["reward/imitation"]), rtol=1e-6)
+  assert float(jnp.max(state.metrics["env/stance_slip_speed"])) < 0.05  # m/s: standing feet stay planted
+
+
+def test_foot_slip_of_planted_and_sliding_reference_feet(env):
+  # Consecutive reference poses: the standing clip's feet are planted; the synthetic looping clip moves its
+  # root at 2 m/s with the legs near home, so whenever its feet are down they slide at about that speed.
+  def slip(clip, time):
+    ref0, ref1 = (sample_reference(env.library, clip, t) for t in (time, time + env.dt))
+    return env.compute_foot_slip(env.reference_data(ref0), env.reference_data(ref1))
+
+  times = jnp.linspace(0.0, 1.0, 30)
+  fn = jax.jit(jax.vmap(slip, in_axes=(None, 0)))
+  stand_terms, stand_speed = fn(jnp.int32(STAND), times)
+  loop_terms, loop_speed = fn(jnp.int32(LOOP), times)
+  print(f"stance-foot slip of the reference: stand max {float(jnp.max(stand_speed)):.4f}, loop max "
+        f"{float(jnp.max(loop_speed)):.3f} m/s")
+  assert float(jnp.max(stand_speed)) < 1e-3
+  assert float(jnp.min(stand_terms["reward_foot_slip"])) > 0.999
+  assert 1.5 < float(jnp.max(loop_speed)) < 2.5
+  assert float(jnp.min(loop_terms["reward_foot_slip"])) < 0.01
+
+
+def test_foot_slip_term_adds_to_the_reward_but_not_the_imitation_return(env, first):
+  config = dataclasses.replace(env.config, foot_slip=vq_rewards.FootSlipRewardConfig(scale=0.2, coef=40.0))
+  shaped = imitation.ImitationEnv(env.library, config)
+  out = jax.jit(jax.vmap(shaped.step))(first, jnp.zeros((NUM_ENVS, 12)))
+  m = jax.device_get(out.metrics)
+  imitation_reward = sum(m[f"reward/{n}"] for n in vq_rewards.REWARD_NAMES)
+  np.testing.assert_allclose(m["reward/imitation"], imitation_reward, rtol=1e-5)
+  np.testing.assert_allclose(np.asarray(out.reward), imitation_reward + m["reward/reward_foot_slip"], rtol=1e-5)
+  assert np.all((m["reward/reward_foot_slip"] >= 0.0) & (m["reward/reward_foot_slip"] <= 0.2 + 1e-6))
+  assert np.any(m["reward/reward_foot_slip"] > 0.1)  # the standing clip's envs
+  alive = np.asarray(out.done) == 0
+  np.testing.assert_allclose(
+      np.asarray(out.episode.imitation_return)[alive], imitation_reward[alive] / config.reward.max_reward, rtol=1e-5
+  )
 
 
 def test_prioritized_sampler_updates_from_finished_episodes(env, fns, first):

@@ -85,6 +85,8 @@ class ImitationEnvConfig(env_config.RobotEnvConfig):
       settings (vqloco.envs.env_config.RobotEnvConfig).
     future_offsets_s: times of the future targets ahead of the current clip time, s.
     reward, termination, obstacles, sampler: the parts' configs.
+    foot_slip: the stance-foot slip shaping term (vqloco.rewards.foot_slip; off by default, the paper's
+      reward). It is added to the training reward, never to the normalized imitation return.
   """
 
   future_offsets_s: tuple[float, ...] = observations.FUTURE_OFFSETS_S
@@ -92,6 +94,7 @@ class ImitationEnvConfig(env_config.RobotEnvConfig):
   termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
   obstacles: obstacles_lib.ObstacleConfig = dataclasses.field(default_factory=obstacles_lib.ObstacleConfig)
   sampler: sampler_lib.SamplerConfig = dataclasses.field(default_factory=sampler_lib.SamplerConfig)
+  foot_slip: rewards.FootSlipRewardConfig = dataclasses.field(default_factory=rewards.FootSlipRewardConfig)
 
   def __post_init__(self):
     super().__post_init__()
@@ -162,8 +165,8 @@ class ImitationState(brax_env.State):
 def metric_names() -> tuple[str, ...]:
   """Names of the per-step metrics in ``State.metrics``."""
   return (
-      tuple(f"reward/{n}" for n in rewards.REWARD_NAMES)
-      + ("reward/total",)
+      tuple(f"reward/{n}" for n in rewards.REWARD_NAMES + rewards.FOOT_SLIP_REWARD_NAMES)
+      + ("reward/total", "reward/imitation", "env/stance_slip_speed")
       + tuple(f"termination/{r}" for r in TERMINATION_REASONS)
       + tuple(f"truncation/{r}" for r in TRUNCATION_REASONS)
       + ("episode/done", "episode/normalized_return", "episode/length")
@@ -394,11 +397,24 @@ class ImitationEnv(base.RobotEnv):
         prior_gain=cfg.action_prior_gain,
     )
 
+  def compute_foot_slip(
+      self, previous: "mjx.Data", data: "mjx.Data"
+  ) -> tuple[dict[str, jnp.ndarray], jnp.ndarray]:
+    """Unscaled ``{"reward_foot_slip": []}`` and the mean stance-foot slip speed [] (m/s) of the control step
+    from ``previous`` to ``data`` (vqloco.rewards.foot_slip)."""
+    feet = self._robot.foot_geom_ids
+    return rewards.compute_foot_slip_terms(
+        self._config.foot_slip, previous.geom_xpos[feet], previous.geom_xmat[feet], data.geom_xpos[feet],
+        data.geom_xmat[feet], self._foot_radius, self.dt,
+    )
+
   def _score(
-      self, data: "mjx.Data", clip_id: jnp.ndarray, clip_time: jnp.ndarray, episode: EpisodeStats
-  ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], ReferenceState]:
-    """Scaled rewards, termination flags (ET switch and non-finite applied), truncation reasons at the
-    new clip time, and the future references."""
+      self, previous: "mjx.Data", data: "mjx.Data", clip_id: jnp.ndarray, clip_time: jnp.ndarray,
+      episode: EpisodeStats,
+  ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], ReferenceState,
+             jnp.ndarray]:
+    """Scaled imitation rewards, termination flags (ET switch and non-finite applied), truncation reasons at
+    the new clip time, the future references, and the scaled foot-slip terms plus the slip speed."""
     cfg = self._config
     ref, future = self._references(clip_id, clip_time)
     terms, flags = self.compute_tracking(
@@ -407,12 +423,15 @@ class ImitationEnv(base.RobotEnv):
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
     terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
     scaled = rewards.scale_rewards(terms, cfg.reward.scales)
+    slip_terms, slip_speed = self.compute_foot_slip(previous, data)
+    slip_terms = {name: jnp.where(finite, value, 0.0) for name, value in slip_terms.items()}
+    shaping = rewards.scale_rewards(slip_terms, cfg.foot_slip.scales)
     if not cfg.termination.early_termination:
       flags = {reason: jnp.zeros((), bool) for reason in flags}
     flags["non_finite"] = ~finite
     length = episode.length + 1
     ends = {"clip_end": length >= episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
-    return scaled, flags, ends, future
+    return scaled, flags, ends, future, (shaping, jnp.where(finite, slip_speed, 0.0))
 
   def step(self, state: ImitationState, action: jnp.ndarray) -> ImitationState:
     """One control step, with auto-reset of a done env (see module docstring)."""
@@ -420,8 +439,11 @@ class ImitationEnv(base.RobotEnv):
     key_push, key_reset, key_next = jax.random.split(state.key, 3)
     data, domain = self._advance_physics(state, action, key_push)
     clip_time = state.clip_time + self.dt
-    scaled, flags, ends, future = self._score(data, state.clip_id, clip_time, state.episode)
-    reward = sum(scaled.values())
+    scaled, flags, ends, future, (shaping, slip_speed) = self._score(
+        state.pipeline_state, data, state.clip_id, clip_time, state.episode
+    )
+    imitation_reward = sum(scaled.values())
+    reward = imitation_reward + sum(shaping.values())
     terminated = jnp.any(jnp.stack(list(flags.values())))
     truncated = (ends["clip_end"] | ends["time_limit"]) & ~terminated
     done = terminated | truncated
@@ -432,7 +454,7 @@ class ImitationEnv(base.RobotEnv):
     obs = self._observe(data, future, state.clip_id, clip_time, proprio, action_history, domain)
     obs = jax.tree.map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
     episode = state.episode.replace(
-        imitation_return=state.episode.imitation_return + reward / cfg.reward.max_reward,
+        imitation_return=state.episode.imitation_return + imitation_reward / cfg.reward.max_reward,
         length=state.episode.length + 1,
     )
     possible = jnp.minimum(episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
@@ -446,10 +468,11 @@ class ImitationEnv(base.RobotEnv):
     fresh = self._new_episode(key_reset, state.sampler, tally)
     merged = {f: _select(done, getattr(fresh, f), value) for f, value in stepped.items()}
     done_f, trunc_f = done.astype(jnp.float32), truncated.astype(jnp.float32)
-    metrics = {f"reward/{n}": v for n, v in scaled.items()}
+    metrics = {f"reward/{n}": v for n, v in {**scaled, **shaping}.items()}
     metrics.update({f"termination/{r}": (f & terminated).astype(jnp.float32) for r, f in flags.items()})
     metrics.update({f"truncation/{r}": (e & truncated).astype(jnp.float32) for r, e in ends.items()})
-    metrics.update({"reward/total": reward, "episode/done": done_f,
+    metrics.update({"reward/total": reward, "reward/imitation": imitation_reward,
+                    "env/stance_slip_speed": slip_speed, "episode/done": done_f,
                     "episode/normalized_return": done_f * normalized_return,
                     "episode/length": done_f * episode.length})
     return state.replace(**merged, reward=reward, done=done_f, metrics=metrics,

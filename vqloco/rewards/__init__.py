@@ -15,6 +15,13 @@ from vqloco.rewards.imitation import (
     features_from_state,
     scale_rewards,
 )
+from vqloco.rewards.foot_slip import (
+    FOOT_SLIP_REWARD_NAMES,
+    FootSlipRewardConfig,
+    compute_contact_slip_velocity,
+    compute_foot_slip_terms,
+    compute_stance_mask,
+)
 from vqloco.rewards.context import (
     CONTEXT_FACTOR_NAMES,
     CONTEXT_REWARD_NAMES,
@@ -49,6 +56,11 @@ __all__ = [
     "features_from_reference",
     "features_from_state",
     "scale_rewards",
+    "FOOT_SLIP_REWARD_NAMES",
+    "FootSlipRewardConfig",
+    "compute_contact_slip_velocity",
+    "compute_foot_slip_terms",
+    "compute_stance_mask",
     "CONTEXT_FACTOR_NAMES",
     "CONTEXT_REWARD_NAMES",
     "ContextRewardConfig",
