@@ -155,11 +155,12 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
       friction=args.friction,
   )
-  print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s}")
+  print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s} "
+        f"{'slip m/s':>8s}")
   for name in result["meta"]["clips"]:
     row = result[name]
     print(f"{name[:28]:28s} {row['gait']:>5s} {row['normalized_return']:7.3f} {row['success_rate']:7.2f} "
-          f"{row['joint_rmse_rad']:10.3f} {row['root_pos_error_m']:10.3f}")
+          f"{row['joint_rmse_rad']:10.3f} {row['root_pos_error_m']:10.3f} {row['stance_slip_m_s']:8.3f}")
   print(f"mean normalized return {result['mean_normalized_return']:.3f} ({result['meta']['headline']}); "
         f"wrote {args.json}")
   return 0

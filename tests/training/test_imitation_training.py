@@ -130,6 +130,7 @@ def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path):
     assert row["gait"] in GAITS
     assert 0.0 <= row["normalized_return"] <= 1.0 and 0.0 <= row["success_rate"] <= 1.0
     assert row["joint_rmse_rad"] >= 0.0 and row["root_pos_error_m"] >= 0.0
+    assert 0.0 <= row["stance_slip_m_s"] < 10.0  # m/s, mean contact-point slip of the stance feet
     assert row["randomization_on"]["episodes"] == 2 and row["randomization_off"]["episodes"] == 1
     # per-step reward <= r_max = 1, so the return is at most (steps survived) / (clip steps)
     clip_steps = np.floor(row["duration_s"] / dt + 1e-4)

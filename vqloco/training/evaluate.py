@@ -9,6 +9,8 @@ contact, root position / orientation error, obstacle, non-finite physics). Per c
 * ``success_rate``: fraction of episodes that reached the clip's end;
 * ``joint_rmse_rad``: RMS joint-angle error against the reference over the episode's states, rad;
 * ``root_pos_error_m``: mean root position error (world frame), m;
+* ``stance_slip_m_s``: mean over the episode's steps of the stance feet's contact-point slip speed
+  (vqloco.rewards.foot_slip; 0 at a step with no foot in stance), m/s;
 * ``codebook``: per gait of the reference frames, the codes used, their perplexity and the step count;
 * ``terminations``: fraction of episodes ended by each early-termination reason.
 
@@ -50,6 +52,7 @@ class EpisodeResult:
     length: [B] control steps.
     joint_sq_error: [B] Σ over the episode's states of the mean squared joint error, rad².
     root_pos_error: [B] Σ over the episode's states of the root position error, m.
+    stance_slip: [B] Σ over the episode's steps of the mean stance-foot slip speed, m/s.
     reasons: [B, R] bool, the termination reasons (vqloco.envs.imitation.TERMINATION_REASONS) at the end.
     code_counts: [B, G, K] steps each code was chosen while the reference was in each gait.
   """
@@ -59,6 +62,7 @@ class EpisodeResult:
   length: jnp.ndarray
   joint_sq_error: jnp.ndarray
   root_pos_error: jnp.ndarray
+  stance_slip: jnp.ndarray
   reasons: jnp.ndarray
   code_counts: jnp.ndarray
 
@@ -153,7 +157,7 @@ def make_rollout(
     zeros = jnp.zeros(b)
     init = EpisodeResult(
         normalized_return=zeros, success=jnp.zeros(b, bool), length=zeros, joint_sq_error=zeros,
-        root_pos_error=zeros, reasons=jnp.zeros((b, len(REASONS)), bool),
+        root_pos_error=zeros, stance_slip=zeros, reasons=jnp.zeros((b, len(REASONS)), bool),
         code_counts=jnp.zeros((b, num_gaits, num_codes), jnp.int32),
     )
 
@@ -176,6 +180,7 @@ def make_rollout(
           length=acc.length + live,
           joint_sq_error=acc.joint_sq_error + live * joint_sq,
           root_pos_error=acc.root_pos_error + live * root_err,
+          stance_slip=acc.stance_slip + live * nxt.metrics["env/stance_slip_speed"],
           reasons=jnp.where(ends[:, None], reasons, acc.reasons),
           code_counts=acc.code_counts.at[jnp.arange(b), ref.gait, out.quantized.index].add(
               alive.astype(jnp.int32)),
@@ -233,6 +238,7 @@ def summarize(
         "success_rate": float(np.mean(res.success[m])),
         "joint_rmse_rad": float(np.sqrt(np.sum(res.joint_sq_error[m]) / np.sum(length))),
         "root_pos_error_m": float(np.sum(res.root_pos_error[m]) / np.sum(length)),
+        "stance_slip_m_s": float(np.sum(res.stance_slip[m]) / np.sum(length)),
         "episode_length_s": float(np.mean(res.length[m])) * control_dt,
         "episodes": int(np.sum(m)),
         "terminations": {x: float(np.mean(res.reasons[m, i])) for i, x in enumerate(REASONS)},
@@ -243,7 +249,7 @@ def summarize(
 
 def mean_metrics(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
   """Means over clips of the scalar metrics (the ``eval/`` numbers of the training log)."""
-  keys = ("normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m")
+  keys = ("normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m", "stance_slip_m_s")
   return {k: float(np.mean([r[k] for r in rows])) for k in keys}
 
 
@@ -321,7 +327,7 @@ def evaluate_imitation(
       randomized range when on, the MJCF floor's value when off.
 
   Returns:
-    ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m",
+    ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m", "stance_slip_m_s",
     "duration_s", "randomization_on": {...}, "randomization_off": {...}}, "mean_normalized_return",
     "mean_success_rate", "summary": {"on"|"off": means}, "meta": {...}}``. The per-clip top-level numbers
     and the ``mean_*`` values are those with randomization off when it was evaluated, else on.
