@@ -24,17 +24,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vqloco import networks, robot as robot_lib
+from vqloco import networks, rewards, robot as robot_lib
 from vqloco.envs import base
 from vqloco.motion import kinematics as kin
 from vqloco.training import evaluate, imitation, policy_io
 
 
+def _stance(feet: np.ndarray, stance_height: float) -> np.ndarray:
+  """[T-1, 4] bool: the foot is in stance over each step (vqloco.rewards.compute_stance_mask)."""
+  return np.asarray(rewards.compute_stance_mask(feet[:-1], feet[1:], stance_height)) > 0
+
+
 def stance_slip(feet: np.ndarray, dt: float, stance_height: float) -> tuple[float, float, float]:
   """(stance share, median, p90 horizontal foot speed in m/s) of foot positions ``feet`` [T, 4, 3] sampled
   every ``dt`` s; a foot is in stance when its centre is below ``stance_height`` at both ends of a step."""
-  z = feet[..., 2]
-  stance = (z[:-1] < stance_height) & (z[1:] < stance_height)
+  stance = _stance(feet, stance_height)
   speed = np.linalg.norm(np.diff(feet[..., :2], axis=0), axis=-1) / dt
   if not stance.any():
     return 0.0, float("nan"), float("nan")
@@ -43,18 +47,16 @@ def stance_slip(feet: np.ndarray, dt: float, stance_height: float) -> tuple[floa
 
 def contact_point_slip(feet: np.ndarray, rot: np.ndarray, dt: float, radius: float, stance_height: float
                        ) -> tuple[float, float]:
-  """(median, p90 horizontal slip speed in m/s) of the foot sphere's material point at the bottom of the sphere
-  over the stance steps: unlike the centre's speed it is zero for a foot rolling or pivoting on the ground.
+  """(median, p90 horizontal slip speed in m/s) over the stance steps of the foot sphere's bottom material
+  point (vqloco.rewards.compute_contact_slip_velocity, the training term's measure): unlike the centre's
+  speed it is zero for a foot rolling or pivoting on the ground.
 
   Args:
     feet: [T, 4, 3] sphere centres, m; rot: [T, 4, 3, 3] the spheres' world rotation matrices.
   """
-  z = feet[..., 2]
-  stance = (z[:-1] < stance_height) & (z[1:] < stance_height)
-  down = np.array([0.0, 0.0, -radius])
-  body_down = np.einsum("tfji,j->tfi", rot[:-1], down)  # the bottom point in the sphere's frame at t
-  moved = feet[1:] + np.einsum("tfij,tfj->tfi", rot[1:], body_down)  # that material point at t + dt
-  slip = np.linalg.norm((moved - (feet[:-1] + down))[..., :2], axis=-1) / dt
+  stance = _stance(feet, stance_height)
+  velocity = rewards.compute_contact_slip_velocity(feet[:-1], rot[:-1], feet[1:], rot[1:], radius, dt)
+  slip = np.linalg.norm(np.asarray(velocity), axis=-1)
   if not stance.any():
     return float("nan"), float("nan")
   return float(np.median(slip[stance])), float(np.percentile(slip[stance], 90))
@@ -138,8 +140,8 @@ def main(argv=None) -> int:
     rows.append(row)
     print(f"{args.clip} friction {friction} impratio {model.opt.impratio:g}: {row['steps']}/{steps} steps, trunk "
           f"{row['trunk_speed_m_s']:.2f} m/s, stance share {row['stance_share']:.2f}, stance feet median "
-          f"{row['stance_foot_speed_median_m_s']:.3f} / p90 {row['stance_foot_speed_p90_m_s']:.3f} m/s; contact-point slip median "
-          f"{row['contact_slip_median_m_s']:.3f} / p90 {row['contact_slip_p90_m_s']:.3f} m/s", flush=True)
+          f"{row['stance_foot_speed_median_m_s']:.3f} / p90 {row['stance_foot_speed_p90_m_s']:.3f} m/s; "
+          f"contact-point slip median {row['contact_slip_median_m_s']:.3f} / p90 {row['contact_slip_p90_m_s']:.3f} m/s", flush=True)
   if args.json:
     Path(args.json).write_text(json.dumps({
         "run_dir": str(args.run_dir), "clip": args.clip, "impratio": float(model.opt.impratio),

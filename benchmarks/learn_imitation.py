@@ -210,7 +210,8 @@ def markdown(records: list[dict], meta: dict) -> str:
       codes = sum(g["codes_used"] for g in e["codebook"].values())
       lines.append(f"| {name} | {e['gait']} | {e['normalized_return']:.3f} | {e['success_rate']:.2f} | "
                    f"{e['joint_rmse_rad']:.3f} | {e['root_pos_error_m']:.3f} | "
-                   f"{e.get('stance_slip_m_s', math.nan):.3f} | {on.get('normalized_return', math.nan):.3f} | {on.get('success_rate', math.nan):.2f} | "
+                   f"{e.get('stance_slip_m_s', math.nan):.3f} | {on.get('normalized_return', math.nan):.3f} | "
+                   f"{on.get('success_rate', math.nan):.2f} | "
                    f"{codes} |")
     lines += ["", f"Mean normalized return {r['mean_normalized_return']:.3f}, mean success rate "
               f"{r['mean_success_rate']:.2f} (nominal). Curves: `{r['phase']}_curve.png`.", ""]

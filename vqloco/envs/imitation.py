@@ -412,7 +412,7 @@ class ImitationEnv(base.RobotEnv):
       self, previous: "mjx.Data", data: "mjx.Data", clip_id: jnp.ndarray, clip_time: jnp.ndarray,
       episode: EpisodeStats,
   ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], ReferenceState,
-             jnp.ndarray]:
+             tuple[dict[str, jnp.ndarray], jnp.ndarray]]:
     """Scaled imitation rewards, termination flags (ET switch and non-finite applied), truncation reasons at
     the new clip time, the future references, and the scaled foot-slip terms plus the slip speed."""
     cfg = self._config
@@ -421,17 +421,17 @@ class ImitationEnv(base.RobotEnv):
         data, ref, self.active_obstacles(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
     )
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    terms = {name: jnp.where(finite, value, 0.0) for name, value in terms.items()}
+    terms, (slip_terms, slip_speed) = jax.tree.map(
+        lambda x: jnp.where(finite, x, 0.0), (terms, self.compute_foot_slip(previous, data))
+    )
     scaled = rewards.scale_rewards(terms, cfg.reward.scales)
-    slip_terms, slip_speed = self.compute_foot_slip(previous, data)
-    slip_terms = {name: jnp.where(finite, value, 0.0) for name, value in slip_terms.items()}
     shaping = rewards.scale_rewards(slip_terms, cfg.foot_slip.scales)
     if not cfg.termination.early_termination:
       flags = {reason: jnp.zeros((), bool) for reason in flags}
     flags["non_finite"] = ~finite
     length = episode.length + 1
     ends = {"clip_end": length >= episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
-    return scaled, flags, ends, future, (shaping, jnp.where(finite, slip_speed, 0.0))
+    return scaled, flags, ends, future, (shaping, slip_speed)
 
   def step(self, state: ImitationState, action: jnp.ndarray) -> ImitationState:
     """One control step, with auto-reset of a done env (see module docstring)."""

@@ -327,8 +327,8 @@ def evaluate_imitation(
       randomized range when on, the MJCF floor's value when off.
 
   Returns:
-    ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m", "stance_slip_m_s",
-    "duration_s", "randomization_on": {...}, "randomization_off": {...}}, "mean_normalized_return",
+    ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m",
+    "stance_slip_m_s", "duration_s", "randomization_on": {...}, "randomization_off": {...}}, "mean_normalized_return",
     "mean_success_rate", "summary": {"on"|"off": means}, "meta": {...}}``. The per-clip top-level numbers
     and the ``mean_*`` values are those with randomization off when it was evaluated, else on.
 
