@@ -33,8 +33,8 @@ import vqloco  # noqa: F401  (XLA flags, compile cache)
 import jax
 import numpy as np
 
-from vqloco.training import demos, gait, gait_config, gait_eval, policy_io
-from vqloco.training import logging as logging_lib
+from vqloco.training import demo_pairs as demos, gait, gait_config, gait_eval, policy_io
+from vqloco.training import metrics_log as logging_lib
 
 CURVE_KEYS = ("train/walltime_s", "train/env_steps", "reward/reward_context", "reward/adversarial",
               "train/episode_return", "train/episode_length", "amp/real_accuracy", "amp/fake_accuracy",

@@ -42,7 +42,7 @@ from jax.sharding import PartitionSpec as P
 
 from vqloco import _runtime, paths
 from vqloco.training import evaluate, imitation
-from vqloco.training import logging as logging_lib
+from vqloco.training import metrics_log as logging_lib
 
 CURVE_KEYS = (
     "train/walltime_s", "train/env_steps", "train/episode_return", "train/episode_length",
@@ -132,7 +132,7 @@ def run_phase(name: str, clips, minutes: float, overrides: list[str], out: Path,
   """Bare env rate, training, evaluation and outputs of one phase; returns its result record."""
   config, env_config = imitation.load_configs(config_file, overrides)
   clip_list, _ = imitation.resolve_clips(clips)
-  env = imitation.make_env(clip_list, imitation.env_config_for(config, env_config))
+  env = imitation.make_env(clip_list, env_config)
   ppo = config.ppo
   print(f"[{name}] {len(clip_list)} clips, {ppo.num_envs} envs x {ppo.unroll_length} steps", flush=True)
   bare_rates = make_bare_env_run(env, ppo.num_envs, ppo.unroll_length, config.network.init_std,

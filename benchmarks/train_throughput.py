@@ -29,8 +29,7 @@ import jax
 import numpy as np
 
 from vqloco import _runtime
-from vqloco import robot as robot_lib
-from vqloco.training import imitation, policy_io, ppo_loop
+from vqloco.training import imitation, imitation_ppo, policy_io
 
 sys.path.insert(0, str(Path(__file__).parent))
 import env_step  # noqa: E402
@@ -58,7 +57,6 @@ def main() -> None:
     _runtime.set_cpu_devices(args.cpu_devices)
   variants = args.variant if args.variant is not None else [""]
   base, env_config = imitation.load_configs(args.config, [])
-  env_config = imitation.env_config_for(base, env_config)
   env = imitation.make_env(imitation.resolve_clips(args.clips)[0], env_config)
   steps_per_iteration = base.ppo.num_envs * base.ppo.unroll_length
   runners = {}
@@ -66,8 +64,8 @@ def main() -> None:
     train = base.with_overrides(_overrides(variant))
     if (train.ppo.num_envs, train.ppo.unroll_length) != (base.ppo.num_envs, base.ppo.unroll_length):
       parser.error(f"--variant {variant!r}: num_envs and unroll_length must stay those of --config")
-    nets = policy_io.make_networks(train, policy_io.observation_size(env_config), robot_lib.NUM_JOINTS)
-    trainer = ppo_loop.make_train(train, env, nets)
+    nets = policy_io.make_networks(train, env_config)
+    trainer = imitation_ppo.make_train(train, env, nets)
     runners[variant or "(config)"] = {"step": trainer.step, "state": trainer.init(jax.random.PRNGKey(0))}
   action_std = float(base.network.init_std)
   bare = learn_imitation.make_bare_env_run(env, base.ppo.num_envs, base.ppo.unroll_length, action_std)

@@ -46,8 +46,7 @@ def train_spaces(budget: common.Budget, root: Path) -> dict[str, Path]:
     if space == "delta_qdot":
       out[label] = common.ensure_main_run(budget, root)
     else:
-      spec = common.RunSpec(f"action_{space}", train={"action_space": space},
-                            env={"action_scale": DELTA_Q_SCALE})
+      spec = common.RunSpec(f"action_{space}", env={"action_space": space, "action_scale": DELTA_Q_SCALE})
       out[label] = common.ensure_run(spec, budget, root)
   return out
 

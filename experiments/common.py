@@ -23,11 +23,11 @@ import numpy as np
 import vqloco  # noqa: F401  (XLA flags and the compile cache before JAX work)
 from vqloco import fileio, paths
 from vqloco.motion import clip as clip_lib
+from vqloco.motion import gaits
 from vqloco.training import imitation, policy_io
 from vqloco.training.config import TrainConfig, read_config_file
 
-GAIT_COLORS = {"stand": "tab:gray", "walk": "tab:blue", "run": "tab:orange", "jump": "tab:red",
-               "sit": "tab:purple"}
+GAIT_COLORS = dict(zip(gaits.GAITS, gaits.GAIT_COLORS))  # the gait table's colours (vqloco.motion.gaits)
 JOINT_COLORS = ("tab:red", "tab:blue", "tab:green")  # hip, thigh (upper leg), knee, as the paper's Fig. 4
 RESULTS_FILE = "results.json"
 SUMMARY_FILE = imitation.SUMMARY_FILE
@@ -92,8 +92,9 @@ class RunSpec:
   Attributes:
     name: run folder stem (``<runs>/<name>_<budget>``).
     clips: ``train_imitation``'s ``clips`` (``"builtin"``, patterns, files).
-    train: TrainConfig overrides on top of the budget's (e.g. ``{"action_space": "delta_q"}``).
-    env: ImitationEnvConfig overrides (nested dicts, e.g. ``{"termination": {"early_termination": False}}``).
+    train: TrainConfig overrides on top of the budget's (e.g. ``{"vq": {"beta": 0.5}}``).
+    env: ImitationEnvConfig overrides (nested dicts, e.g. ``{"action_space": "delta_q"}`` or
+      ``{"termination": {"early_termination": False}}``).
     seed: training seed.
   """
 

@@ -16,14 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 
 import vqloco  # noqa: F401  (XLA flags and the compile cache before JAX work)
-from vqloco import networks
+from vqloco import networks, robots
 from vqloco.motion import clip as clip_lib
 from vqloco.motion import kinematics as kin
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.sampling import sample_reference
 from vqloco.training import evaluate, imitation
 
-FRONT_LEFT = ("FL_hip_joint", "FL_thigh_joint", "FL_knee_joint")
+FRONT_LEFT = robots.MAX.joint_names[3:6]  # the Max's front-left leg (the studies use the paper's robot)
 
 
 class Trajectory(NamedTuple):
@@ -142,14 +142,12 @@ def make_recorder(
 
 
 def joint_indices(names: Sequence[str] = FRONT_LEFT) -> list[int]:
-  """Indices of joints ``names`` in vqloco.robot.JOINT_NAMES order.
+  """Indices of joints ``names`` in the Max spec's joint order (vqloco.robots).
 
   Raises:
     ValueError: an unknown joint name.
   """
-  from vqloco import robot as robot_lib  # noqa: PLC0415
-
-  order = list(robot_lib.JOINT_NAMES)
+  order = list(robots.MAX.joint_names)
   missing = [n for n in names if n not in order]
   if missing:
     raise ValueError(f"unknown joint names {missing}; expected names from {order}")
@@ -260,7 +258,5 @@ def gait_window(
 
 
 def robot_joint_name(index: int) -> str:
-  """The name of joint ``index`` (vqloco.robot.JOINT_NAMES order)."""
-  from vqloco import robot as robot_lib  # noqa: PLC0415
-
-  return robot_lib.JOINT_NAMES[index]
+  """The name of joint ``index`` (the Max spec's joint order)."""
+  return robots.MAX.joint_names[index]

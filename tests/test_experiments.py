@@ -100,8 +100,9 @@ def test_segment_ends_and_budget_errors():
   assert common.segment_ends(common.budget_of("tiny")) == [2]
   with pytest.raises(ValueError, match="--budget 'huge'"):
     common.budget_of("huge")
-  config = common.train_config(small, common.RunSpec("x", train={"action_space": "delta_q"}, seed=3))
-  got = (config.seed, config.action_space, config.checkpoint_every, config.ppo.num_envs)
+  spec = common.RunSpec("x", env={"action_space": "delta_q"}, seed=3)
+  config = common.train_config(small, spec)
+  got = (config.seed, common.env_config(spec).action_space.value, config.checkpoint_every, config.ppo.num_envs)
   assert got == (3, "delta_q", 10, 64)
 
 

@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from vqloco import envs, robot as robot_lib
+from vqloco import envs, robot as robot_lib, robots
+from vqloco.motion import formats
 from vqloco._runtime import import_mjx
 
 mjx = import_mjx()
@@ -31,7 +32,7 @@ def _urdf_model(shared_data):
 def test_mjcf_loads_with_12_actuators(robot):
   model = robot.model
   assert model.nu == 12 and model.njnt == 13 and model.nq == 19
-  assert [model.actuator(i).name for i in robot.actuator_ids] == list(robot_lib.ACTUATOR_NAMES)
+  assert [model.actuator(i).name for i in robot.actuator_ids] == list(robots.MAX.actuator_names)
   np.testing.assert_allclose(model.actuator_ctrlrange[robot.actuator_ids], [[-20, 20]] * 12)
   mx = mjx.put_model(model)
   assert mx.nu == 12
@@ -44,22 +45,23 @@ def test_mass_and_figures_match_urdf(robot, shared_data):
   assert abs(robot.total_mass - urdf_mass) / urdf_mass < 0.02
   assert abs(robot.total_mass - 13.0) < 0.01
   # Joint ranges map through the sign convention: ours = sign * max, so [lo, hi] -> sorted(sign * [lo, hi]).
-  for i, name in enumerate(robot_lib.JOINT_NAMES):
+  sign = robots.MAX.per_joint(robots.MAX.source_joint_sign)
+  for i, name in enumerate(robots.MAX.joint_names):
     leg, part = name.split("_")[:2]
-    urdf_joint = urdf.joint(f"joint_{leg}{robot_lib.JOINT_PARTS.index(part) + 1}")
-    expected = np.sort(robot_lib.MAX_JOINT_SIGN[i] * urdf_joint.range)
+    urdf_joint = urdf.joint(f"joint_{leg}{robots.MAX.joint_parts.index(part) + 1}")
+    expected = np.sort(sign[i] * urdf_joint.range)
     np.testing.assert_allclose(robot.joint_range[i], expected, atol=1e-4)
   # The same joint angles put the feet in the same place in both models (convention mapping + offsets).
   rng = np.random.default_rng(0)
   q_max = rng.uniform(-0.5, 0.5, 12) + np.array([0, -0.9, 1.7] * 4)
   ours, theirs = mujoco.MjData(robot.model), mujoco.MjData(urdf)
-  ours.qpos[robot.joint_qpos_adr] = robot_lib.max_to_ours(q_max)
+  ours.qpos[robot.joint_qpos_adr] = formats.max_to_ours(q_max)
   theirs.qpos[7:] = q_max
   ours.qpos[:7] = theirs.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
   mujoco.mj_kinematics(robot.model, ours)
   mujoco.mj_kinematics(urdf, theirs)
   urdf_feet = np.array([theirs.xpos[urdf.body(f"link_{leg}3").id] + theirs.xmat[urdf.body(f"link_{leg}3").id]
-                        .reshape(3, 3) @ [0, 0, -0.24] for leg in robot_lib.LEG_NAMES])
+                        .reshape(3, 3) @ [0, 0, -0.24] for leg in robots.MAX.legs])
   np.testing.assert_allclose(ours.geom_xpos[robot.foot_geom_ids], urdf_feet, atol=1e-6)
 
 
@@ -67,7 +69,7 @@ def test_only_feet_collide(robot):
   model = robot.model
   colliding = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
   names = sorted(model.geom(g).name for g in colliding)
-  assert names == sorted(list(robot_lib.FOOT_GEOMS) + ["floor"])
+  assert names == sorted(list(robots.MAX.leg_names(robots.MAX.foot_pattern)) + ["floor"])
   np.testing.assert_allclose(model.geom_size[robot.foot_geom_ids, 0], 0.025)
 
 
@@ -76,7 +78,7 @@ def test_home_keyframe_stands_on_feet(robot):
   mujoco.mj_resetDataKeyframe(robot.model, data, 0)
   mujoco.mj_kinematics(robot.model, data)
   assert 0.30 <= robot.home_height <= 0.34
-  foot_bottom = data.geom_xpos[robot.foot_geom_ids, 2] - robot_lib.FOOT_RADIUS
+  foot_bottom = data.geom_xpos[robot.foot_geom_ids, 2] - robot.model.geom_size[robot.foot_geom_ids, 0]
   np.testing.assert_allclose(foot_bottom, 0.0, atol=1e-3)
 
 
@@ -85,7 +87,7 @@ def test_pd_holds_home_pose_in_mjx_batched(physics):
   batch, seconds = 8, 2.0
   qpos = jnp.tile(jnp.asarray(physics.robot.home_qpos), (batch, 1))
   data = jax.vmap(lambda q: envs.make_data(physics, q))(qpos)
-  params = envs.PDParams.nominal(physics.pd)
+  params = envs.PDParams.nominal(physics.pd, physics.robot)
   home_q = jnp.asarray(physics.robot.home_joint_angles)
   steps = int(round(seconds / physics.control_dt))
 
@@ -160,7 +162,7 @@ def test_torque_is_recomputed_each_substep_and_clipped(physics):
   robot = physics.robot
   limit = np.array([16.0] * 6 + [20.0] * 6)
   q_target = robot.home_joint_angles + np.array([0.3, -0.2, 0.25] * 4)  # 0.3 rad * 100 = 30 N m: saturates
-  params = envs.PDParams.nominal(physics.pd).replace(torque_limit=jnp.asarray(limit))
+  params = envs.PDParams.nominal(physics.pd, physics.robot).replace(torque_limit=jnp.asarray(limit))
   data = envs.make_data(physics, jnp.asarray(robot.home_qpos))
   out = jax.jit(lambda d: envs.step_pd(physics, d, jnp.asarray(q_target), jnp.zeros(12), params))(data)
 

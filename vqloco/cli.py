@@ -1,12 +1,12 @@
 """The ``vqloco`` command: a thin layer over the library.
 
   vqloco [--cpu-devices N] COMMAND ...   (N forced XLA-CPU devices for data-parallel training, see README)
-  vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S]
-  vqloco motions info PATH... [--plot stats.png]
-  vqloco motions plot LIB --clip NAME --out fig.png
-  vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
+  vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S] [--robot R]
+  vqloco motions info PATH... [--plot stats.png] [--robot R]
+  vqloco motions plot LIB --clip NAME --out fig.png [--robot R]
+  vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz] [--robot R]
   vqloco train-imitation [--config FILE] [--set key=value ...] --out RUN_DIR [--clips builtin|PATH ...]
-                         [--minutes M | --iterations N] [--resume] [--eval-every N]
+                         [--minutes M | --iterations N] [--resume] [--eval-every N] [--robot R]
   vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off] [--friction F]
   vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
   vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--starts-per-clip N] [--randomization]
@@ -15,6 +15,9 @@
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
   vqloco compare-gait A/eval.json B/eval.json --labels "Δq̇" "Δq" --out fig9_side_by_side.png
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
+
+``--robot R`` picks a registered robot (vqloco.robots: max, the default, or go2); later commands of a run
+(evaluate, render, record-demos, train-gait) take the robot from the run.
 """
 
 from __future__ import annotations
@@ -28,28 +31,32 @@ import vqloco  # noqa: F401  (XLA flags before JAX starts)
 
 def _cmd_demo(args: argparse.Namespace) -> int:
   if args.stand:
-    from vqloco import demo  # noqa: PLC0415
+    from vqloco import stand_check  # noqa: PLC0415
 
-    config = demo.DemoConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed)
-    result = demo.run_stand_demo(config)
+    config = stand_check.StandCheckConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed,
+                                          robot=args.robot)
+    result = stand_check.run_stand_check(config)
     return 0 if result["all_standing"] else 1
-  from vqloco import story  # noqa: PLC0415
+  from vqloco import end_to_end  # noqa: PLC0415
 
-  story.run_story(story.StoryConfig(out_dir=args.out, minutes=args.minutes, seed=args.seed))
+  end_to_end.run_story(end_to_end.StoryConfig(out_dir=args.out, minutes=args.minutes, seed=args.seed))
   return 0
 
 
-def _load_clips_arg(paths: list[str]):
-  """Clips from files/folders, or the built-in library for the word ``builtin``."""
-  from vqloco import motion  # noqa: PLC0415
+def _load_clips_arg(paths: list[str], robot: str):
+  """Clips of clip specs: files/folders, ``builtin`` or ``builtin:PATTERN,...`` (vqloco.motion.clip_spec;
+  built-in clips retargeted to ``robot``)."""
+  from vqloco import robot as robot_lib  # noqa: PLC0415
+  from vqloco.motion import clip_spec  # noqa: PLC0415
 
-  clips = []
-  for path in paths:
-    if path == "builtin":
-      clips += motion.builtin_library().clips()
-    else:
-      clips += motion.load_clips([path])
-  return clips
+  return clip_spec.resolve_clips(paths, robot_lib.make_robot(spec=robot))[0]
+
+
+def clip_spec_is_builtin(spec: str) -> bool:
+  """Whether ``spec`` names built-in clips (``builtin`` or ``builtin:PATTERN,...``)."""
+  from vqloco.motion import clip_spec  # noqa: PLC0415
+
+  return clip_spec.is_builtin(spec)
 
 
 def format_motion_table(clips) -> str:
@@ -77,7 +84,7 @@ def format_motion_table(clips) -> str:
 
 
 def _cmd_motions_info(args: argparse.Namespace) -> int:
-  clips = _load_clips_arg(args.paths)
+  clips = _load_clips_arg(args.paths, args.robot)
   print(format_motion_table(clips))
   if args.plot:
     from vqloco.motion import plot  # noqa: PLC0415
@@ -90,7 +97,7 @@ def _cmd_motions_info(args: argparse.Namespace) -> int:
 def _cmd_motions_plot(args: argparse.Namespace) -> int:
   from vqloco.motion import plot  # noqa: PLC0415
 
-  source = _load_clips_arg([args.library]) if args.library == "builtin" else args.library
+  source = _load_clips_arg([args.library], args.robot) if clip_spec_is_builtin(args.library) else args.library
   plot.plot_clip(source, args.clip, args.out)
   print(f"wrote {args.out}")
   return 0
@@ -99,9 +106,11 @@ def _cmd_motions_plot(args: argparse.Namespace) -> int:
 def _cmd_retarget(args: argparse.Namespace) -> int:
   from vqloco.motion import clip as clip_lib, retarget  # noqa: PLC0415
 
-  clips, report = retarget.retarget_files(args.inputs, format=args.format)
+  from vqloco import robot as robot_lib  # noqa: PLC0415
+
+  clips, report = retarget.retarget_files(args.inputs, format=args.format, robot=robot_lib.make_robot(spec=args.robot))
   clip_lib.save_clips(args.out, clips)
-  print(f"retargeted {len(clips)} clips -> {args.out}")
+  print(f"retargeted {len(clips)} clips to the {args.robot} -> {args.out}")
   for name, row in report.items():
     print(f"  {name:24s} {row['frames']:6d} frames  foot error {row['foot_error_mm_mean']:6.2f}/"
           f"{row['foot_error_mm_max']:6.1f} mm  skate {row['skate_mm_per_s']:5.2f} mm/s  "
@@ -123,7 +132,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     run = policy_io.load_run_config(out)  # continue with the run's own config
     config, env_config = run.train, run.env
   else:
-    config, env_config = imitation.load_configs(args.config, args.set)
+    config, env_config = imitation.load_configs(args.config, args.set, robot=args.robot)
   if args.clips is not None:
     clips = args.clips
   elif args.resume and saved.is_file():
@@ -191,9 +200,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_record_demos(args: argparse.Namespace) -> int:
-  from vqloco.training import demos  # noqa: PLC0415
+  from vqloco.training import demo_pairs  # noqa: PLC0415
 
-  info = demos.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
+  info = demo_pairs.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
                             randomization=args.randomization, episodes_per_clip=args.episodes_per_clip,
                             seed=args.seed, starts_per_clip=args.starts_per_clip)
   gaits = ", ".join(f"{g} {n}" for g, n in info["steps_per_gait"].items() if n)
@@ -317,6 +326,19 @@ def _add_gait_commands(sub) -> None:
   stick.set_defaults(func=_cmd_stick)
 
 
+def _robot_names() -> tuple[str, ...]:
+  from vqloco import robots  # noqa: PLC0415
+
+  return tuple(robots.REGISTRY)
+
+
+def _add_robot_argument(parser: argparse.ArgumentParser, what: str) -> None:
+  from vqloco import robots  # noqa: PLC0415
+
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(robots.REGISTRY),
+                      help=f"{what} (vqloco.robots; default {robots.DEFAULT_ROBOT})")
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
@@ -331,18 +353,22 @@ def build_parser() -> argparse.ArgumentParser:
   demo.add_argument("--num-envs", type=int, default=64, help="--stand: batch")
   demo.add_argument("--seconds", type=float, default=2.0, help="--stand: simulated seconds")
   demo.add_argument("--seed", type=int, default=0)
+  _add_robot_argument(demo, "--stand: the robot")
   demo.set_defaults(func=_cmd_demo)
 
   motions = sub.add_parser("motions", help="inspect motion clips and libraries")
   motions_sub = motions.add_subparsers(dest="motions_command", required=True)
   info = motions_sub.add_parser("info", help="per-clip duration, fps, speed/height ranges, gait minutes")
-  info.add_argument("paths", nargs="+", help="clip files (.json/.txt Max format, .npz) or folders, or 'builtin'")
+  info.add_argument("paths", nargs="+",
+                    help="clip files (.json/.txt Max format, .npz) or folders, 'builtin' or 'builtin:PATTERN,...'")
   info.add_argument("--plot", default=None, help="write a minutes-per-gait bar chart (paper Fig. 2)")
+  _add_robot_argument(info, "the robot the built-in clips are retargeted to")
   info.set_defaults(func=_cmd_motions_info)
   plot = motions_sub.add_parser("plot", help="source toes vs robot feet and joint curves of one clip")
-  plot.add_argument("library", help="clip/library .npz, or 'builtin'")
+  plot.add_argument("library", help="clip/library .npz, 'builtin' or 'builtin:PATTERN,...'")
   plot.add_argument("--clip", required=True, help="clip name")
   plot.add_argument("--out", required=True, help="PNG to write")
+  _add_robot_argument(plot, "the robot the built-in clips are retargeted to")
   plot.set_defaults(func=_cmd_motions_plot)
 
   retarget = sub.add_parser("retarget", help="retarget animal keypoint files to robot clips")
@@ -350,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
   retarget.add_argument("--out", required=True, help="clip library .npz to write")
   retarget.add_argument("--report", default=None, help="quality report JSON to write")
   retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
+  _add_robot_argument(retarget, "the robot to retarget to")
   retarget.set_defaults(func=_cmd_retarget)
 
   train = sub.add_parser("train-imitation", help="train the stage-1 VQ imitation policy")
@@ -370,6 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue the run in --out from its latest checkpoint")
   train.add_argument("--eval-every", type=int, default=None,
                      help="iterations between evaluations (default checkpoint_every)")
+  train.add_argument("--robot", default=None, choices=sorted(_robot_names()),
+                     help="the robot (default: the config's, else max); its gains and torque limits are the env "
+                          "defaults and the built-in clips are retargeted to it")
   train.set_defaults(func=_cmd_train_imitation)
 
   evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")

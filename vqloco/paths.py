@@ -1,7 +1,8 @@
 """Where vqloco finds its robot assets and the shared motion data.
 
-Assets live in the repository's top-level ``assets/`` folder; a wheel installs the same files as the
-``vqloco.assets`` package. ``$VQLOCO_ASSETS`` overrides both.
+Assets (every registered robot's MJCF and scene, vqloco.robots) live in the repository's top-level
+``assets/`` folder; a wheel installs the same files as the ``vqloco.assets`` package. ``$VQLOCO_ASSETS``
+overrides both.
 """
 
 from __future__ import annotations
@@ -10,13 +11,15 @@ import importlib.resources
 import os
 from pathlib import Path
 
-ROBOT_XML = "quadruped.xml"
+ROBOT_XML = "quadruped.xml"  # the default robot's MJCF: its presence marks an assets folder
 SCENE_XML = "scene.xml"
 DATA_ENV_VAR = "VQLOCO_DATA"
 
 
 def assets_dir() -> Path:
-  """Returns the folder holding ``quadruped.xml`` and ``scene.xml``.
+  """Returns the folder holding the robots' MJCF files: ``$VQLOCO_ASSETS``, else the ``assets/`` folder of the
+  checkout this vqloco was imported from, else the installed ``vqloco.assets`` package (a checkout uses its own
+  assets even when another checkout is installed in the environment).
 
   Raises:
     FileNotFoundError: when no candidate folder holds the robot MJCF.
@@ -24,11 +27,11 @@ def assets_dir() -> Path:
   candidates = []
   if os.environ.get("VQLOCO_ASSETS"):
     candidates.append(Path(os.environ["VQLOCO_ASSETS"]))
+  candidates.append(Path(__file__).resolve().parent.parent / "assets")
   try:
     candidates.append(Path(str(importlib.resources.files("vqloco.assets"))))
   except (ModuleNotFoundError, TypeError):
     pass
-  candidates.append(Path(__file__).resolve().parent.parent / "assets")
   for folder in candidates:
     if (folder / ROBOT_XML).is_file():
       return folder
@@ -37,13 +40,25 @@ def assets_dir() -> Path:
   )
 
 
+def asset(name: str) -> Path:
+  """Path of the asset file ``name`` (e.g. a robot spec's ``mjcf`` or ``scene``).
+
+  Raises:
+    FileNotFoundError: the assets folder has no such file.
+  """
+  path = assets_dir() / name
+  if not path.is_file():
+    raise FileNotFoundError(f"vqloco asset not found: {path}")
+  return path
+
+
 def scene_xml() -> Path:
-  """Path of the flat-ground scene MJCF (robot + floor)."""
+  """Path of the default robot's flat-ground scene MJCF (robot + floor)."""
   return assets_dir() / SCENE_XML
 
 
 def robot_xml() -> Path:
-  """Path of the robot-only MJCF."""
+  """Path of the default robot's robot-only MJCF."""
   return assets_dir() / ROBOT_XML
 
 

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vqloco import fileio, networks, paths
+from vqloco import fileio, networks, paths, robots
 from vqloco import robot as robot_lib
 from vqloco.envs.obstacles import Obstacles
 from vqloco.motion.sampling import sample_reference
@@ -362,7 +362,7 @@ def render_qpos_sequence(
     The written path.
   """
   frames = render_frames(qpos, ghost_qpos, obstacles=obstacles, width=width, height=height, camera=camera,
-                         style=style)
+                         style=style, robot=robot)
   return write_video(frames, out, fps)
 
 
@@ -492,7 +492,7 @@ def render_imitation(
   if len(roll.qpos) == 0:
     raise ValueError(f"clip {clip!r}: the physics diverged at the first step; nothing to render")
   frames = render_frames(roll.qpos, roll.ref_qpos, obstacles=roll.obstacles, width=width, height=height,
-                         camera=camera, style=style)
+                         camera=camera, style=style, robot=env.config.robot)
   written = [write_video(frames, out, 1.0 / env.dt)]
   if gif and out.suffix.lower() != ".gif":
     written.append(write_video(frames, out.with_suffix(".gif"), 1.0 / env.dt))

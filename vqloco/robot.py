@@ -1,8 +1,9 @@
-"""The quadruped: names and ids looked up in the MJCF, robot constants, and PD control.
+"""The simulated robot: ids looked up in its MJCF by the names of its spec, and PD control.
 
-Joint order everywhere in vqloco is the data's leg order FR, FL, HR, HL, each leg (hip, thigh, knee):
-index ``3 * leg + part``. Angles use our MJCF convention (hip about +x, thigh and knee about +y); Max
-URDF/JSON angles convert with :data:`MAX_JOINT_SIGN`.
+A :class:`RobotModel` is a robot spec (vqloco.robots: names, leg order, limits, gains) resolved against a
+compiled MuJoCo model. Joint order everywhere in vqloco is the data's leg order (front right, front left,
+hind right, hind left), each leg's joints from the body outwards: index ``parts * leg + part``. Angles use
+the MJCF's convention (abduction about +x, hip and knee about +y for both registered robots).
 
 Action spaces (paper Sec. II-B), all producing PD targets held over one control step of ``control_dt``:
 
@@ -30,27 +31,7 @@ import mujoco
 import numpy as np
 
 from vqloco import paths
-
-LEG_NAMES: tuple[str, ...] = ("FR", "FL", "HR", "HL")
-JOINT_PARTS: tuple[str, ...] = ("hip", "thigh", "knee")
-JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}_joint" for leg in LEG_NAMES for part in JOINT_PARTS)
-ACTUATOR_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}" for leg in LEG_NAMES for part in JOINT_PARTS)
-FOOT_GEOMS: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEG_NAMES)
-THIGH_GEOMS: tuple[str, ...] = tuple(f"{leg}_thigh" for leg in LEG_NAMES)
-CALF_GEOMS: tuple[str, ...] = tuple(f"{leg}_calf" for leg in LEG_NAMES)
-TRUNK_GEOM = "trunk"
-TRUNK_BODY = "trunk"
-ROOT_JOINT = "root"
-FLOOR_GEOM = "floor"
-HOME_KEY = "home"
-NUM_JOINTS = 12
-FOOT_RADIUS = 0.025  # m, foot sphere radius in the MJCF
-
-# q_ours = MAX_JOINT_SIGN * q_max: max.urdf turns thigh and knee about -y, we turn them about +y.
-MAX_JOINT_SIGN = np.array([1.0, -1.0, -1.0] * 4)
-
-NOMINAL_TORQUE_LIMIT = 18.0  # N m, max.urdf effort limit
-TORQUE_LIMIT_RANGE = (16.0, 20.0)  # N m, the paper's randomization range
+from vqloco import robots
 
 
 class ActionSpace(str, enum.Enum):
@@ -63,19 +44,20 @@ class ActionSpace(str, enum.Enum):
 
 @dataclasses.dataclass(frozen=True)
 class PDConfig:
-  """PD gains and limits.
+  """PD gains and limits (defaults: the default robot's, vqloco.robots; :func:`pd_config_for` gives another
+  robot's).
 
   Attributes:
-    kp: proportional gain, N m/rad. The data's source uses 50; with it the 13 kg robot sags 3.7 cm below
-      its home height, so we use 100 (1.4 cm sag, measured in tests/test_robot.py).
-    kd: derivative gain, N m s/rad (source: 0.5; 1.0 damps the stance better at the same stability).
-    torque_limit: nominal per-actuator torque limit, N m (the randomized value overrides it per env).
+    kp: proportional gain, N m/rad.
+    kd: derivative gain, N m s/rad.
+    torque_limit: nominal torque limit of the robot's first joint part, N m (other parts scale it by the
+      spec's ``torque_scale``; the randomized value overrides it per env).
     control_dt: control step, s (1/30 s: the paper's first target offset is 0.03 s).
   """
 
-  kp: float = 100.0
-  kd: float = 1.0
-  torque_limit: float = NOMINAL_TORQUE_LIMIT
+  kp: float = robots.MAX.kp
+  kd: float = robots.MAX.kd
+  torque_limit: float = robots.MAX.torque_limit
   control_dt: float = 1.0 / 30.0
 
   def __post_init__(self):
@@ -84,18 +66,25 @@ class PDConfig:
         raise ValueError(f"PDConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
+def pd_config_for(spec: robots.RobotSpec | str, control_dt: float = 1.0 / 30.0) -> PDConfig:
+  """The PD configuration of a robot spec (its gains and nominal torque limit)."""
+  spec = robots.get_spec(spec)
+  return PDConfig(kp=spec.kp, kd=spec.kd, torque_limit=spec.torque_limit, control_dt=control_dt)
+
+
 @dataclasses.dataclass(frozen=True)
 class RobotModel:
-  """Ids and constants of the robot, looked up by name in a compiled MuJoCo model.
+  """Ids and constants of a robot, looked up by the names of its ``spec`` in a compiled MuJoCo model.
 
-  All index arrays follow :data:`JOINT_NAMES` order. Arrays are NumPy so the struct is hashable-free static
-  data that jitted code closes over.
+  All index arrays follow ``spec.joint_names`` order ([J] joints, [4] legs). Arrays are NumPy so the struct
+  is hashable-free static data that jitted code closes over.
   """
 
+  spec: robots.RobotSpec
   model: mujoco.MjModel
-  joint_qpos_adr: np.ndarray  # [12] int, qpos address of each hinge
-  joint_qvel_adr: np.ndarray  # [12] int, dof address of each hinge
-  actuator_ids: np.ndarray  # [12] int
+  joint_qpos_adr: np.ndarray  # [J] int, qpos address of each hinge
+  joint_qvel_adr: np.ndarray  # [J] int, dof address of each hinge
+  actuator_ids: np.ndarray  # [J] int
   root_qpos_adr: int  # first of 7 free-joint qpos (x, y, z, qw, qx, qy, qz)
   root_qvel_adr: int  # first of 6 free-joint dofs (world linear vel, body-frame angular vel)
   trunk_body_id: int
@@ -106,14 +95,24 @@ class RobotModel:
   thigh_geom_ids: np.ndarray  # [4]
   calf_geom_ids: np.ndarray  # [4]
   floor_geom_id: int | None
-  joint_range: np.ndarray  # [12, 2] rad
-  joint_velocity_limit: np.ndarray  # [12] rad/s (max.urdf: 20 for hip/thigh, 33 for knee)
+  joint_range: np.ndarray  # [J, 2] rad
+  joint_velocity_limit: np.ndarray  # [J] rad/s (the spec's per part)
+  torque_scale: np.ndarray  # [J] each actuator's torque limit over the nominal one (the spec's per part)
   home_qpos: np.ndarray  # [nq] from the "home" keyframe
   total_mass: float  # kg
 
   @property
+  def num_joints(self) -> int:
+    """J, the actuated joints (the action size)."""
+    return int(self.joint_qpos_adr.shape[0])
+
+  @property
+  def joint_names(self) -> tuple[str, ...]:
+    return self.spec.joint_names
+
+  @property
   def home_joint_angles(self) -> np.ndarray:
-    """[12] joint angles of the home keyframe, rad."""
+    """[J] joint angles of the home keyframe, rad."""
     return self.home_qpos[self.joint_qpos_adr]
 
   @property
@@ -136,9 +135,12 @@ class RobotModel:
     return n
 
 
-def load_model(scene: bool = True, xml_path: str | None = None) -> mujoco.MjModel:
-  """Compiles the robot MJCF (default: the flat-ground scene) into a MuJoCo model."""
-  path = xml_path or str(paths.scene_xml() if scene else paths.robot_xml())
+def load_model(
+    scene: bool = True, xml_path: str | None = None, spec: robots.RobotSpec | str = robots.DEFAULT_ROBOT
+) -> mujoco.MjModel:
+  """Compiles a robot's MJCF (default: the default robot on its flat-ground scene) into a MuJoCo model."""
+  spec = robots.get_spec(spec)
+  path = xml_path or str(paths.asset(spec.scene if scene else spec.mjcf))
   try:
     return mujoco.MjModel.from_xml_path(path)
   except ValueError as err:
@@ -153,38 +155,40 @@ def _ids(model: mujoco.MjModel, kind: mujoco.mjtObj, names: Sequence[str]) -> np
   return ids
 
 
-# Velocity limits of max.urdf, rad/s, per joint part.
-_VELOCITY_LIMIT = {"hip": 20.0, "thigh": 20.0, "knee": 33.0}
-
-
-def make_robot(model: mujoco.MjModel | None = None) -> RobotModel:
-  """Looks up every id vqloco uses by name. ``model`` defaults to :func:`load_model`."""
-  model = model if model is not None else load_model()
-  jnt = _ids(model, mujoco.mjtObj.mjOBJ_JOINT, JOINT_NAMES)
-  root = _ids(model, mujoco.mjtObj.mjOBJ_JOINT, [ROOT_JOINT])[0]
-  trunk = _ids(model, mujoco.mjtObj.mjOBJ_BODY, [TRUNK_BODY])[0]
-  feet = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, FOOT_GEOMS)
-  key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
+def make_robot(
+    model: mujoco.MjModel | None = None, spec: robots.RobotSpec | str = robots.DEFAULT_ROBOT
+) -> RobotModel:
+  """Looks up every id vqloco uses by the names of ``spec`` (default: the default robot) in ``model``
+  (default: :func:`load_model` of that robot's scene)."""
+  spec = robots.get_spec(spec)
+  model = model if model is not None else load_model(spec=spec)
+  jnt = _ids(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint_names)
+  root = _ids(model, mujoco.mjtObj.mjOBJ_JOINT, [spec.root_joint])[0]
+  trunk = _ids(model, mujoco.mjtObj.mjOBJ_BODY, [spec.trunk_body])[0]
+  feet = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, spec.leg_names(spec.foot_pattern))
+  key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, spec.home_key)
   if key < 0:
-    raise ValueError(f"MJCF has no '{HOME_KEY}' keyframe")
-  floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    raise ValueError(f"MJCF has no '{spec.home_key}' keyframe")
+  floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, spec.floor_geom)
   return RobotModel(
+      spec=spec,
       model=model,
       joint_qpos_adr=model.jnt_qposadr[jnt].copy(),
       joint_qvel_adr=model.jnt_dofadr[jnt].copy(),
-      actuator_ids=_ids(model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR_NAMES),
+      actuator_ids=_ids(model, mujoco.mjtObj.mjOBJ_ACTUATOR, spec.actuator_names),
       root_qpos_adr=int(model.jnt_qposadr[root]),
       root_qvel_adr=int(model.jnt_dofadr[root]),
       trunk_body_id=int(trunk),
       foot_geom_ids=feet,
       foot_body_ids=model.geom_bodyid[feet].copy(),
       foot_offsets=model.geom_pos[feet].copy(),
-      trunk_geom_id=int(_ids(model, mujoco.mjtObj.mjOBJ_GEOM, [TRUNK_GEOM])[0]),
-      thigh_geom_ids=_ids(model, mujoco.mjtObj.mjOBJ_GEOM, THIGH_GEOMS),
-      calf_geom_ids=_ids(model, mujoco.mjtObj.mjOBJ_GEOM, CALF_GEOMS),
+      trunk_geom_id=int(_ids(model, mujoco.mjtObj.mjOBJ_GEOM, [spec.trunk_geom])[0]),
+      thigh_geom_ids=_ids(model, mujoco.mjtObj.mjOBJ_GEOM, spec.leg_names(spec.thigh_pattern)),
+      calf_geom_ids=_ids(model, mujoco.mjtObj.mjOBJ_GEOM, spec.leg_names(spec.calf_pattern)),
       floor_geom_id=int(floor) if floor >= 0 else None,
       joint_range=model.jnt_range[jnt].copy(),
-      joint_velocity_limit=np.array([_VELOCITY_LIMIT[n.split("_")[1]] for n in JOINT_NAMES]),
+      joint_velocity_limit=spec.per_joint(spec.velocity_limits),
+      torque_scale=spec.per_joint(spec.torque_scale),
       home_qpos=model.key_qpos[key].copy(),
       total_mass=float(model.body_subtreemass[trunk]),
   )
@@ -203,15 +207,15 @@ def compute_pd_targets(
 
   Args:
     action_space: one of :class:`ActionSpace`.
-    action: [..., 12] Δq (rad), Δq̇ (rad/s) or absolute q* (rad).
-    q: [..., 12] joint angles at the start of the control step, rad.
-    qd: [..., 12] joint velocities at the start of the control step, rad/s.
+    action: [..., J] Δq (rad), Δq̇ (rad/s) or absolute q* (rad).
+    q: [..., J] joint angles at the start of the control step, rad.
+    qd: [..., J] joint velocities at the start of the control step, rad/s.
     control_dt: Δt of the Δq̇ space, s.
     prior_gain: κ of the home-pose prior (module docstring); 0 disables it.
-    home_q: [12] the prior's home joint angles, rad (needed when ``prior_gain`` is not 0).
+    home_q: [J] the prior's home joint angles, rad (needed when ``prior_gain`` is not 0).
 
   Returns:
-    (q_target [..., 12] rad, qd_target [..., 12] rad/s).
+    (q_target [..., J] rad, qd_target [..., J] rad/s).
   """
   space = ActionSpace(action_space)
   if prior_gain:
@@ -229,7 +233,7 @@ def compute_pd_targets(
 def compute_hold_action(
     action_space: ActionSpace | str, q: jnp.ndarray, qd: jnp.ndarray, target_q: jnp.ndarray, control_dt: float
 ) -> jnp.ndarray:
-  """[..., 12] the action whose PD targets are q* = ``target_q`` (and q̇* = (q* − q)/Δt in Δq̇), rad or rad/s."""
+  """[..., J] the action whose PD targets are q* = ``target_q`` (and q̇* = (q* − q)/Δt in Δq̇), rad or rad/s."""
   space = ActionSpace(action_space)
   if space is ActionSpace.DELTA_QDOT:
     return (target_q - q) / control_dt - qd
@@ -250,22 +254,12 @@ def compute_pd_torque(
   """τ = clip(Kp (q* − q) + Kd (q̇* − q̇), ±limit).
 
   Args:
-    q_target, qd_target, q, qd: [..., 12] rad and rad/s.
-    kp, kd: scalars or [..., 12] (per-env randomized gains).
-    torque_limit: scalar or [..., 12] N m (per-env, per-actuator randomized limit).
+    q_target, qd_target, q, qd: [..., J] rad and rad/s.
+    kp, kd: scalars or [..., J] (per-env randomized gains).
+    torque_limit: scalar or [..., J] N m (per-env, per-actuator randomized limit).
 
   Returns:
-    [..., 12] joint torques, N m.
+    [..., J] joint torques, N m.
   """
   tau = kp * (q_target - q) + kd * (qd_target - qd)
   return jnp.clip(tau, -torque_limit, torque_limit)
-
-
-def max_to_ours(q_max: np.ndarray) -> np.ndarray:
-  """Converts [..., 12] Max URDF joint angles (legs FR FL HR HL) to vqloco's MJCF convention."""
-  return np.asarray(q_max) * MAX_JOINT_SIGN
-
-
-def ours_to_max(q: np.ndarray) -> np.ndarray:
-  """Inverse of :func:`max_to_ours` (the map is its own inverse)."""
-  return np.asarray(q) * MAX_JOINT_SIGN

@@ -15,13 +15,14 @@ from vqloco._runtime import import_mjx
 
 mjx = import_mjx()
 PD = robot_lib.PDConfig()
+SCALE = np.ones(12)  # the Max's per-actuator torque scale (every joint at the nominal limit)
 NUM_ENVS = 512
 FULL = randomize.RandomizationConfig(max_latency_steps=2, trunk_mass_fraction=0.1, pd_gain_fraction=0.1)
 
 
 def _sample(config, n=NUM_ENVS, seed=0):
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
-  return jax.vmap(lambda k: randomize.sample_params(config, PD, 1.0, k))(keys)
+  return jax.vmap(lambda k: randomize.sample_params(config, PD, 1.0, k, SCALE))(keys)
 
 
 def test_paper_ranges_and_variety_between_envs():
@@ -100,7 +101,7 @@ def test_delayed_action_picks_the_right_step():
 
 def test_friction_and_mass_reach_mjx(physics):
   robot, model = physics.robot, physics.mjx_model
-  params = randomize.nominal_params(PD, 1.0).replace(
+  params = randomize.nominal_params(PD, 1.0, SCALE).replace(
       friction=jnp.asarray(1.7), trunk_mass_scale=jnp.asarray(1.1)
   )
   randomized = randomize.apply_to_model(model, params, robot)
@@ -116,9 +117,20 @@ def test_friction_and_mass_reach_mjx(physics):
   assert extra == pytest.approx(0.1 * trunk_mass * 9.81, rel=1e-3)
 
 
-def test_critic_vector_size():
-  vec = randomize.params_vector(randomize.nominal_params(PD, 1.0), PD)
-  assert vec.shape == (randomize.PARAMS_VECTOR_SIZE,) == (42,)
+def test_critic_vector_size_and_per_joint_torque_scale():
+  vec = randomize.params_vector(randomize.nominal_params(PD, 1.0, SCALE), PD, SCALE)
+  assert vec.shape == (randomize.params_vector_size(12),) == (42,)
+  np.testing.assert_array_equal(vec[1:13], 1.0)  # torque limit over the nominal one
+  # A robot whose knees have twice the nominal limit (as the Go2's 45 vs 24 N m): limits and ranges scale
+  # per actuator, the critic still sees 1 at nominal.
+  scale = np.tile([1.0, 1.0, 2.0], 4)
+  nominal = randomize.nominal_params(PD, 1.0, scale)
+  np.testing.assert_allclose(nominal.torque_limit, PD.torque_limit * scale)
+  np.testing.assert_allclose(randomize.params_vector(nominal, PD, scale)[1:13], 1.0)
+  tau = np.asarray(jax.vmap(lambda k: randomize.sample_params(randomize.RandomizationConfig(), PD, 1.0, k, scale))(
+      jax.random.split(jax.random.PRNGKey(0), 256)).torque_limit)
+  lo, hi = randomize.RandomizationConfig().torque_limit_range
+  assert np.all(tau[:, 2::3] >= 2 * lo) and np.all(tau[:, 2::3] <= 2 * hi) and np.all(tau[:, 0::3] <= hi)
 
 
 def test_bad_config_raises(robot):

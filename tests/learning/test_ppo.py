@@ -142,9 +142,8 @@ def test_teacher_loss_hand_computed():
 
 
 def test_teacher_weight_decays_linearly_to_zero():
-  from vqloco.training import ppo_loop  # noqa: PLC0415
-  from vqloco.training.config import TrainConfig  # noqa: PLC0415
+  from vqloco.learning import sharded_ppo  # noqa: PLC0415
 
-  cfg = TrainConfig().with_overrides(["ppo.teacher_coef=2.0", "ppo.teacher_iterations=10"])
-  weights = [float(ppo_loop.teacher_weight(cfg, jnp.int32(i))) for i in (0, 5, 10, 20)]
+  ppo = sharded_ppo.PPOConfig(teacher_coef=2.0, teacher_iterations=10)
+  weights = [float(sharded_ppo.teacher_weight(ppo, jnp.int32(i))) for i in (0, 5, 10, 20)]
   np.testing.assert_allclose(weights, [2.0, 1.0, 0.0, 0.0])

@@ -130,7 +130,7 @@ def test_standing_frame_feet_on_the_ground(shared_data, fk):
   assert clip.gait[0] == GAITS.index("stand")
   feet = np.asarray(kin.foot_positions(fk, clip.root_pos[0], clip.root_quat[0], clip.joint_pos[0]))
   # Measured: centres z = (0.0241, 0.0273, 0.0215, 0.0247) m -> sphere bottoms -3.5 .. +2.3 mm.
-  bottoms = feet[:, 2] - robot_lib.FOOT_RADIUS
+  bottoms = feet[:, 2] - 0.025  # the Max's foot sphere radius (assets/quadruped.xml)
   np.testing.assert_allclose(bottoms, 0.0, atol=0.01)
   # All four feet below the hips and spread like a standing robot (|y| ~ 0.15 m in the trunk frame).
   local = np.asarray(kin.foot_positions_in_trunk(fk, clip.joint_pos[0]))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco.motion import kinematics as kin
 
 RNG = np.random.default_rng(0)
@@ -162,9 +163,9 @@ def random_configurations(robot, n):
 
 
 def test_fk_reads_the_tree(fk, robot):
-  assert fk.body_names[0] == robot_lib.TRUNK_BODY
+  assert fk.body_names[0] == robots.MAX.trunk_body
   assert fk.num_bodies == 13
-  assert [fk.body_names[b] for b in fk.foot_bodies] == [f"{leg}_calf" for leg in robot_lib.LEG_NAMES]
+  assert [fk.body_names[b] for b in fk.foot_bodies] == [f"{leg}_calf" for leg in robots.MAX.legs]
   assert fk.body_index("FL_thigh") == 5  # trunk, FR hip/thigh/calf, FL hip, FL thigh
   with pytest.raises(ValueError, match="no body 'nose'"):
     fk.body_index("nose")

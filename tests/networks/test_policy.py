@@ -11,12 +11,12 @@ from brax.training.acme import running_statistics
 from vqloco import networks
 from vqloco.networks import vq
 
-P, F, C = 126, 60, 200  # s^p per the paper; F, C are placeholders for the env's layout
+P, F, C, A = 126, 60, 200, 12  # s^p and actions per the paper; F, C are placeholders for the env's layout
 
 
 @pytest.fixture(scope="module")
 def paper_nets():
-  nets = networks.make_vq_policy_networks(P, F, C)
+  nets = networks.make_vq_policy_networks(P, F, C, action_size=A)
   return nets, nets.init(jax.random.PRNGKey(0))
 
 
@@ -120,10 +120,10 @@ def test_make_observation_layouts_and_errors():
 
 def test_invalid_sizes_raise():
   with pytest.raises(ValueError, match="num_codes"):
-    networks.make_vq_policy_networks(4, 4, 4, num_codes=0)
+    networks.make_vq_policy_networks(4, 4, 4, 2, num_codes=0)
   with pytest.raises(ValueError, match="encoder_hidden"):
-    networks.make_vq_policy_networks(4, 4, 4, encoder_hidden=(16, -1))
+    networks.make_vq_policy_networks(4, 4, 4, 2, encoder_hidden=(16, -1))
   with pytest.raises(ValueError, match="init_std"):
-    networks.make_vq_policy_networks(4, 4, 4, init_std=0.0)
+    networks.make_vq_policy_networks(4, 4, 4, 2, init_std=0.0)
   with pytest.raises(ValueError, match="activation"):
-    networks.make_vq_policy_networks(4, 4, 4, activation="gelu2")
+    networks.make_vq_policy_networks(4, 4, 4, 2, activation="gelu2")

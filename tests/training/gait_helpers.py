@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 from vqloco import cli, training
-from vqloco.training import demos, gait, gait_config, imitation
+from vqloco.training import demo_pairs as demos, gait, gait_config, imitation
 
 # The same tiny stage-1 setup as tests/training/test_imitation_training.py (shared compilation cache).
 STAGE1_CLIPS = "builtin:stand,walk_straight"

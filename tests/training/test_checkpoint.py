@@ -318,7 +318,7 @@ def toy_iteration(state: dict) -> tuple[dict, jnp.ndarray]:
 
 def run_toy(run_dir, until: int, *, resume: bool) -> dict:
   """A host loop as the trainer runs it: iterate, log every iteration, checkpoint every 2."""
-  from vqloco.training import logging as log_lib
+  from vqloco.training import metrics_log as log_lib
 
   state = {"w": jnp.ones(4), "key": jax.random.key(0), "iteration": jnp.int32(0)}
   start = 0

@@ -14,7 +14,7 @@ def test_defaults_carry_the_paper_values():
   assert (cfg.vq.alpha, cfg.vq.beta) == (1.0, 0.25)
   assert (cfg.network.latent_size, cfg.network.num_codes) == (32, 256)
   assert cfg.network.encoder_hidden == (256, 256) and cfg.network.decoder_hidden == (256, 256)
-  assert cfg.action_space == "delta_qdot"
+  assert not hasattr(cfg, "action_space")  # the env config holds the actuation (one place)
   assert not cfg.vq.ema and not cfg.vq.dead_code_reinit  # beyond-paper options are off by default
 
 
@@ -33,14 +33,14 @@ def test_with_overrides_parses_values_by_field_type():
   base = training.TrainConfig()
   cfg = base.with_overrides([
       "num_envs=128", "ppo.learning_rate=1e-3", "ema=true", "decoder_hidden=64,32",
-      "value_clip_eps=0.2", "action_space=delta_q", "lr_schedule=linear", "checkpoint_every=5",
+      "value_clip_eps=0.2", "lr_schedule=linear", "checkpoint_every=5",
   ])
   assert cfg.ppo.num_envs == 128 and isinstance(cfg.ppo.num_envs, int)
   assert cfg.ppo.learning_rate == 1e-3
   assert cfg.vq.ema is True
   assert cfg.network.decoder_hidden == (64, 32)
   assert cfg.ppo.value_clip_eps == 0.2
-  assert cfg.action_space == "delta_q" and cfg.ppo.lr_schedule == "linear" and cfg.checkpoint_every == 5
+  assert cfg.ppo.lr_schedule == "linear" and cfg.checkpoint_every == 5
   assert cfg.with_overrides(["value_clip_eps=none"]).ppo.value_clip_eps is None
   assert base.ppo.num_envs == 256  # the original is untouched
   loss = cfg.loss_config()
@@ -73,7 +73,6 @@ def test_unknown_key_names_the_key_and_suggests():
     ("num_codes=0", "network.num_codes"),
     ("encoder_hidden=256,-1", "network.encoder_hidden"),
     ("checkpoint_every=-2", "checkpoint_every"),
-    ("action_space=torque", "action_space"),
     ("lr_schedule=cosine", "ppo.lr_schedule"),
 ])
 def test_bad_values_name_the_key(override, key):

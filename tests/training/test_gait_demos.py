@@ -13,7 +13,7 @@ import vqloco  # noqa: F401
 from tests.training import gait_helpers as helpers
 from vqloco import cli
 from vqloco.motion.clip import GAITS
-from vqloco.training import demos
+from vqloco.training import demo_pairs as demos
 
 
 @pytest.fixture(scope="module")
@@ -89,18 +89,18 @@ def test_gait_balanced_demo_sampling_draws_every_gait_equally():
   import jax
   import jax.numpy as jnp
 
-  from vqloco.training import gait_loop
+  from vqloco.training import gait_ppo
 
   gait = np.array([0] * 90 + [2] * 9 + [4] * 1)  # stand-dominated, like a weak tracker's demos
-  assert gait_loop.demo_sampling_cdf(gait, balance_gaits=False) is None
-  cdf = gait_loop.demo_sampling_cdf(gait, balance_gaits=True)
+  assert gait_ppo.demo_sampling_cdf(gait, balance_gaits=False) is None
+  cdf = gait_ppo.demo_sampling_cdf(gait, balance_gaits=True)
   np.testing.assert_allclose(cdf[[89, 98, 99]], [1 / 3, 2 / 3, 1.0], atol=1e-6)
-  pairs = gait_loop.DemoPairs(jnp.zeros((100, 3)), jnp.zeros((100, 2)), jnp.asarray(cdf))
-  index = np.asarray(gait_loop.sample_demo_indices(pairs, jax.random.PRNGKey(0), (30000,)))
+  pairs = gait_ppo.DemoPairs(jnp.zeros((100, 3)), jnp.zeros((100, 2)), jnp.asarray(cdf))
+  index = np.asarray(gait_ppo.sample_demo_indices(pairs, jax.random.PRNGKey(0), (30000,)))
   assert index.min() >= 0 and index.max() <= 99
   share = np.bincount(gait[index], minlength=5)[[0, 2, 4]] / index.size
   np.testing.assert_allclose(share, [1 / 3] * 3, atol=0.015)
-  uniform = np.asarray(gait_loop.sample_demo_indices(pairs._replace(cdf=None), jax.random.PRNGKey(0), (30000,)))
+  uniform = np.asarray(gait_ppo.sample_demo_indices(pairs._replace(cdf=None), jax.random.PRNGKey(0), (30000,)))
   assert abs(np.mean(gait[uniform] == 0) - 0.9) < 0.015
 
 
@@ -108,7 +108,7 @@ def test_kickstart_draws_can_balance_the_commanded_heights():
   import jax
   import jax.numpy as jnp
 
-  from vqloco.training import gait, gait_config, gait_loop
+  from vqloco.training import gait, gait_config, gait_ppo
 
   n = 200
   height = np.array([0.3] * 180 + [0.5] * 18 + [0.1] * 2, np.float32)  # few sit commands, as recorded
@@ -125,8 +125,8 @@ def test_kickstart_draws_can_balance_the_commanded_heights():
                                                  Path("d.npz"), num_codes=8))
 
   def draw(pairs):
-    batch = jax.vmap(lambda _: gait_loop.kickstart_minibatches(pairs, jax.random.PRNGKey(0), (4, 7500), 1.0),
-                     axis_name=gait_loop.AXIS)(jnp.zeros(1))
+    batch = jax.vmap(lambda _: gait_ppo.kickstart_minibatches(pairs, jax.random.PRNGKey(0), (4, 7500), 1.0),
+                     axis_name=gait_ppo.AXIS)(jnp.zeros(1))
     return np.bincount(np.asarray(batch.code).reshape(-1), minlength=8)[[1, 3, 5]] / 30000
 
   np.testing.assert_allclose(draw(balanced), [1 / 3] * 3, atol=0.015)  # sit, walk, jump

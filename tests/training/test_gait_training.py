@@ -23,8 +23,8 @@ from vqloco import networks, robot as robot_lib
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
 from vqloco.envs import imitation as imitation_env
-from vqloco.training import checkpoint, gait, gait_config, gait_loop, policy_io
-from vqloco.training import logging as logging_lib
+from vqloco.training import checkpoint, gait, gait_config, gait_ppo, policy_io
+from vqloco.training import metrics_log as logging_lib
 
 TIMING = ("train/env_steps_per_s", "train/walltime_s", "host/cpu_steal_fraction")
 
@@ -75,7 +75,7 @@ def test_gait_run_directory_is_self_describing(runs):
   assert run.stage1["step"] == 2 and run.stage1["network_kwargs"]["num_codes"] == 8
   assert run.demos["pairs"] > 0 and run.network_kwargs["context_size"] == 6
   assert run.network_kwargs["critic_size"] == 179 and run.discriminator_kwargs["proprio_size"] == 126
-  stage1_space = policy_io.load_run_config(helpers.stage1_run()).train.action_space
+  stage1_space = policy_io.load_run_config(helpers.stage1_run()).env.action_space
   assert run.env.action_space is robot_lib.ActionSpace(stage1_space)
   assert checkpoint.all_steps(a) == [2, 4]
   metrics = logging_lib.read_metrics(a)
@@ -189,8 +189,8 @@ def train_toy(iterations: int = 40, num_devices: int = 1, overrides: tuple[str, 
       ["num_envs=16", "unroll_length=8", "ppo.num_minibatches=2", "ppo.update_epochs=4", "amp.num_minibatches=2",
        "ppo.learning_rate=3e-3", "ppo.lr_schedule=constant", "ppo.entropy_coef=0",
        "ppo.normalize_observations=false", f"ppo.num_devices={num_devices}", *overrides])
-  trainer = gait_loop.make_gait_train(config, ToyContextEnv(code_actions, p), nets, disc_nets, frozen)
-  demo_pairs = gait_loop.DemoPairs(jnp.zeros((k, p)), code_actions)  # every code's action is "real": r_g is no hint
+  trainer = gait_ppo.make_gait_train(config, ToyContextEnv(code_actions, p), nets, disc_nets, frozen)
+  demo_pairs = gait_ppo.DemoPairs(jnp.zeros((k, p)), code_actions)  # every code's action is "real": r_g is no hint
   if kickstart:  # demo k: the context that asks for code k, labelled with code k
     demo_pairs = demo_pairs._replace(code=jnp.arange(k), context=jnp.eye(k))
   state = trainer.init(jax.random.PRNGKey(1))

@@ -14,10 +14,11 @@ import pytest
 
 import vqloco
 from vqloco import cli, networks, training
+from vqloco import robot as robot_lib
 from vqloco.envs import imitation as imitation_env
 from vqloco.motion.clip import GAITS
 from vqloco.training import checkpoint, evaluate, imitation, policy_io
-from vqloco.training import logging as logging_lib
+from vqloco.training import metrics_log as logging_lib
 
 CLIPS = "builtin:stand,walk_straight"
 TINY = ["num_envs=2", "unroll_length=4", "num_minibatches=1", "update_epochs=1", "checkpoint_every=2",
@@ -63,7 +64,7 @@ def test_run_directory_is_self_describing(runs):
   assert run.train == training.TrainConfig().with_overrides(TINY)
   assert run.clip_names == ("stand", "walk_straight") and run.clip_sources == (CLIPS,)
   assert run.network_kwargs["num_codes"] == 8 and run.network_kwargs["proprio_size"] == 126
-  assert run.env.action_space.value == run.train.action_space
+  assert run.env.action_space is robot_lib.ActionSpace.DELTA_QDOT and not hasattr(run.train, "action_space")
   assert checkpoint.all_steps(a) == [2, 4]  # every checkpoint_every = 2 iterations
   extra = checkpoint.load_extra_json(a)
   assert extra["iteration"] == 4 and extra["env_steps"] == 4 * 2 * 4  # iterations x envs x unroll
@@ -212,6 +213,39 @@ def test_env_config_round_trips_through_json():
                                             "env.sampler.mode=uniform", "env.max_episode_steps=90"])
   assert over.randomization.friction_range == (1.0, 1.5) and over.sampler.mode.value == "uniform"
   assert over.max_episode_steps == 90
+
+
+def test_set_env_action_space_reaches_the_env(tiny_env):
+  """``--set env.action_space=delta_q`` (and the older spelling ``--set action_space=delta_q``, or a config
+  file's top-level ``action_space``) lands in the env config the run records and the env is built from; the
+  training config has no action space to overwrite it with."""
+  clips = [tiny_env.library.clip(i) for i in range(tiny_env.library.num_clips)]
+  for extra in (["--set", "env.action_space=delta_q"], ["--set", "action_space=delta_q"]):
+    args = cli.build_parser().parse_args(["train-imitation", "--out", "unused"] + extra + sum(
+        (["--set", s] for s in TINY), []))
+    train, env_config = imitation.load_configs(args.config, args.set)
+    _, run = imitation.make_run(train, env_config, clips, (CLIPS,))
+    assert run.to_dict()["env"]["action_space"] == "delta_q" and "action_space" not in run.to_dict()["train"]
+    env = policy_io.make_env(clips, policy_io.RunConfig.from_dict(run.to_dict()).env)
+    assert env.config.action_space is robot_lib.ActionSpace.DELTA_Q
+  _, env_config = imitation.load_configs(None, ["env.action_scale=2"])
+  assert env_config.action_space is robot_lib.ActionSpace.DELTA_QDOT  # the paper's default otherwise
+  with pytest.raises(ValueError, match="config env.action_space: expected one of"):
+    imitation.load_configs(None, ["action_space=torque"])
+
+
+def test_format_1_run_configs_read_with_the_action_space_in_the_env():
+  """Runs saved before the env config held the action space (format 1: ``train.action_space``) still load."""
+  current = imitation.make_run(training.TrainConfig(), dataclasses.replace(
+      imitation_env.default_config(), action_space="delta_q"), [], ())[1].to_dict()
+  old = json.loads(json.dumps(current))
+  old["format"] = 1
+  old["train"]["action_space"] = old["env"]["action_space"]
+  assert policy_io.upgrade_run_config(old) == current and old["format"] == 1  # the input is not modified
+  assert policy_io.RunConfig.from_dict(old).env.action_space is robot_lib.ActionSpace.DELTA_Q
+  assert checkpoint.config_differences(policy_io.upgrade_run_config(old), current) == []
+  with pytest.raises(ValueError, match="reads formats"):
+    policy_io.RunConfig.from_dict({**current, "format": 7})
 
 
 def test_config_files_json_and_toml(tmp_path):

@@ -17,7 +17,8 @@ from flax import struct
 from jax.sharding import PartitionSpec as P
 
 from vqloco import networks, training
-from vqloco.training import ppo_loop
+from vqloco.learning import sharded_ppo
+from vqloco.training import imitation_ppo
 
 ARENA = 2.0  # m, leaving |p|_inf > ARENA terminates
 EPISODE_STEPS = 16  # truncation after this many steps
@@ -174,10 +175,10 @@ def test_sampler_hook_sees_the_finished_episodes(learned):
 def test_rollout_bootstraps_truncation_from_the_true_final_observation(learned):
   trainer, state, _ = learned
   cfg = trainer.config.with_overrides(["unroll_length=40"])  # > EPISODE_STEPS: ends inside the unroll
-  specs = ppo_loop.state_specs(state)
+  specs = sharded_ppo.state_specs(state)
   fn = jax.jit(jax.shard_map(
-      lambda s: ppo_loop.rollout(cfg, trainer.nets, trainer.env, s.learner, s, jax.random.PRNGKey(3)),
-      mesh=trainer.mesh, in_specs=(specs,), out_specs=(specs, P(None, ppo_loop.AXIS)), check_vma=False,
+      lambda s: imitation_ppo.rollout(cfg, trainer.nets, trainer.env, s.learner, s, jax.random.PRNGKey(3)),
+      mesh=trainer.mesh, in_specs=(specs,), out_specs=(specs, P(None, sharded_ppo.AXIS)), check_vma=False,
   ))
   _, data = jax.device_get(fn(state))
   trunc, term = data.truncation, data.termination
@@ -189,7 +190,7 @@ def test_rollout_bootstraps_truncation_from_the_true_final_observation(learned):
   # At truncations the bootstrap is V of the pre-reset state: p_f = p + STEP clip(a), t = EPISODE_STEPS.
   t_idx, e_idx = np.nonzero(trunc)
   p = data.obs.proprio[t_idx, e_idx]
-  p_final = p + STEP * np.clip(data.action[t_idx, e_idx], -1, 1)
+  p_final = p + STEP * np.clip(data.policy.action[t_idx, e_idx], -1, 1)
   to_goal = data.obs.future[t_idx, e_idx] + p - p_final
   final = networks.Observation(p_final, to_goal, np.concatenate([p_final, to_goal, np.ones((len(p), 1))], 1))
   expected = trainer.nets.value_apply(state.learner.params, state.learner.normalizer, final)
@@ -258,8 +259,8 @@ def test_adaptive_learning_rate_rule():
 
 def test_minibatch_labels_are_balanced_and_device_count_independent():
   key, unroll, num_mb = jax.random.PRNGKey(5), 6, 4
-  whole = np.asarray(ppo_loop.minibatch_labels(key, jnp.arange(8), unroll, num_mb))  # [T, 8 envs]
-  halves = [np.asarray(ppo_loop.minibatch_labels(key, jnp.arange(4) + 4 * d, unroll, num_mb)) for d in (0, 1)]
+  whole = np.asarray(sharded_ppo.minibatch_labels(key, jnp.arange(8), unroll, num_mb))  # [T, 8 envs]
+  halves = [np.asarray(sharded_ppo.minibatch_labels(key, jnp.arange(4) + 4 * d, unroll, num_mb)) for d in (0, 1)]
   np.testing.assert_array_equal(whole, np.concatenate(halves, axis=1))
   for block in halves:  # each "device" holds 4 envs * 6 steps / 4 minibatches = 6 samples per minibatch
     np.testing.assert_array_equal(np.bincount(block.ravel(), minlength=num_mb), [6, 6, 6, 6])

@@ -14,10 +14,9 @@ from matplotlib.figure import Figure
 
 from vqloco.analysis import codebook
 from vqloco.analysis.rollouts import CodeRollout
-from vqloco.motion.clip import GAITS
-from vqloco.robot import JOINT_NAMES
+from vqloco.motion.gaits import GAIT_COLORS, GAITS  # noqa: F401  (GAIT_COLORS re-exported)
+from vqloco import robots
 
-GAIT_COLORS: tuple[str, ...] = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange")
 UNUSED_COLOR = "lightgrey"
 
 
@@ -111,20 +110,26 @@ def plot_transitions(
   return fig
 
 
-def plot_code_rollout(rollout: CodeRollout, joints: Sequence[str] = JOINT_NAMES[:3]) -> Figure:
+def plot_code_rollout(
+    rollout: CodeRollout, joints: Sequence[str] | None = None, robot: str = robots.DEFAULT_ROBOT
+) -> Figure:
   """Trunk height, forward/lateral travel and chosen joint angles of a code-sequence rollout, with the
   code switches marked and the steps where the robot had fallen shaded.
 
   Args:
     rollout: :func:`vqloco.analysis.rollouts.rollout_code_sequence`'s result.
-    joints: names of the joints to plot (``vqloco.robot.JOINT_NAMES``).
+    joints: names of the joints to plot (the robot spec's; default: its first leg's).
+    robot: the registered robot of the rollout (vqloco.robots).
 
   Raises:
     ValueError: an unknown joint name.
   """
-  unknown = [j for j in joints if j not in JOINT_NAMES]
+  spec = robots.get_spec(robot)
+  names = spec.joint_names
+  joints = names[: spec.joints_per_leg] if joints is None else joints
+  unknown = [j for j in joints if j not in names]
   if unknown:
-    raise ValueError(f"unknown joint(s) {unknown}; joints are {list(JOINT_NAMES)}")
+    raise ValueError(f"unknown joint(s) {unknown}; joints are {list(names)}")
   t = np.arange(rollout.qpos.shape[0]) * rollout.control_dt
   fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True, constrained_layout=True)
   axes[0].plot(t, rollout.root_pos[:, 2], color="k")
@@ -134,7 +139,7 @@ def plot_code_rollout(rollout: CodeRollout, joints: Sequence[str] = JOINT_NAMES[
   axes[1].set_ylabel("travel (m)")
   axes[1].legend(fontsize=8)
   for name in joints:
-    axes[2].plot(t, rollout.joint_pos[:, JOINT_NAMES.index(name)], label=name)
+    axes[2].plot(t, rollout.joint_pos[:, names.index(name)], label=name)
   axes[2].set(xlabel="time (s)", ylabel="joint angle (rad)")
   axes[2].legend(fontsize=8)
   segments = codebook.code_segments(rollout.codes)

@@ -25,11 +25,11 @@ import numpy as np
 from vqloco import networks
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
+from vqloco.motion import gaits
 from vqloco.motion.clip import MotionClip, MotionLibrary
 from vqloco.motion.sampling import sample_reference
 from vqloco.training import evaluate, imitation, policy_io
 
-STAND_HEIGHT_M = 0.3  # height of the (unused) stage-2 target; the decoder never sees it
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -221,7 +221,8 @@ def make_decoder_rollout(
   proprio_size, future_size, critic_size = nets.observation_sizes
 
   def run(params, normalizer, codes, heading):
-    command = jnp.stack([heading, jnp.zeros(()), jnp.asarray(STAND_HEIGHT_M)])
+    # the (unused) stage-2 target; the decoder never sees it
+    command = jnp.stack([heading, jnp.zeros(()), jnp.asarray(gaits.WALK_HEIGHT)])
     state = env.reset_external(jax.random.PRNGKey(0), command, heading)
     no_sit = jnp.zeros((), bool)
 

@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vqloco.envs.gait_activation import HEIGHT_CLASS_NAMES, TARGET_HEIGHTS
+from vqloco.motion.gaits import HEIGHT_BOUNDARIES, HEIGHT_CLASS_NAMES, TARGET_HEIGHTS
 
 MARKER_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z")
-WALK_Z, SIT_Z, JUMP_Z = 0.3, 0.1, 0.5  # stick heights of the scripted paths, m
+SIT_Z, WALK_Z, JUMP_Z = TARGET_HEIGHTS  # stick heights of the scripted paths: the classes' targets, m
 
 # Waypoints (t s, x m, y m, z m) of the scripted paths; the stick moves linearly between them.
 _SCRIPTS: dict[str, tuple[tuple[float, float, float, float], ...]] = {
@@ -71,7 +71,7 @@ class StickConfig:
   smoothing_s: float = 0.2
   max_speed: float = 3.0
   min_speed: float = 0.1
-  height_boundaries: tuple[float, ...] = (0.2, 0.4)
+  height_boundaries: tuple[float, ...] = HEIGHT_BOUNDARIES
   hysteresis: float = 0.05
   target_heights: tuple[float, ...] = TARGET_HEIGHTS
   initial_direction: float = 0.0

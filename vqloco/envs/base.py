@@ -1,4 +1,5 @@
-"""MJX stepping of the quadruped under PD control: the physics core every env builds on.
+"""MJX stepping of a quadruped (any registered robot, vqloco.robots) under PD control: the physics core every
+env builds on.
 
 One *control step* holds PD targets (q*, q̇*) for ``n_substeps`` physics steps; the torque is recomputed
 from the current q, q̇ at every substep and clipped to the per-env torque limit (vqloco.robot).
@@ -16,6 +17,7 @@ from brax.envs import base as brax_env
 from flax import struct
 
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco._runtime import import_mjx
 
 mjx = import_mjx()
@@ -23,16 +25,18 @@ mjx = import_mjx()
 
 @struct.dataclass
 class PDParams:
-  """Per-env PD parameters (randomizable). Each field is [12] (or broadcastable to it)."""
+  """Per-env PD parameters (randomizable). Each field is [J] (or broadcastable to it)."""
 
   kp: jnp.ndarray
   kd: jnp.ndarray
   torque_limit: jnp.ndarray
 
   @classmethod
-  def nominal(cls, config: robot_lib.PDConfig) -> "PDParams":
-    ones = jnp.ones(robot_lib.NUM_JOINTS)
-    return cls(kp=config.kp * ones, kd=config.kd * ones, torque_limit=config.torque_limit * ones)
+  def nominal(cls, config: robot_lib.PDConfig, robot: robot_lib.RobotModel) -> "PDParams":
+    """The un-randomized gains and per-actuator torque limits (the nominal limit times the spec's scale)."""
+    ones = jnp.ones(robot.num_joints)
+    return cls(kp=config.kp * ones, kd=config.kd * ones,
+               torque_limit=config.torque_limit * jnp.asarray(robot.torque_scale, jnp.float32))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,24 +60,42 @@ class Physics:
     return self.pd.control_dt
 
   def joint_angles(self, data: "mjx.Data") -> jnp.ndarray:
-    """[..., 12] joint angles, rad."""
+    """[..., J] joint angles, rad."""
     return data.qpos[..., self.robot.joint_qpos_adr]
 
   def joint_velocities(self, data: "mjx.Data") -> jnp.ndarray:
-    """[..., 12] joint velocities, rad/s."""
+    """[..., J] joint velocities, rad/s."""
     return data.qvel[..., self.robot.joint_qvel_adr]
 
 
 def make_physics(
-    pd: robot_lib.PDConfig | None = None, model: mujoco.MjModel | None = None
+    pd: robot_lib.PDConfig | None = None, model: mujoco.MjModel | None = None,
+    robot: robots.RobotSpec | str = robots.DEFAULT_ROBOT,
 ) -> Physics:
-  """Builds the MJX physics for ``model`` (default: the flat-ground scene)."""
-  pd = pd or robot_lib.PDConfig()
-  model = model if model is not None else robot_lib.load_model()
-  robot = robot_lib.make_robot(model)
+  """Builds the MJX physics of ``robot`` (a spec or registered name) for ``model`` (default: its flat-ground
+  scene) with PD config ``pd`` (default: the robot's gains)."""
+  spec = robots.get_spec(robot)
+  pd = pd or robot_lib.pd_config_for(spec)
+  model = model if model is not None else robot_lib.load_model(spec=spec)
+  robot = robot_lib.make_robot(model, spec)
   return Physics(
       robot=robot, mjx_model=mjx.put_model(model), pd=pd, n_substeps=robot.substeps(pd.control_dt)
   )
+
+
+def physics_for(config, physics: Physics | None = None) -> Physics:
+  """``physics`` (default: built for the env config's robot and PD config), checked against an env ``config``
+  (vqloco.envs.env_config.RobotEnvConfig).
+
+  Raises:
+    ValueError: ``physics`` is of another robot or PD config than ``config``.
+  """
+  physics = physics or make_physics(config.pd, robot=config.robot)
+  if physics.pd != config.pd:
+    raise ValueError(f"physics PD config {physics.pd} differs from the env config's {config.pd}")
+  if physics.robot.spec.name != config.robot:
+    raise ValueError(f"physics of robot {physics.robot.spec.name!r}, the env config is for {config.robot!r}")
+  return physics
 
 
 def make_data(physics: Physics, qpos: jnp.ndarray, qvel: jnp.ndarray | None = None) -> "mjx.Data":
@@ -98,7 +120,7 @@ def step_pd(
   Args:
     physics: static physics description.
     data: MJX data of one env (vmap for a batch).
-    q_target, qd_target: [12] PD targets held over the control step.
+    q_target, qd_target: [J] PD targets held over the control step.
     pd_params: per-env gains and torque limit.
     xfrc_applied: optional [nbody, 6] external force/torque (world frame) held over the step.
 
@@ -167,7 +189,7 @@ class RobotEnv(brax_env.Env):
 
   @property
   def action_size(self) -> int:
-    return robot_lib.NUM_JOINTS
+    return self._physics.robot.num_joints
 
   @property
   def backend(self) -> str:

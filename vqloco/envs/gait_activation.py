@@ -16,12 +16,12 @@ discriminator's parameters, so the training loop adds γ·r_g; this env returns 
 
 Observations ``obs``:
 
-* ``"state"`` [126] sᵖ, exactly stage 1's proprioception (vqloco.envs.observations: proprio states t−2..t
+* ``"state"`` [P] sᵖ (126 for a 12-joint robot), exactly stage 1's proprioception (vqloco.envs.observations: proprio states t−2..t
   [3×30], previous actions t−3..t−1 [3×12]);
 * ``"context"`` [6] sᶜ: the root's horizontal linear velocity in the robot's heading frame (2, m/s; x forward
   along the facing direction, y left), the root height (1, m), the target horizontal velocity
   vᵈ (cos(θᵈ − θ), sin(θᵈ − θ)) in the same heading frame (2, m/s), the target height (1, m);
-* ``"privileged_state"`` [179] critic input: sᵖ ⊕ sᶜ ⊕ stage 1's privileged block
+* ``"privileged_state"`` [P + 6 + 47 for 12 joints] critic input: sᵖ ⊕ sᶜ ⊕ stage 1's privileged block
   (vqloco.envs.observations.compute_privileged: heading-frame root velocity [3], root height [1], a clock [1],
   domain parameters [42]) whose clock is here the time left until the next target re-sample / the longest
   interval, in [0, 1] (1 under external targets).
@@ -48,11 +48,12 @@ import numpy as np
 from brax.envs import base as brax_env
 from flax import struct
 
-from vqloco import robot as robot_lib
 from vqloco._runtime import import_mjx
 from vqloco.envs import base, env_config, observations, randomize
 from vqloco.envs import obstacles as obstacles_lib
 from vqloco.motion import kinematics as kin
+from vqloco.motion import gaits
+from vqloco.motion.gaits import HEIGHT_CLASS_NAMES, TARGET_HEIGHTS  # noqa: F401  (re-exported)
 from vqloco.rewards import context as context_lib
 from vqloco.rewards.imitation import scale_rewards
 
@@ -60,8 +61,6 @@ mjx = import_mjx()
 
 TERMINATION_REASONS: tuple[str, ...] = ("ground_contact", "tilt", "non_finite")
 TRUNCATION_REASONS: tuple[str, ...] = ("time_limit",)
-TARGET_HEIGHTS: tuple[float, ...] = (0.1, 0.3, 0.5)  # m: sit, walk/run, jump
-HEIGHT_CLASS_NAMES: tuple[str, ...] = ("sit", "walk_run", "jump")
 CONTEXT_SIZE = 6
 CONTEXT_TARGET_HEIGHT = 5  # index of the target height in s^c (compute_context)
 COMMAND_SIZE = 3  # (direction rad, speed m/s, height m)
@@ -127,7 +126,7 @@ class GaitTerminationConfig:
 
   early_termination: bool = True
   ground_contact_eps: float = 0.005
-  sit_height_threshold: float = 0.2
+  sit_height_threshold: float = gaits.SIT_BELOW
   sit_grace_s: float = 1.0
   max_tilt_rad: float = 0.5 * math.pi
 
@@ -269,10 +268,9 @@ class GaitActivationEnv(base.RobotEnv):
     """Builds the env from ``config`` (default: :func:`default_gait_config`) and MJX ``physics`` (default: the
     flat-ground scene with ``config.pd``; its PD config must match)."""
     self._config = config = config or default_gait_config()
-    self._physics = physics = physics or base.make_physics(config.pd)
-    if physics.pd != config.pd:
-      raise ValueError(f"physics PD config {physics.pd} differs from the env config's {config.pd}")
+    self._physics = physics = base.physics_for(config, physics)
     robot = self._robot = physics.robot
+    self._layout = observations.ObservationLayout(robot.num_joints)
     if robot.floor_geom_id is None:
       raise ValueError("the gait-activation env needs an MJCF with a 'floor' geom (use the scene)")
     randomize.check_friction_range(config.randomization, robot)
@@ -291,11 +289,11 @@ class GaitActivationEnv(base.RobotEnv):
 
   @property
   def observation_size(self) -> dict[str, tuple[int]]:
-    proprio = observations.PROPRIO_SIZE
+    proprio = self._layout.proprio_size
     return {
         "state": (proprio,),
         "context": (CONTEXT_SIZE,),
-        "privileged_state": (proprio + CONTEXT_SIZE + observations.PRIVILEGED_EXTRA_SIZE,),
+        "privileged_state": (proprio + CONTEXT_SIZE + self._layout.privileged_size,),
     }
 
   # ----------------------------------------------------------------------------------------- targets
@@ -367,7 +365,7 @@ class GaitActivationEnv(base.RobotEnv):
     context = compute_context(root_quat, lin_vel, root_pos[2], targets)
     privileged = observations.compute_privileged(
         root_pos, root_quat, lin_vel, self._target_clock(targets),
-        randomize.params_vector(domain, self._config.pd),
+        randomize.params_vector(domain, self._config.pd, self._robot.torque_scale),
     )
     obs = {"state": proprio, "context": context,
            "privileged_state": jnp.concatenate([proprio, context, privileged])}
@@ -411,9 +409,11 @@ class GaitActivationEnv(base.RobotEnv):
     r = robot.root_qpos_adr
     qpos = self._home_qpos.at[r + 3 : r + 7].set(kin.quat_from_yaw(yaw))
     data = mjx.kinematics(self._physics.mjx_model, self._template.replace(qpos=qpos))
-    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain)
-    proprio = jnp.tile(observations.proprio_from_state(robot, data.qpos, data.qvel)[None], (3, 1))
-    actions = jnp.zeros((observations.HISTORY_STEPS, robot_lib.NUM_JOINTS))
+    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
+                                     robot.torque_scale)
+    proprio = jnp.tile(observations.proprio_from_state(robot, data.qpos, data.qvel)[None],
+                       (self._layout.history, 1))
+    actions = jnp.zeros((self._layout.history, robot.num_joints))
     obs = self._observe(data, targets, proprio, actions, domain)
     zero = jnp.zeros(())
     return GaitActivationState(
@@ -443,17 +443,6 @@ class GaitActivationEnv(base.RobotEnv):
     yaw = targets.direction if heading is None else jnp.asarray(heading, jnp.float32)
     return self._new_episode(rng, targets, yaw)
 
-  def _advance_physics(
-      self, state: GaitActivationState, action: jnp.ndarray, key: jax.Array
-  ) -> tuple["mjx.Data", randomize.DomainParams]:
-    """One control step of physics under latency, push and randomized model; kinematics refreshed."""
-    cfg = self._config
-    return randomize.step_randomized(
-        self._physics, cfg.randomization, state.pipeline_state, state.action_history, action, state.domain,
-        state.episode.length, key, action_space=cfg.action_space, action_scale=cfg.action_scale,
-        prior_gain=cfg.action_prior_gain,
-    )
-
   def _score(
       self, state: GaitActivationState, data: "mjx.Data"
   ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], jnp.ndarray]:
@@ -475,7 +464,7 @@ class GaitActivationEnv(base.RobotEnv):
   def step(self, state: GaitActivationState, action: jnp.ndarray) -> GaitActivationState:
     """One control step, with auto-reset of a done env (see module docstring)."""
     key_push, key_targets, key_reset, key_next = jax.random.split(state.key, 4)
-    data, domain = self._advance_physics(state, action, key_push)
+    data, domain = randomize.step_env_physics(self._physics, self._config, state, action, key_push)
     terms, context_metrics, flags, since_sit = self._score(state, data)
     scaled = scale_rewards(terms, self._config.reward.scales)
     reward = sum(scaled.values())

@@ -165,12 +165,36 @@ class ImitationState(brax_env.State):
 def metric_names() -> tuple[str, ...]:
   """Names of the per-step metrics in ``State.metrics``."""
   return (
-      tuple(f"reward/{n}" for n in rewards.REWARD_NAMES + rewards.FOOT_SLIP_REWARD_NAMES)
+      tuple(f"reward/{n}" for n in rewards.imitation_reward_table(
+          rewards.ImitationRewardConfig(), rewards.FootSlipRewardConfig()))
       + ("reward/total", "reward/imitation", "env/stance_slip_speed")
       + tuple(f"termination/{r}" for r in TERMINATION_REASONS)
       + tuple(f"truncation/{r}" for r in TRUNCATION_REASONS)
       + ("episode/done", "episode/normalized_return", "episode/length")
   )
+
+
+@struct.dataclass
+class StepScore:
+  """What one control step scored (one env).
+
+  Attributes:
+    rewards: ``{name: []}`` every term of the reward table, scaled (logged as ``reward/<name>``).
+    imitation_reward: [] the sum of the terms that count toward the normalized imitation return.
+    reward: [] the training reward: that plus the shaping terms.
+    terminations: ``{reason: bool []}`` early-termination tests (ET switch and non-finite physics applied).
+    truncations: ``{reason: bool []}`` the clip-end and time-limit tests at the new clip time.
+    future: the future references [K] at the new clip time (for the observation).
+    stance_slip_speed: [] the stance feet's mean contact-point slip speed, m/s.
+  """
+
+  rewards: dict
+  imitation_reward: jnp.ndarray
+  reward: jnp.ndarray
+  terminations: dict
+  truncations: dict
+  future: ReferenceState
+  stance_slip_speed: jnp.ndarray
 
 
 def _select(pred: jnp.ndarray, on_true, on_false):
@@ -197,13 +221,14 @@ class ImitationEnv(base.RobotEnv):
         vqloco.motion.labels.detect_jump_apexes of each clip).
     """
     self._config = config = config or default_config()
-    self._physics = physics = physics or base.make_physics(config.pd)
-    if physics.pd != config.pd:
-      raise ValueError(f"physics PD config {physics.pd} differs from the env config's {config.pd}")
+    self._physics = physics = base.physics_for(config, physics)
     robot = self._robot = physics.robot
+    self._layout = observations.ObservationLayout(robot.num_joints, len(config.future_offsets_s))
     if robot.floor_geom_id is None:
       raise ValueError("the imitation env needs an MJCF with a 'floor' geom (use the scene, not the robot)")
     randomize.check_friction_range(config.randomization, robot)
+    if library.robot != robot.spec.name:
+      raise ValueError(f"the motion library is for robot {library.robot!r}, the env config for {robot.spec.name!r}")
     self._lib = library
     if apex_frames is None:
       apex_frames = [labels_lib.detect_jump_apexes(library.clip(i)) for i in range(library.num_clips)]
@@ -219,6 +244,8 @@ class ImitationEnv(base.RobotEnv):
     self._ref_box_low = jnp.asarray(heights, jnp.float32)  # [N, 5] trunk and thighs
     self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
     self._offsets = jnp.asarray((0.0,) + tuple(config.future_offsets_s), jnp.float32)
+    self._reward_table = rewards.imitation_reward_table(config.reward, config.foot_slip)
+    self._max_imitation_reward = float(sum(t.scale for t in self._reward_table.values() if t.imitation))
 
   @property
   def config(self) -> ImitationEnvConfig:
@@ -233,12 +260,13 @@ class ImitationEnv(base.RobotEnv):
     return self._apexes
 
   @property
+  def layout(self) -> observations.ObservationLayout:
+    """The named layout of this env's observations."""
+    return self._layout
+
+  @property
   def observation_size(self) -> dict[str, tuple[int]]:
-    k = len(self._config.future_offsets_s)
-    return {
-        "state": (observations.policy_obs_size(k),),
-        "privileged_state": (observations.critic_obs_size(k),),
-    }
+    return {"state": (self._layout.policy_size,), "privileged_state": (self._layout.critic_size,)}
 
   # ----------------------------------------------------------------------------------------- building blocks
 
@@ -306,9 +334,18 @@ class ImitationEnv(base.RobotEnv):
       obstacles: the jump obstacles there (:meth:`obstacles_at`).
       ref_ground_heights: [5] the reference's lowest trunk/thigh corners (:meth:`reference_ground_heights`).
     """
-    cfg = self._config.termination
     sim = self.tracking_features(data)
     terms = rewards.compute_imitation_terms(self._config.reward, sim, rewards.features_from_reference(ref))
+    return terms, self.compute_termination_flags(data, sim, ref, obstacles, ref_ground_heights)
+
+  def compute_termination_flags(
+      self, data: "mjx.Data", sim: rewards.TrackingFeatures, ref: ReferenceState,
+      obstacles: obstacles_lib.Obstacles, ref_ground_heights: jnp.ndarray,
+  ) -> dict[str, jnp.ndarray]:
+    """The early-termination tests ``{reason: bool []}`` (all reasons but ``non_finite``) of the sim state
+    ``data`` (its tracking features ``sim``) against the reference ``ref`` (arguments as
+    :meth:`compute_tracking`'s)."""
+    cfg = self._config.termination
     box_pos, box_rot = data.geom_xpos[self._boxes], data.geom_xmat[self._boxes]
     touching = obstacles_lib.boxes_touch_ground(  # trunk and thighs
         box_pos[:5], box_rot[:5], self._box_half[:5], cfg.ground_contact_eps
@@ -321,13 +358,12 @@ class ImitationEnv(base.RobotEnv):
           box_pos, box_rot, self._box_half, feet, self._foot_radius, obstacles
       )
     angle = kin.quat_angle_between(sim.root_quat, ref.root_quat)
-    flags = {
+    return {
         "ground_contact": jnp.any(touching & ~ref_touching),
         "root_position": jnp.linalg.norm(sim.root_pos - ref.root_pos) > cfg.max_root_position_error,
         "root_orientation": angle > cfg.max_root_angle_error,
         "obstacle": obstacle,
     }
-    return terms, flags
 
   def _observe(
       self,
@@ -341,7 +377,7 @@ class ImitationEnv(base.RobotEnv):
   ) -> dict[str, jnp.ndarray]:
     return observations.compute_observation(
         self._robot, data.qpos, data.qvel, future, observations.clip_phase(self._lib, clip_id, clip_time),
-        proprio_history, action_history, randomize.params_vector(domain, self._config.pd),
+        proprio_history, action_history, randomize.params_vector(domain, self._config.pd, self._robot.torque_scale),
     )
 
   def _references(
@@ -365,9 +401,11 @@ class ImitationEnv(base.RobotEnv):
     steps_left = jnp.maximum(jnp.floor((duration - clip_time) / dt + 1e-4), 1.0).astype(jnp.int32)
     ref, future = self._references(clip_id, clip_time)
     data = self.reference_data(ref)
-    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain)
-    proprio = jnp.tile(observations.proprio_from_state(self._robot, data.qpos, data.qvel)[None], (3, 1))
-    actions = jnp.zeros((observations.HISTORY_STEPS, robot_lib.NUM_JOINTS))
+    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
+                                     self._robot.torque_scale)
+    proprio = jnp.tile(observations.proprio_from_state(self._robot, data.qpos, data.qvel)[None],
+                       (self._layout.history, 1))
+    actions = jnp.zeros((self._layout.history, self._robot.num_joints))
     obs = self._observe(data, future, clip_id, clip_time, proprio, actions, domain)
     zero = jnp.zeros(())
     return ImitationState(
@@ -386,64 +424,57 @@ class ImitationEnv(base.RobotEnv):
     """A first episode for one env (vmap over keys for a batch)."""
     return self._new_episode(rng, self._sampler0, sampler_lib.make_tally(self._lib.num_clips))
 
-  def _advance_physics(
-      self, state: ImitationState, action: jnp.ndarray, key: jax.Array
-  ) -> tuple["mjx.Data", randomize.DomainParams]:
-    """One control step of physics under latency, push and randomized model; kinematics refreshed."""
-    cfg = self._config
-    return randomize.step_randomized(
-        self._physics, cfg.randomization, state.pipeline_state, state.action_history, action, state.domain,
-        state.episode.length, key, action_space=cfg.action_space, action_scale=cfg.action_scale,
-        prior_gain=cfg.action_prior_gain,
-    )
+  def foot_frames(self, data: "mjx.Data") -> rewards.FootFrames:
+    """The foot spheres' centres and rotations in ``data``."""
+    feet = self._robot.foot_geom_ids
+    return rewards.FootFrames(center=data.geom_xpos[feet], rot=data.geom_xmat[feet])
 
   def compute_foot_slip(
       self, previous: "mjx.Data", data: "mjx.Data"
   ) -> tuple[dict[str, jnp.ndarray], jnp.ndarray]:
     """Unscaled ``{"reward_foot_slip": []}`` and the mean stance-foot slip speed [] (m/s) of the control step
     from ``previous`` to ``data`` (vqloco.rewards.foot_slip)."""
-    feet = self._robot.foot_geom_ids
-    return rewards.compute_foot_slip_terms(
-        self._config.foot_slip, previous.geom_xpos[feet], previous.geom_xmat[feet], data.geom_xpos[feet],
-        data.geom_xmat[feet], self._foot_radius, self.dt,
-    )
+    before, after = self.foot_frames(previous), self.foot_frames(data)
+    return rewards.compute_foot_slip_terms(self._config.foot_slip, before.center, before.rot, after.center,
+                                           after.rot, self._foot_radius, self.dt)
 
   def _score(
       self, previous: "mjx.Data", data: "mjx.Data", clip_id: jnp.ndarray, clip_time: jnp.ndarray,
       episode: EpisodeStats,
-  ) -> tuple[dict[str, jnp.ndarray], dict[str, jnp.ndarray], dict[str, jnp.ndarray], ReferenceState,
-             tuple[dict[str, jnp.ndarray], jnp.ndarray]]:
-    """Scaled imitation rewards, termination flags (ET switch and non-finite applied), truncation reasons at
-    the new clip time, the future references, and the scaled foot-slip terms plus the slip speed."""
+  ) -> StepScore:
+    """The :class:`StepScore` of the control step from ``previous`` to ``data`` at the new clip time."""
     cfg = self._config
     ref, future = self._references(clip_id, clip_time)
-    terms, flags = self.compute_tracking(
-        data, ref, self.active_obstacles(clip_id, clip_time), self.reference_ground_heights(clip_id, clip_time)
-    )
+    sim = self.tracking_features(data)
+    inputs = rewards.RewardInputs(sim=sim, ref=rewards.features_from_reference(ref),
+                                  feet_before=self.foot_frames(previous), feet_after=self.foot_frames(data),
+                                  foot_radius=self._foot_radius, dt=self.dt)
+    flags = self.compute_termination_flags(data, sim, ref, self.active_obstacles(clip_id, clip_time),
+                                           self.reference_ground_heights(clip_id, clip_time))
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    terms, (slip_terms, slip_speed) = jax.tree.map(
-        lambda x: jnp.where(finite, x, 0.0), (terms, self.compute_foot_slip(previous, data))
+    terms, (_, slip_speed) = jax.tree.map(
+        lambda x: jnp.where(finite, x, 0.0),
+        (rewards.compute_terms(self._reward_table, inputs), self.compute_foot_slip(previous, data)),
     )
-    scaled = rewards.scale_rewards(terms, cfg.reward.scales)
-    shaping = rewards.scale_rewards(slip_terms, cfg.foot_slip.scales)
+    scaled = {name: term.scale * terms[name] for name, term in self._reward_table.items()}
+    imitation_reward, reward = rewards.split_reward(self._reward_table, scaled)
     if not cfg.termination.early_termination:
       flags = {reason: jnp.zeros((), bool) for reason in flags}
     flags["non_finite"] = ~finite
     length = episode.length + 1
     ends = {"clip_end": length >= episode.clip_steps, "time_limit": length >= cfg.max_episode_steps}
-    return scaled, flags, ends, future, (shaping, slip_speed)
+    return StepScore(rewards=scaled, imitation_reward=imitation_reward, reward=reward, terminations=flags,
+                     truncations=ends, future=future, stance_slip_speed=slip_speed)
 
   def step(self, state: ImitationState, action: jnp.ndarray) -> ImitationState:
     """One control step, with auto-reset of a done env (see module docstring)."""
     cfg = self._config
     key_push, key_reset, key_next = jax.random.split(state.key, 3)
-    data, domain = self._advance_physics(state, action, key_push)
+    data, domain = randomize.step_env_physics(self._physics, self._config, state, action, key_push)
     clip_time = state.clip_time + self.dt
-    scaled, flags, ends, future, (shaping, slip_speed) = self._score(
-        state.pipeline_state, data, state.clip_id, clip_time, state.episode
-    )
-    imitation_reward = sum(scaled.values())
-    reward = imitation_reward + sum(shaping.values())
+    score = self._score(state.pipeline_state, data, state.clip_id, clip_time, state.episode)
+    flags, ends, future = score.terminations, score.truncations, score.future
+    imitation_reward, reward = score.imitation_reward, score.reward
     terminated = jnp.any(jnp.stack(list(flags.values())))
     truncated = (ends["clip_end"] | ends["time_limit"]) & ~terminated
     done = terminated | truncated
@@ -454,7 +485,7 @@ class ImitationEnv(base.RobotEnv):
     obs = self._observe(data, future, state.clip_id, clip_time, proprio, action_history, domain)
     obs = jax.tree.map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
     episode = state.episode.replace(
-        imitation_return=state.episode.imitation_return + imitation_reward / cfg.reward.max_reward,
+        imitation_return=state.episode.imitation_return + imitation_reward / self._max_imitation_reward,
         length=state.episode.length + 1,
     )
     possible = jnp.minimum(episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
@@ -468,11 +499,11 @@ class ImitationEnv(base.RobotEnv):
     fresh = self._new_episode(key_reset, state.sampler, tally)
     merged = {f: _select(done, getattr(fresh, f), value) for f, value in stepped.items()}
     done_f, trunc_f = done.astype(jnp.float32), truncated.astype(jnp.float32)
-    metrics = {f"reward/{n}": v for n, v in {**scaled, **shaping}.items()}
+    metrics = {f"reward/{n}": v for n, v in score.rewards.items()}
     metrics.update({f"termination/{r}": (f & terminated).astype(jnp.float32) for r, f in flags.items()})
     metrics.update({f"truncation/{r}": (e & truncated).astype(jnp.float32) for r, e in ends.items()})
     metrics.update({"reward/total": reward, "reward/imitation": imitation_reward,
-                    "env/stance_slip_speed": slip_speed, "episode/done": done_f,
+                    "env/stance_slip_speed": score.stance_slip_speed, "episode/done": done_f,
                     "episode/normalized_return": done_f * normalized_return,
                     "episode/length": done_f * episode.length})
     return state.replace(**merged, reward=reward, done=done_f, metrics=metrics,
@@ -480,16 +511,16 @@ class ImitationEnv(base.RobotEnv):
                          final_obs=obs)
 
   def teacher_action(self, proprio: jnp.ndarray, future: jnp.ndarray) -> jnp.ndarray:
-    """[..., 12] the kickstarting teacher (beyond the paper), in policy units: PD tracking of the nearest
+    """[..., J] the kickstarting teacher (beyond the paper), in policy units: PD tracking of the nearest
     future reference, i.e. the action whose PD targets are q* = q_ref(t + 0.03 s).
 
     Args:
-      proprio: [..., 126] raw proprio observation (vqloco.envs.observations layout).
-      future: [..., 84] raw future targets.
+      proprio: [..., P] raw proprio observation (:attr:`layout`).
+      future: [..., F] raw future targets.
     """
-    cfg, size = self._config, observations.PROPRIO_STATE_SIZE
-    latest = proprio[..., (observations.HISTORY_STEPS - 1) * size : observations.HISTORY_STEPS * size]
-    q, qd, q_ref = latest[..., :12], latest[..., 12:24], future[..., :12]
+    cfg, layout = self._config, self._layout
+    q, qd = proprio[..., layout.proprio_field("joint_pos")], proprio[..., layout.proprio_field("joint_vel")]
+    q_ref = future[..., layout.future_field("joint_pos", 0)]
     action = robot_lib.compute_hold_action(cfg.action_space, q, qd, q_ref, self.dt)
     if cfg.action_prior_gain:
       home = jnp.asarray(self._robot.home_joint_angles, jnp.float32)

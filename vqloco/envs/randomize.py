@@ -2,7 +2,7 @@
 
 Paper (on by default): floor friction U(0.9, 2.0) (``friction_power`` p > 1, beyond the paper, keeps that
 range but draws lo + (hi − lo) u^p, u ~ U(0, 1), putting more episodes at the slippery end); per-actuator
-torque limit U(16, 20) N m; a push of magnitude U(0, 10) N, direction uniform on the sphere, on the trunk
+torque limit U(16, 20) N m (the Max's; each robot spec has its range, vqloco.robots); a push of magnitude U(0, 10) N, direction uniform on the sphere, on the trunk
 for 0.2 s, repeating every ``push_period_s``. Beyond the paper (off by default): action latency of
 0..``max_latency_steps`` control steps, trunk mass × U(1 − f, 1 + f), per-actuator Kp and Kd × U(1 − f, 1 + f).
 ``enabled=False`` turns everything off (nominal values, no push) for evaluation.
@@ -15,6 +15,7 @@ inside the env step (:func:`apply_to_model`), the way mujoco_playground batches 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +23,7 @@ import numpy as np
 from flax import struct
 
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco._runtime import import_mjx
 from vqloco.envs import base
 from vqloco.envs.base import PDParams
@@ -38,7 +40,8 @@ class RandomizationConfig:
     friction_range: floor sliding friction range.
     friction_power: p of friction = lo + (hi − lo) u^p, u ~ U(0, 1); 1 is uniform (the paper), p > 1
       puts more episodes at the slippery end (median lo + (hi − lo) 2^(−p)).
-    torque_limit_range: per-actuator torque limit range, N m.
+    torque_limit_range: per-actuator torque limit range of the robot's first joint part, N m (the other parts
+      scale it by the spec's ``torque_scale``; default: the default robot's).
     push_force_range: push magnitude range, N (0 disables pushes).
     push_duration_s: how long each push lasts, s.
     push_period_s: time from one push start to the next, s.
@@ -50,7 +53,7 @@ class RandomizationConfig:
   enabled: bool = True
   friction_range: tuple[float, float] = (0.9, 2.0)
   friction_power: float = 1.0
-  torque_limit_range: tuple[float, float] = robot_lib.TORQUE_LIMIT_RANGE
+  torque_limit_range: tuple[float, float] = robots.MAX.torque_limit_range
   push_force_range: tuple[float, float] = (0.0, 10.0)
   push_duration_s: float = 0.2
   push_period_s: float = 2.0
@@ -91,9 +94,9 @@ class DomainParams:
 
   Attributes:
     friction: [] floor sliding friction.
-    torque_limit: [12] per-actuator torque limit, N m.
-    kp: [12] proportional gains, N m/rad.
-    kd: [12] derivative gains, N m s/rad.
+    torque_limit: [J] per-actuator torque limit, N m.
+    kp: [J] proportional gains, N m/rad.
+    kd: [J] derivative gains, N m s/rad.
     trunk_mass_scale: [] trunk mass (and inertia) multiplier.
     latency_steps: [] int32 action latency, control steps.
     push_phase: [] int32 offset of the push schedule, control steps (de-synchronises envs).
@@ -121,12 +124,14 @@ def push_schedule(config: RandomizationConfig, control_dt: float) -> tuple[int, 
   return period, duration
 
 
-def nominal_params(pd: robot_lib.PDConfig, friction: float) -> DomainParams:
-  """Un-randomized parameters: the MJCF floor ``friction``, the nominal PD gains and torque limit."""
-  ones = jnp.ones(robot_lib.NUM_JOINTS)
+def nominal_params(pd: robot_lib.PDConfig, friction: float, torque_scale: np.ndarray) -> DomainParams:
+  """Un-randomized parameters: the MJCF floor ``friction``, the nominal PD gains and the nominal torque limits
+  (``pd.torque_limit`` times the robot's per-actuator ``torque_scale`` [J])."""
+  scale = jnp.asarray(torque_scale, jnp.float32)
+  ones = jnp.ones(scale.shape)
   return DomainParams(
       friction=jnp.asarray(friction, jnp.float32),
-      torque_limit=pd.torque_limit * ones,
+      torque_limit=pd.torque_limit * scale,
       kp=pd.kp * ones,
       kd=pd.kd * ones,
       trunk_mass_scale=jnp.ones(()),
@@ -145,14 +150,16 @@ def sample_friction(key: jax.Array, lo: float, hi: float, power: float) -> jnp.n
 
 
 def sample_params(
-    config: RandomizationConfig, pd: robot_lib.PDConfig, nominal_friction: float, key: jax.Array
+    config: RandomizationConfig, pd: robot_lib.PDConfig, nominal_friction: float, key: jax.Array,
+    torque_scale: np.ndarray,
 ) -> DomainParams:
-  """Draws one env's parameters for a new episode (nominal ones when ``config.enabled`` is False)."""
-  nominal = nominal_params(pd, nominal_friction)
+  """Draws one env's parameters for a new episode (nominal ones when ``config.enabled`` is False); each
+  actuator's torque limit range is ``torque_limit_range`` times its ``torque_scale`` [J]."""
+  nominal = nominal_params(pd, nominal_friction, torque_scale)
   if not config.enabled:
     return nominal
   k_fric, k_tau, k_kp, k_kd, k_mass, k_lat, k_phase = jax.random.split(key, 7)
-  n = robot_lib.NUM_JOINTS
+  n = len(torque_scale)
 
   def scale(k, fraction, shape=()):
     return jax.random.uniform(k, shape, minval=1.0 - fraction, maxval=1.0 + fraction)
@@ -162,7 +169,8 @@ def sample_params(
   tau_lo, tau_hi = config.torque_limit_range
   return DomainParams(
       friction=sample_friction(k_fric, fric_lo, fric_hi, config.friction_power),
-      torque_limit=jax.random.uniform(k_tau, (n,), minval=tau_lo, maxval=tau_hi),
+      torque_limit=jax.random.uniform(k_tau, (n,), minval=tau_lo, maxval=tau_hi)
+      * jnp.asarray(torque_scale, jnp.float32),
       kp=nominal.kp * scale(k_kp, config.pd_gain_fraction, (n,)),
       kd=nominal.kd * scale(k_kd, config.pd_gain_fraction, (n,)),
       trunk_mass_scale=scale(k_mass, config.trunk_mass_fraction),
@@ -214,12 +222,12 @@ def delayed_action(
   """The action executed under a latency of ``latency_steps`` (0, 1 or 2) control steps.
 
   Args:
-    previous_actions: [3, 12] policy actions at t−3, t−2, t−1.
-    action: [12] policy action at t.
+    previous_actions: [3, J] policy actions at t−3, t−2, t−1.
+    action: [J] policy action at t.
     latency_steps: [] int.
 
   Returns:
-    [12] a_{t − latency}.
+    [J] a_{t − latency}.
   """
   recent = jnp.concatenate([previous_actions[1:], action[None]], axis=0)  # t-2, t-1, t
   return recent[2 - jnp.clip(latency_steps, 0, 2)]
@@ -255,12 +263,13 @@ def check_friction_range(config: RandomizationConfig, robot: robot_lib.RobotMode
     )
 
 
-def params_vector(params: DomainParams, pd: robot_lib.PDConfig) -> jnp.ndarray:
-  """[42] privileged critic features: friction, torque limit / nominal [12], Kp / nominal [12],
-  Kd / nominal [12], trunk mass scale, latency steps, push force / 10 N [3]."""
+def params_vector(params: DomainParams, pd: robot_lib.PDConfig, torque_scale: np.ndarray) -> jnp.ndarray:
+  """[params_vector_size(J)] privileged critic features: friction, torque limit / nominal [J], Kp / nominal [J],
+  Kd / nominal [J], trunk mass scale, latency steps, push force / 10 N [3] (``torque_scale`` [J]: the
+  robot's, as for :func:`nominal_params`)."""
   return jnp.concatenate([
       params.friction[None],
-      params.torque_limit / pd.torque_limit,
+      params.torque_limit / (pd.torque_limit * jnp.asarray(torque_scale, jnp.float32)),
       params.kp / pd.kp,
       params.kd / pd.kd,
       params.trunk_mass_scale[None],
@@ -269,7 +278,9 @@ def params_vector(params: DomainParams, pd: robot_lib.PDConfig) -> jnp.ndarray:
   ])
 
 
-PARAMS_VECTOR_SIZE = 1 + 3 * robot_lib.NUM_JOINTS + 1 + 1 + 3
+def params_vector_size(num_joints: int) -> int:
+  """Size of :func:`params_vector` for a robot of ``num_joints`` joints (42 for 12)."""
+  return 1 + 3 * num_joints + 1 + 1 + 3
 
 
 def step_randomized(
@@ -288,7 +299,7 @@ def step_randomized(
 ) -> tuple["mjx.Data", DomainParams]:
   """One control step of physics under action latency, pushes and the per-env randomized model.
 
-  Shared by every env. Args: ``action_history`` [3, 12] previous actions (for latency), ``action`` [12]
+  Shared by every env. Args: ``action_history`` [3, J] previous actions (for latency), ``action`` [J]
   the policy's action (scaled by ``action_scale``), ``episode_step`` the control steps done in the episode
   (push timing), ``key`` for a new push, ``prior_gain`` the home-pose prior κ (vqloco.robot). Returns
   (data with kinematics refreshed, updated domain params).
@@ -302,3 +313,16 @@ def step_randomized(
   data = base.step_action(physics, data, action_scale * executed, action_space, domain.pd_params, xfrc,
                           prior_gain=prior_gain)
   return mjx.kinematics(physics.mjx_model, data), domain
+
+
+def step_env_physics(
+    physics: "base.Physics", config: Any, state: Any, action: jnp.ndarray, key: jax.Array
+) -> tuple["mjx.Data", DomainParams]:
+  """:func:`step_randomized` for an env whose config holds the shared actuation and randomization
+  (vqloco.envs.env_config.RobotEnvConfig) and whose state holds ``pipeline_state``, ``action_history``,
+  ``domain`` and ``episode.length`` (both vqloco envs)."""
+  return step_randomized(
+      physics, config.randomization, state.pipeline_state, state.action_history, action, state.domain,
+      state.episode.length, key, action_space=config.action_space, action_scale=config.action_scale,
+      prior_gain=config.action_prior_gain,
+  )

@@ -1,7 +1,8 @@
 """Motion clips, the flat-array motion library and their ``.npz`` files.
 
-A :class:`MotionClip` is one validated take in our conventions (root pose in the world frame, Z up,
-(w, x, y, z) quaternions, joint angles in vqloco.robot.JOINT_NAMES order and our MJCF's signs).
+A :class:`MotionClip` is one validated take of one robot (``robot``, a vqloco.robots name) in our conventions
+(root pose in the world frame, Z up, (w, x, y, z) quaternions, joint angles in the robot spec's joint order and
+its MJCF's signs).
 
 A :class:`MotionLibrary` concatenates clips into flat frame arrays (MimicKit ``motion_lib`` layout: per-clip
 ``start_idx``, ``num_frames``, ``fps``, ``weights``) and precomputes per-frame velocities and FK foot
@@ -10,10 +11,11 @@ positions, so that vqloco.motion.sampling can look states up inside jit by index
 Clip timing: frame i is at time i / fps and a clip lasts (T - 1) / fps. A looping clip's last frame is the
 first pose of its next cycle, shifted by the cycle's root displacement and heading change.
 
-File format (``.npz``, no pickle): arrays ``root_pos`` [N, 3], ``root_quat`` [N, 4], ``joint_pos`` [N, 12],
+File format (``.npz``, no pickle): arrays ``root_pos`` [N, 3], ``root_quat`` [N, 4], ``joint_pos`` [N, J],
 ``gait`` [N] and ``num_frames`` [C] (clips concatenated in order), plus ``metadata``: a JSON string
-``{"format": "vqloco.motion_clips", "version": 1, "clips": [{"name", "source", "fps", "loop", "weight"}]}``.
-A library file is a clips file; ``weight`` is optional.
+``{"format": "vqloco.motion_clips", "version": 1, "clips": [{"name", "source", "fps", "loop", "robot",
+"weight"}]}``. A library file is a clips file; ``weight`` is optional, ``robot`` defaults to the Max (files
+written before clips named their robot).
 """
 
 from __future__ import annotations
@@ -29,10 +31,11 @@ import numpy as np
 from flax import struct
 
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco.fileio import savez_atomic
 from vqloco.motion import kinematics as kin
+from vqloco.motion.gaits import GAITS  # noqa: F401  (re-exported: clips carry these labels)
 
-GAITS: tuple[str, ...] = ("stand", "walk", "run", "jump", "sit")
 FILE_FORMAT = "vqloco.motion_clips"
 FILE_VERSION = 1
 _QUAT_NORM_TOL = 1e-3
@@ -49,9 +52,10 @@ class MotionClip:
     fps: frames per second, > 0.
     root_pos: [T, 3] root (trunk) position in the world frame, m.
     root_quat: [T, 4] root orientation (w, x, y, z); normalised on construction.
-    joint_pos: [T, 12] joint angles, rad, vqloco.robot.JOINT_NAMES order, our MJCF convention.
+    joint_pos: [T, J] joint angles, rad, the robot spec's joint order, its MJCF convention.
     gait: [T] int8 index into :data:`GAITS` per frame.
     loop: whether the clip is one cycle to be repeated.
+    robot: the registered robot (vqloco.robots) the joint angles are for.
   """
 
   name: str
@@ -62,9 +66,11 @@ class MotionClip:
   joint_pos: np.ndarray
   gait: np.ndarray
   loop: bool = False
+  robot: str = robots.DEFAULT_ROBOT
 
   def __post_init__(self):
     where = f"MotionClip {self.name!r}"
+    spec = robots.get_spec(self.robot)
     if not isinstance(self.name, str) or not self.name:
       raise ValueError(f"MotionClip name must be a non-empty string, got {self.name!r}")
     fps = float(self.fps)
@@ -74,7 +80,7 @@ class MotionClip:
     object.__setattr__(self, "source", str(self.source))
     object.__setattr__(self, "loop", bool(self.loop))
     num = np.shape(self.root_pos)[0] if np.ndim(self.root_pos) >= 1 else 0
-    for field, width in (("root_pos", 3), ("root_quat", 4), ("joint_pos", robot_lib.NUM_JOINTS)):
+    for field, width in (("root_pos", 3), ("root_quat", 4), ("joint_pos", spec.num_joints)):
       value = np.asarray(getattr(self, field), dtype=np.float64)
       if value.shape != (num, width):
         raise ValueError(f"{where}: {field} must have shape [T, {width}] with T = {num}, got {value.shape}")
@@ -183,14 +189,14 @@ class MotionLibrary:
   jitted functions as an argument or close over it.
 
   Frame arrays ([N, ...], N = total frames):
-    root_pos [N, 3] m, root_quat [N, 4] (w, x, y, z), joint_pos [N, 12] rad, gait [N] int32 GAITS index,
-    joint_vel [N, 12] rad/s, root_lin_vel [N, 3] world m/s, root_ang_vel [N, 3] world rad/s,
+    root_pos [N, 3] m, root_quat [N, 4] (w, x, y, z), joint_pos [N, J] rad, gait [N] int32 GAITS index,
+    joint_vel [N, J] rad/s, root_lin_vel [N, 3] world m/s, root_ang_vel [N, 3] world rad/s,
     foot_pos [N, 4, 3] world foot sphere centres by FK, m, frame_clip [N] int32 clip of each frame.
   Clip arrays ([C, ...]):
     start_idx [C] int32, num_frames [C] int32, fps [C], duration [C] = (num_frames - 1) / fps s,
     loop [C] bool, weights [C] (sum 1), cycle_start [C, 3], cycle_delta [C, 3] m and cycle_yaw [C] rad
     (see :func:`compute_cycle_transform`; zeros for non-looping clips).
-  Static: names [C], sources [C].
+  Static: names [C], sources [C], robot (the registered robot of every clip).
   """
 
   root_pos: jnp.ndarray
@@ -213,6 +219,7 @@ class MotionLibrary:
   cycle_yaw: jnp.ndarray
   names: tuple[str, ...] = struct.field(pytree_node=False)
   sources: tuple[str, ...] = struct.field(pytree_node=False)
+  robot: str = struct.field(pytree_node=False, default=robots.DEFAULT_ROBOT)
 
   @property
   def num_clips(self) -> int:
@@ -242,6 +249,7 @@ class MotionLibrary:
         joint_pos=np.asarray(self.joint_pos[s], np.float64),
         gait=np.asarray(self.gait[s]).astype(np.int8),
         loop=bool(self.loop[i]),
+        robot=self.robot,
     )
 
   def clips(self) -> list[MotionClip]:
@@ -258,12 +266,16 @@ class MotionLibrary:
 
     Args:
       clips: one or more clips with unique names.
-      robot: the robot whose MJCF gives the foot positions.
+      robot: the robot whose MJCF gives the foot positions; every clip must be for it.
       weights: [C] non-negative sampling weights (default uniform), normalised to sum 1.
     """
     clips = list(clips)
     if not clips:
       raise ValueError("MotionLibrary.from_clips needs at least one clip")
+    others = sorted({f"{c.name} ({c.robot})" for c in clips if c.robot != robot.spec.name})
+    if others:
+      raise ValueError(f"MotionLibrary.from_clips: clips {others[:5]} are for another robot than "
+                       f"{robot.spec.name!r}; retarget the source motion to it (vqloco retarget --robot)")
     names = [c.name for c in clips]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
@@ -298,6 +310,7 @@ class MotionLibrary:
         cycle_yaw=f32([c[2] for c in cycles]),
         names=tuple(names),
         sources=tuple(c.source for c in clips),
+        robot=robot.spec.name,
     )
 
   def save(self, path: str | Path) -> Path:
@@ -335,7 +348,7 @@ def save_clips(
   path = Path(path)
   if path.suffix != ".npz":
     raise ValueError(f"{path}: clip files must end in .npz")
-  entries = [{"name": c.name, "source": c.source, "fps": c.fps, "loop": c.loop} for c in clips]
+  entries = [{"name": c.name, "source": c.source, "fps": c.fps, "loop": c.loop, "robot": c.robot} for c in clips]
   if weights is not None:
     for entry, w in zip(entries, _check_weights(weights, len(clips))):
       entry["weight"] = float(w)
@@ -395,6 +408,7 @@ def read_clips_file(path: str | Path) -> tuple[list[MotionClip], np.ndarray | No
               joint_pos=arrays["joint_pos"][s],
               gait=arrays["gait"][s],
               loop=entry.get("loop", False),
+              robot=entry.get("robot", robots.DEFAULT_ROBOT),
           )
       )
     except (KeyError, TypeError) as err:

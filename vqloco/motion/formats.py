@@ -3,7 +3,7 @@
 * Max-robot JSON (lifelike_max_motions/*_ret.txt, data README section 3): ``FrameDuration``, ``LegOrder``
   (must be FR, FL, HR, HL) and ``Frames`` rows of 19 floats: base position xyz (m, Z up), base quaternion
   (x, y, z, w), 12 Max-URDF joint angles. We reorder the quaternion to (w, x, y, z), sign-standardise it
-  (w >= 0), flip the thigh/knee signs (vqloco.robot.MAX_JOINT_SIGN) and label gaits automatically
+  (w >= 0), flip the thigh/knee signs (vqloco.robots.MAX.source_joint_sign) and label gaits automatically
   (vqloco.motion.labels). The files are long takes, so clips are non-looping.
 * vqloco clips ``.npz`` (vqloco.motion.clip).
 
@@ -19,15 +19,25 @@ from typing import Iterable
 
 import numpy as np
 
-from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import MotionClip, read_clips_file
 
-MAX_LEG_ORDER = ("FR", "FL", "HR", "HL")
-MAX_ROW_WIDTH = 19
+MAX_LEG_ORDER = robots.MAX.legs  # the files' LegOrder
+MAX_ROW_WIDTH = 7 + robots.MAX.num_joints
 _MAX_COLUMNS = ["pos_x", "pos_y", "pos_z", "quat_x", "quat_y", "quat_z", "quat_w"] + [
-    f"{leg}_{part}" for leg in MAX_LEG_ORDER for part in robot_lib.JOINT_PARTS
+    f"{leg}_{part}" for leg in MAX_LEG_ORDER for part in robots.MAX.joint_parts
 ]
+
+
+def max_to_ours(q_max: np.ndarray) -> np.ndarray:
+  """Converts [..., 12] Max URDF joint angles (legs FR, FL, HR, HL) to the Max MJCF's convention."""
+  return np.asarray(q_max) * robots.MAX.per_joint(robots.MAX.source_joint_sign)
+
+
+def ours_to_max(q: np.ndarray) -> np.ndarray:
+  """Inverse of :func:`max_to_ours` (the map is its own inverse)."""
+  return max_to_ours(q)
 MAX_JSON_SUFFIXES = (".txt", ".json")
 
 
@@ -148,7 +158,7 @@ def load_max_json(
   frames = _frames(path, data)
   quat = frames[:, [6, 3, 4, 5]]  # (x, y, z, w) -> (w, x, y, z)
   quat = np.where(quat[:, :1] < 0, -quat, quat)
-  joint_pos = robot_lib.max_to_ours(frames[:, 7:19])
+  joint_pos = max_to_ours(frames[:, 7:MAX_ROW_WIDTH])
   if repair_glitches:
     joint_pos, _ = repair_joint_glitches(joint_pos, 1.0 / duration)
   try:

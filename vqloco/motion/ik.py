@@ -26,7 +26,7 @@ import numpy as np
 from vqloco import robot as robot_lib
 from vqloco.motion import kinematics as kin
 
-LEGS: tuple[str, ...] = ("FR", "FL", "HR", "HL")  # vqloco.robot.JOINT_NAMES leg order
+JOINTS_PER_LEG = 3  # the solver's leg: abduction, hip and knee hinges (one 3x3 Gauss-Newton solve per leg)
 
 # ------------------------------------------------------------------------------------------- configs
 
@@ -59,8 +59,8 @@ class IKConfig:
     damping: Levenberg-Marquardt damping added to the normal matrix.
     max_step: largest joint change per iteration, rad (a leg's step is scaled down, keeping its direction).
     limit_margin: soft joint-limit margin inside the MJCF range, rad.
-    knee_upper: upper knee bound for the solver, rad (keeps the home branch, knee bent backwards); None
-      uses the MJCF range.
+    knee_upper: upper knee bound for the solver, rad (keeps the home branch, knee bent backwards); None uses
+      the robot spec's ``ik_knee_upper`` (vqloco.robots; None there: the MJCF range).
     chunk_frames: frames per jitted solve (longer clips are solved chunk by chunk; one compile).
   """
 
@@ -68,7 +68,7 @@ class IKConfig:
   damping: float = 1e-6
   max_step: float = 0.3
   limit_margin: float = 0.02
-  knee_upper: float | None = -0.05
+  knee_upper: float | None = None
   chunk_frames: int = 1024
 
 
@@ -94,22 +94,21 @@ class RobotLegs(NamedTuple):
 
 
 def leg_chain_bodies(fk: kin.ForwardKinematics) -> np.ndarray:
-  """[4, 3] local FK body indices of each leg's chain below the trunk (hip, thigh, calf).
+  """[4, 3] local FK body indices of each leg's chain below the trunk (abduction, hip, knee bodies).
 
   Raises:
     ValueError: when a leg is not 3 hinged bodies driven by joints 3 leg .. 3 leg + 2 (the IK relies on
       each foot depending on its own leg's joints only).
   """
-  chains = []
+  chains, n = [], JOINTS_PER_LEG
   for leg, body in enumerate(fk.foot_bodies):
     chain = [body]
     while fk.parents[chain[-1]] != 0:
       chain.append(fk.parents[chain[-1]])
     chain = chain[::-1]
-    if [fk.joint_index[b] for b in chain] != [3 * leg, 3 * leg + 1, 3 * leg + 2]:
-      raise ValueError(
-          f"MJCF leg {LEGS[leg]}: IK needs 3 hinged bodies driven by joints {3 * leg}..{3 * leg + 2}"
-      )
+    if [fk.joint_index[b] for b in chain] != list(range(n * leg, n * leg + n)):
+      raise ValueError(f"MJCF leg {leg} ({fk.body_names[chain[0]]}): IK needs {n} hinged bodies driven by "
+                       f"joints {n * leg}..{n * leg + n - 1}")
     chains.append(chain)
   return np.array(chains)
 
@@ -185,16 +184,16 @@ def leg_fk_and_jacobian(chains: LegChains, q: jnp.ndarray) -> tuple[jnp.ndarray,
 
   Args:
     chains: stacked leg chains.
-    q: [..., 12] joint angles, rad.
+    q: [..., J] joint angles, rad (J = 4 legs x 3).
 
   Returns:
     (feet [..., 4, 3] m, jac [..., 4, 3 xyz, 3 joints] m/rad): column j is axis_j x (foot - anchor_j).
   """
-  ql = q.reshape(q.shape[:-1] + (4, 3))
+  ql = q.reshape(q.shape[:-1] + chains.axis.shape[:2])  # [..., legs, joints per leg]
   rot = jnp.broadcast_to(jnp.eye(3), ql.shape[:-1] + (3, 3))
   pos = jnp.zeros(ql.shape[:-1] + (3,))
   anchors, axes = [], []
-  for k in range(3):
+  for k in range(JOINTS_PER_LEG):
     pos = pos + jnp.einsum("...ij,...j->...i", rot, chains.body_pos[:, k])
     rot = rot @ chains.body_rot[:, k]
     anchor = pos + jnp.einsum("...ij,...j->...i", rot, chains.anchor[:, k])
@@ -240,7 +239,7 @@ def _gauss_newton_step(chains, weights, cfg, bounds, q, frames: IKFrames):
   """
   lower, upper, soft_lo, soft_hi, home = bounds
   feet, jac = leg_fk_and_jacobian(chains, q)
-  ql = q.reshape(-1, 4, 3)
+  ql = q.reshape((-1,) + chains.axis.shape[:2])
   q_prev = jnp.concatenate([ql[:1], ql[:-1]])  # Jacobi sweep: neighbours from the last iterate
   q_next = jnp.concatenate([ql[1:], ql[-1:]])
   link_next = frames.link
@@ -281,20 +280,25 @@ def make_ik_solver(
     config: IKConfig = IKConfig(),
     fk: kin.ForwardKinematics | None = None,
 ) -> Callable[..., np.ndarray]:
-  """Builds ``solve(targets, up=None, lift=None, foot_weight=None, link=None, q_init=None) -> q [T, 12]``.
+  """Builds ``solve(targets, up=None, lift=None, foot_weight=None, link=None, q_init=None) -> q [T, J]``.
 
   Args of ``solve`` (trunk frame, T frames): targets [T, 4, 3] foot-centre targets, m; up [T, 3] world +z
   and lift [T] root height minus foot radius, m, for the floor cost (default: no floor); foot_weight
   [T, 4] foot cost scale (default 1); link [T - 1] whether consecutive frames are joined by the smoothness
-  cost (default all); q_init [T, 12] start, rad (default home). Frames are solved
+  cost (default all); q_init [T, J] start, rad (default home). Frames are solved
   ``config.chunk_frames`` at a time by one jitted program (the smoothness link at a chunk edge is dropped).
   """
   fk = fk or kin.make_forward_kinematics(robot)
   legs = make_robot_legs(robot, fk)
   lower, upper = legs.lower.copy(), legs.upper.copy()
-  if config.knee_upper is not None:
-    upper[2::3] = np.minimum(upper[2::3], config.knee_upper)
-  shape = lambda x: jnp.asarray(np.asarray(x).reshape(4, 3), jnp.float32)  # noqa: E731
+  knee_upper = robot.spec.ik_knee_upper if config.knee_upper is None else config.knee_upper
+  if robot.spec.joints_per_leg != JOINTS_PER_LEG:
+    raise ValueError(f"robot {robot.spec.name}: the IK solves legs of {JOINTS_PER_LEG} joints, the spec has "
+                     f"{robot.spec.joint_parts}")
+  knees = slice(JOINTS_PER_LEG - 1, None, JOINTS_PER_LEG)
+  if knee_upper is not None:
+    upper[knees] = np.minimum(upper[knees], knee_upper)
+  shape = lambda x: jnp.asarray(np.asarray(x).reshape(robot.spec.num_legs, JOINTS_PER_LEG), jnp.float32)  # noqa: E731
   margin = config.limit_margin
   bounds = tuple(shape(b) for b in (lower, upper, lower + margin, upper - margin, legs.home_q))
   chains = make_leg_chains(fk)
@@ -353,7 +357,7 @@ def knee_heights(robot: robot_lib.RobotModel, root_pos: np.ndarray, root_quat: n
 
 
 def make_feet_fn(fk: kin.ForwardKinematics, chunk: int) -> Callable:
-  """``feet(root_pos [T, 3], root_quat [T, 4], q [T, 12]) -> [T, 4, 3]`` world feet, padded to chunks."""
+  """``feet(root_pos [T, 3], root_quat [T, 4], q [T, J]) -> [T, 4, 3]`` world feet, padded to chunks."""
   fn = jax.jit(lambda p, r, q: kin.foot_positions(fk, p, r, q))
 
   def feet(root_pos, root_quat, q):

@@ -321,7 +321,7 @@ def toe_resting_heights(clip: KeypointClip, config: ContactConfig = ContactConfi
   toes = clip.keypoints(TOE_KEYPOINTS)
   speed = np.linalg.norm(finite_difference(toes[..., :2], clip.fps), axis=-1)
   heights = np.empty(4)
-  for i in range(4):
+  for i in range(len(LEGS)):
     z = toes[:, i, 2]
     slow = (speed[:, i] < config.stationary_speed) & (z <= np.percentile(z, 50))
     heights[i] = np.median(z[slow]) if slow.sum() >= 5 else np.percentile(z, 5)
@@ -334,7 +334,7 @@ def detect_toe_contacts(clip: KeypointClip, config: ContactConfig = ContactConfi
   speed = np.linalg.norm(finite_difference(toes[..., :2], clip.fps), axis=-1)
   low = toes[..., 2] - toe_resting_heights(clip, config) < config.height
   contact = low & (speed < config.speed)
-  return np.stack([debounce(contact[:, i], config.min_frames) for i in range(4)], axis=-1)
+  return np.stack([debounce(contact[:, i], config.min_frames) for i in range(len(LEGS))], axis=-1)
 
 
 def debounce(flags: np.ndarray, min_frames: int) -> np.ndarray:

@@ -351,7 +351,7 @@ def make_forward_kinematics(robot: robot_lib.RobotModel) -> ForwardKinematics:
     if model.body_jntnum[b] > 1 or model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
       raise ValueError(f"MJCF body {name!r}: forward kinematics supports one hinge joint per body")
     if int(model.jnt_qposadr[j]) not in qpos_to_col:
-      raise ValueError(f"MJCF joint {model.joint(j).name!r} is not one of {robot_lib.JOINT_NAMES}")
+      raise ValueError(f"MJCF joint {model.joint(j).name!r} is not one of {robot.joint_names}")
     joint_index.append(qpos_to_col[int(model.jnt_qposadr[j])])
     axis[i], anchor[i] = model.jnt_axis[j], model.jnt_pos[j]
   return ForwardKinematics(

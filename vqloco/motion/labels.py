@@ -22,9 +22,9 @@ from typing import Sequence
 import numpy as np
 
 from vqloco.motion import kinematics as kin
-from vqloco.motion.clip import GAITS, MotionClip
-
-STAND, WALK, RUN, JUMP, SIT = (GAITS.index(g) for g in ("stand", "walk", "run", "jump", "sit"))
+from vqloco.motion import gaits
+from vqloco.motion.clip import MotionClip
+from vqloco.motion.gaits import GAITS, JUMP, RUN, SIT, STAND, WALK  # noqa: F401  (re-exported)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,12 +49,12 @@ class GaitLabelConfig:
   stand_speed: float = 0.25
   stand_yaw_rate: float = 0.5
   run_speed: float = 1.6
-  sit_height: float = 0.2
+  sit_height: float = gaits.SIT_BELOW
   sit_speed: float = 0.5
   min_segment_s: float = 0.3
   jump_apex_height: float = 0.5
   jump_apex_spacing_s: float = 1.0
-  jump_window_height: float = 0.4
+  jump_window_height: float = gaits.JUMP_ABOVE
   jump_pad_s: float = 0.1
 
   def __post_init__(self):

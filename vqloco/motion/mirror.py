@@ -18,11 +18,11 @@ import mujoco
 import numpy as np
 
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco.motion import clip as clip_lib
 
 MIRROR_SUFFIX = "_mirror"
 _REFLECT = np.array([1.0, -1.0, 1.0])
-_SIDE_SWAP = {"FR": "FL", "FL": "FR", "HR": "HL", "HL": "HR"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,8 +30,8 @@ class JointMirror:
   """How joint vectors mirror: q_mirrored = sign * q[partner].
 
   Attributes:
-    partner: [12] index of the left/right counterpart of each joint (JOINT_NAMES order).
-    sign: [12] +1 or -1.
+    partner: [J] index of the left/right counterpart of each joint (the robot spec's joint order).
+    sign: [J] +1 or -1.
   """
 
   partner: np.ndarray
@@ -39,13 +39,13 @@ class JointMirror:
 
 
 def make_joint_mirror(robot: robot_lib.RobotModel) -> JointMirror:
-  """Reads each joint's counterpart (by name) and mirror sign (from the MJCF axes).
+  """Reads each joint's counterpart (the same joint of the mirrored leg, vqloco.robots.LEG_MIRROR) and mirror
+  sign (from the MJCF axes).
 
   Raises:
     ValueError: when a joint's reflected axis is neither its partner's axis nor its negative.
   """
-  names = robot_lib.JOINT_NAMES
-  partner = np.array([names.index(_SIDE_SWAP[n[:2]] + n[2:]) for n in names])
+  partner = robot.spec.joint_mirror_partner()
   axes = _joint_axes_in_trunk(robot)
   reflected = -_REFLECT * axes  # an axial vector under the reflection M (det M = -1)
   sign = np.sum(reflected * axes[partner], axis=1)
@@ -55,13 +55,13 @@ def make_joint_mirror(robot: robot_lib.RobotModel) -> JointMirror:
 
 
 def _joint_axes_in_trunk(robot: robot_lib.RobotModel) -> np.ndarray:
-  """[12, 3] hinge axes in the trunk frame at zero joint angles (MuJoCo C kinematics)."""
+  """[J, 3] hinge axes in the trunk frame at zero joint angles (MuJoCo C kinematics)."""
   model = robot.model
   data = mujoco.MjData(model)
   data.qpos[:] = 0.0
   data.qpos[robot.root_qpos_adr + 3] = 1.0  # identity root orientation
   mujoco.mj_kinematics(model, data)
-  ids = [model.joint(n).id for n in robot_lib.JOINT_NAMES]
+  ids = [model.joint(n).id for n in robot.joint_names]
   return data.xaxis[ids].copy()
 
 
@@ -76,13 +76,13 @@ def mirror_quats(quat: np.ndarray) -> np.ndarray:
 
 
 def mirror_joint_pos(joint_pos: np.ndarray, mirror: JointMirror) -> np.ndarray:
-  """[..., 12] joint angles of the mirrored pose, rad."""
+  """[..., J] joint angles of the mirrored pose, rad."""
   return np.asarray(joint_pos)[..., mirror.partner] * mirror.sign
 
 
 def mirror_feet(feet: np.ndarray) -> np.ndarray:
-  """[..., 4, 3] per-leg points (FR, FL, HR, HL) of the mirrored motion: legs swapped, y negated."""
-  return mirror_positions(np.asarray(feet)[..., [1, 0, 3, 2], :])
+  """[..., 4, 3] per-leg points (the data's leg order) of the mirrored motion: legs swapped, y negated."""
+  return mirror_positions(np.asarray(feet)[..., list(robots.LEG_MIRROR), :])
 
 
 def _toggle(text: str, suffix: str) -> str:
@@ -101,6 +101,7 @@ def mirror_clip(clip: clip_lib.MotionClip, mirror: JointMirror) -> clip_lib.Moti
       joint_pos=mirror_joint_pos(clip.joint_pos, mirror),
       gait=clip.gait.copy(),
       loop=clip.loop,
+      robot=clip.robot,
   )
 
 

@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vqloco import robot as robot_lib  # noqa: E402
+from vqloco import robots  # noqa: E402
 from vqloco.motion import clip as clip_lib  # noqa: E402
 from vqloco.motion import keypoints as kp_lib  # noqa: E402
 from vqloco.motion import labels as labels_lib  # noqa: E402
@@ -122,13 +123,13 @@ def plot_clip(
     out: image path (.png, .pdf, ...).
     source: the clip's source keypoints (file or KeypointClip); default: found from ``clip.source``
       (:func:`find_source`). Without one, only the robot's side is drawn.
-    robot: the robot (default vqloco.robot.make_robot()).
+    robot: the robot (default: the clip's, vqloco.robot.make_robot).
   """
   by_name = {c.name: c for c in _clips(clips)}
   if name not in by_name:
     raise ValueError(f"no clip {name!r} in {clips if isinstance(clips, (str, os.PathLike)) else 'the clips'}; has {sorted(by_name)}")
   clip = by_name[name]
-  retargeter = rt.make_retargeter(robot)
+  retargeter = rt.make_retargeter(robot or robot_lib.make_robot(spec=clip.robot))
   if isinstance(source, (str, os.PathLike)):
     source, mirrored = kp_lib.read_keypoints(source), False
   elif source is None:
@@ -173,13 +174,13 @@ def _plot_top_view(ax, clip, feet, toes, contact) -> None:
 
 
 def _plot_joints(ax, time, clip) -> None:
-  for leg in range(4):
-    for part in range(3):
-      j = 3 * leg + part
-      front_left = leg == 1
-      ax.plot(time, clip.joint_pos[:, j], color=_PART_COLOURS[part], lw=1.2 if front_left else 0.4,
-              alpha=1.0 if front_left else 0.35, label=robot_lib.JOINT_NAMES[j] if front_left else None)  # fmt: skip
-  ax.set_ylabel("joint angle (rad)\nbold: FL leg")
+  spec = robots.get_spec(clip.robot)
+  parts = spec.joints_per_leg
+  for j, name in enumerate(spec.joint_names):
+    front_left = j // parts == 1
+    ax.plot(time, clip.joint_pos[:, j], color=_PART_COLOURS[j % parts], lw=1.2 if front_left else 0.4,
+            alpha=1.0 if front_left else 0.35, label=name if front_left else None)
+  ax.set_ylabel(f"joint angle (rad)\nbold: {spec.legs[1]} leg")
   ax.legend(fontsize=6, ncol=3, loc="upper right")
 
 

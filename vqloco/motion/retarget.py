@@ -166,7 +166,7 @@ def _standing_samples(kp: kp_lib.KeypointClip, config: RetargetConfig) -> _Stand
   supported = contact.sum(axis=1) >= 2
   upright = height > 0.75 * np.percentile(height[supported] if supported.any() else height, 95)
   rel = np.einsum("tji,tkj->tki", _heading_rotation(rot), toes - roots)
-  refs = [(contact[:, i] & upright) if (contact[:, i] & upright).sum() >= 3 else upright for i in range(4)]
+  refs = [(contact[:, i] & upright) if (contact[:, i] & upright).sum() >= 3 else upright for i in range(len(kp_lib.LEGS))]
   still = contact.all(axis=1) & upright
   pitch = np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0))
   return _Standing(
@@ -188,8 +188,8 @@ def estimate_scaling(
   ``config.leg_ratio`` and ``config.height_offset`` override the estimate.
   """
   samples = [_standing_samples(kp, config) for kp in clips]
-  rel = [np.concatenate([s.rel[i] for s in samples]) for i in range(4)]
-  heights = [np.median(np.concatenate([s.height[i] for s in samples])) for i in range(4)]
+  rel = [np.concatenate([s.rel[i] for s in samples]) for i in range(len(kp_lib.LEGS))]
+  heights = [np.median(np.concatenate([s.height[i] for s in samples])) for i in range(len(kp_lib.LEGS))]
   return Scaling(
       leg_ratio=float(config.leg_ratio or legs.hip_height / np.mean(heights)),
       body_length_ratio=float(legs.hip_span / np.median(np.concatenate([s.span for s in samples]))),
@@ -228,7 +228,7 @@ def _pin_and_blend(raw: np.ndarray, contact: np.ndarray, foot_radius: float, z_f
   frames at each end in z (so lifted feet clear the ground as soon as the source toe does); all targets
   kept at or above the ground."""
   out, num = raw.copy(), len(raw)
-  for i in range(4):
+  for i in range(len(kp_lib.LEGS)):
     fix = np.zeros((num, 3))
     for start, stop in kp_lib.find_runs(contact[:, i], True):
       fix[start:stop] = np.append(raw[start:stop, i, :2].mean(0), foot_radius) - raw[start:stop, i]
@@ -288,7 +288,7 @@ def robot_foot_contacts(feet: np.ndarray, fps: float, foot_radius: float, scale:
   """[T, 4] robot foot contacts from world foot centres [T, 4, 3]: the source rule with lengths scaled."""
   speed = np.linalg.norm(kp_lib.finite_difference(feet[..., :2], fps), axis=-1)
   contact = (feet[..., 2] - foot_radius < scale * config.height) & (speed < scale * config.speed)
-  return np.stack([kp_lib.debounce(contact[:, i], config.min_frames) for i in range(4)], axis=-1)
+  return np.stack([kp_lib.debounce(contact[:, i], config.min_frames) for i in range(len(kp_lib.LEGS))], axis=-1)
 
 
 def compute_report(
@@ -305,7 +305,7 @@ def compute_report(
 
   Args:
     feet: [T, 4, 3] robot foot centres by FK, world, m.
-    q: [T, 12] joint angles, rad.
+    q: [T, J] joint angles, rad.
     ft: the clip's targets (root, source contacts, scaling).
     legs: robot leg geometry (foot radius, joint ranges).
     fps: frame rate.
@@ -396,7 +396,7 @@ class RetargetResult(NamedTuple):
 
 
 def solve_targets(retargeter: Retargeter, ft: FootTargets) -> tuple[np.ndarray, float]:
-  """IK of one clip's targets: (q [T, 12] rad, solve wall time s)."""
+  """IK of one clip's targets: (q [T, J] rad, solve wall time s)."""
   rot = ft.root_rot
   local = np.einsum("tji,tkj->tki", rot, ft.targets - ft.root_pos[:, None])
   start = time.perf_counter()
@@ -434,6 +434,7 @@ def retarget_clip(
       joint_pos=q,
       gait=np.zeros(kp.num_frames, np.int8) if kp.gait is None else kp.gait,
       loop=kp.loop,
+      robot=retargeter.robot.spec.name,
   )
   if kp.gait is None:
     clip = labels_lib.label_clip(clip)

@@ -379,7 +379,7 @@ def contacts(motion: Motion, skeleton: DogSkeleton) -> np.ndarray:
   down = np.mod(motion.phase[:, None] - offsets, 1.0) < duty_factor(motion.speed)[:, None]
   down = np.where(motion.forced >= 0, motion.forced > 0, down)
   down[[0, -1]] = True  # clips start and end planted
-  return np.stack([kp_lib.debounce(down[:, i], 3) for i in range(4)], axis=-1)
+  return np.stack([kp_lib.debounce(down[:, i], 3) for i in range(len(kp_lib.LEGS))], axis=-1)
 
 
 def _footprints(motion: Motion, down: np.ndarray, skeleton: DogSkeleton) -> np.ndarray:
@@ -391,7 +391,7 @@ def _footprints(motion: Motion, down: np.ndarray, skeleton: DogSkeleton) -> np.n
   freq = stride_frequency(motion.speed, skeleton.height)
   half_stance = np.where(freq > 0, 0.5 * duty_factor(motion.speed) / np.maximum(freq, 1e-6) * FPS, np.inf)
   toes = np.zeros((len(down), 4, 3))
-  for i in range(4):
+  for i in range(len(kp_lib.LEGS)):
     for start, stop in kp_lib.find_runs(down[:, i], True):
       mid = (start + stop - 1) / 2  # forced runs (jump push and landing, sitting) are planted mid-run
       ref = int(mid if motion.forced[start, i] > 0 else min(mid, start + half_stance[start]))
@@ -416,7 +416,7 @@ def plan_steps(motion: Motion, skeleton: DogSkeleton, max_offset: float = 0.2, r
       break
     down = down & ~far
     down[[0, -1]] = True
-    down = np.stack([kp_lib.debounce(down[:, i], 3) for i in range(4)], axis=-1)
+    down = np.stack([kp_lib.debounce(down[:, i], 3) for i in range(len(kp_lib.LEGS))], axis=-1)
   return down, _footprints(motion, down, skeleton)
 
 
@@ -430,7 +430,7 @@ def toe_trajectories(motion: Motion, down: np.ndarray, prints: np.ndarray, skele
   lifted = skeleton.neutral_toes() + motion.tuck + clearance[:, None, None] * np.array([0.0, 0.0, 1.0])
   body_toes = motion.centre[:, None] + np.einsum("tij,tkj->tki", rot, lifted)
   toes = prints.copy()
-  for i in range(4):
+  for i in range(len(kp_lib.LEGS)):
     for start, stop in kp_lib.find_runs(down[:, i], False):
       u = ((np.arange(start, stop) - start + 1) / (stop - start + 1))[:, None]
       s = u * u * (3 - 2 * u)

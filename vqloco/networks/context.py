@@ -215,13 +215,8 @@ class CodeSample(NamedTuple):
 
 
 def sample_codes(
-    nets: ContextPolicyNetworks,
-    params: Params,
-    normalizer: Any,
-    frozen: FrozenDecoder,
-    obs: GaitObservation,
-    key: jax.Array,
-    deterministic: bool = False,
+    nets: ContextPolicyNetworks, params: Params, normalizer: Any, frozen: FrozenDecoder, obs: GaitObservation,
+    key: jax.Array, deterministic: bool = False,
 ) -> CodeSample:
   """Samples k ~ Categorical(logits) (argmax when ``deterministic``) and decodes its action."""
   logits = nets.logits(params, normalizer, obs)

@@ -44,13 +44,13 @@ class DiscriminatorNetworks:
 
 
 def make_discriminator_networks(
-    proprio_size: int = 126,
-    action_size: int = 12,
+    proprio_size: int,
+    action_size: int,
     hidden_sizes: Sequence[int] = (256, 256),
     activation: str = "relu",
     output_init_scale: float = 1.0,
 ) -> DiscriminatorNetworks:
-  """Builds the discriminator (defaults: the paper's 2×256 ReLU on the 126-dim sᵖ and 12 actions).
+  """Builds the discriminator (defaults: the paper's 2×256 ReLU; the paper's sᵖ has 126 values and 12 actions).
 
   Args:
     proprio_size: P, the size of sᵖ.

@@ -164,7 +164,7 @@ def make_vq_policy_networks(
     proprio_size: int,
     future_size: int,
     critic_size: int,
-    action_size: int = 12,
+    action_size: int,
     latent_size: int = 32,
     num_codes: int = 256,
     encoder_hidden: Sequence[int] = (256, 256),
@@ -179,7 +179,7 @@ def make_vq_policy_networks(
 
   Args:
     proprio_size, future_size, critic_size: P, F, C of :class:`Observation`.
-    action_size: A (12 actuators).
+    action_size: A, one per actuated joint of the robot.
     latent_size: D, the encoder output and code size.
     num_codes: K, the codebook size.
     encoder_hidden, decoder_hidden, value_hidden: hidden layer widths.
@@ -272,11 +272,7 @@ class ActionSample(NamedTuple):
 
 
 def sample_actions(
-    nets: VQPolicyNetworks,
-    params: Params,
-    normalizer: Any,
-    obs: Observation,
-    key: jax.Array,
+    nets: VQPolicyNetworks, params: Params, normalizer: Any, obs: Observation, key: jax.Array,
     deterministic: bool = False,
 ) -> ActionSample:
   """Samples a ~ N(mean, std) (or takes the mean when ``deterministic``) for a batch of observations."""

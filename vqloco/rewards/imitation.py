@@ -20,17 +20,23 @@ reward_root_velocity 0.1   2       ‖v̂ − v‖² + 0.1 ‖ω̂ − ω‖²  
 End-effector features (motion_imitation's ``imitation_task.py`` convention): dx, dy are the foot's horizontal
 offset from the root expressed in that pose's own heading frame (yaw only), dz the foot's height above the
 ground (world z); see :func:`compute_foot_features`. The scales sum to 1, so a perfect match scores 1.
+
+The env's reward is a *reward table* (:func:`imitation_reward_table`): ``{name: RewardTerm(kernel, scale,
+imitation)}`` holding these five terms and the shaping terms (the stance-foot slip, vqloco.rewards.foot_slip)
+that are added to the training reward but not to the normalized imitation return. Each kernel reads one
+step's :class:`RewardInputs`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping
+from typing import Callable, Mapping, NamedTuple
 
 import jax.numpy as jnp
 from flax import struct
 
 from vqloco.motion import kinematics
+from vqloco.rewards import foot_slip
 from vqloco.motion.sampling import ReferenceState
 
 REWARD_NAMES: tuple[str, ...] = (
@@ -82,8 +88,8 @@ class ImitationRewardConfig:
 
   @property
   def scales(self) -> dict[str, float]:
-    """``{reward name: scale}`` for every name in :data:`REWARD_NAMES`."""
-    return {name: getattr(self, "scale_" + name[len("reward_"):]) for name in REWARD_NAMES}
+    """``{reward name: scale}`` for every name in :data:`REWARD_NAMES` (the table's, :func:`imitation_terms`)."""
+    return {name: term.scale for name, term in imitation_terms(self).items()}
 
   @property
   def max_reward(self) -> float:
@@ -205,37 +211,101 @@ def compute_root_velocity_error(
   return compute_sum_sq(lin_vel, lin_vel_ref) + angular_weight * compute_sum_sq(ang_vel, ang_vel_ref)
 
 
+@struct.dataclass
+class FootFrames:
+  """The foot spheres at one instant: centres [..., F, 3] (world, m) and rotation matrices [..., F, 3, 3]."""
+
+  center: jnp.ndarray
+  rot: jnp.ndarray
+
+
+@struct.dataclass
+class RewardInputs:
+  """What every reward kernel of one control step may read.
+
+  Attributes:
+    sim: the robot's tracking features after the step.
+    ref: the reference's tracking features at the same clip time.
+    feet_before, feet_after: the foot spheres at the start and the end of the step (None where no term of
+      the table reads them).
+    foot_radius: [F] the foot spheres' radii, m.
+    dt: the step's duration, s.
+  """
+
+  sim: TrackingFeatures
+  ref: TrackingFeatures
+  feet_before: FootFrames | None = None
+  feet_after: FootFrames | None = None
+  foot_radius: jnp.ndarray | None = None
+  dt: float = struct.field(pytree_node=False, default=0.0)
+
+
+class RewardTerm(NamedTuple):
+  """One entry of a reward table: ``kernel(inputs) -> []`` unscaled in [0, 1], its ``scale`` in the
+  reward, and whether it counts toward the normalized imitation return (``imitation``; shaping terms do not)."""
+
+  kernel: Callable[[RewardInputs], jnp.ndarray]
+  scale: float
+  imitation: bool
+
+
+def imitation_terms(c: ImitationRewardConfig) -> dict[str, RewardTerm]:
+  """The five imitation terms of the table (module docstring), :data:`REWARD_NAMES` order."""
+  return {
+      "reward_pose": RewardTerm(lambda x: compute_exp_reward(
+          compute_sum_sq(x.sim.joint_pos, x.ref.joint_pos), c.coef_pose), c.scale_pose, True),
+      "reward_velocity": RewardTerm(lambda x: compute_exp_reward(
+          compute_sum_sq(x.sim.joint_vel, x.ref.joint_vel), c.coef_velocity), c.scale_velocity, True),
+      "reward_end_effector": RewardTerm(lambda x: compute_exp_reward(
+          compute_end_effector_error(x.sim.foot, x.ref.foot, c.end_effector_height_weight), c.coef_end_effector),
+          c.scale_end_effector, True),
+      "reward_root_pose": RewardTerm(lambda x: compute_exp_reward(
+          compute_root_pose_error(x.sim.root_pos, x.ref.root_pos, x.sim.root_quat, x.ref.root_quat,
+                                  c.root_angle_weight), c.coef_root_pose), c.scale_root_pose, True),
+      "reward_root_velocity": RewardTerm(lambda x: compute_exp_reward(
+          compute_root_velocity_error(x.sim.root_lin_vel, x.ref.root_lin_vel, x.sim.root_ang_vel,
+                                      x.ref.root_ang_vel, c.root_angular_velocity_weight), c.coef_root_velocity),
+          c.scale_root_velocity, True),
+  }
+
+
+def foot_slip_terms(config: foot_slip.FootSlipRewardConfig) -> dict[str, RewardTerm]:
+  """The stance-foot slip shaping term (vqloco.rewards.foot_slip): not part of the imitation return."""
+  def kernel(x: RewardInputs) -> jnp.ndarray:
+    terms, _ = foot_slip.compute_foot_slip_terms(config, x.feet_before.center, x.feet_before.rot,
+                                                 x.feet_after.center, x.feet_after.rot, x.foot_radius, x.dt)
+    return terms["reward_foot_slip"]
+
+  return {"reward_foot_slip": RewardTerm(kernel, config.scale, False)}
+
+
+def imitation_reward_table(
+    reward: ImitationRewardConfig, slip: foot_slip.FootSlipRewardConfig
+) -> dict[str, RewardTerm]:
+  """The stage-1 env's reward table ``{name: RewardTerm}``: the imitation terms, then the shaping terms. A new
+  term is one more entry here (and its config); the env scales, sums and logs whatever the table holds."""
+  return {**imitation_terms(reward), **foot_slip_terms(slip)}
+
+
+def compute_terms(table: Mapping[str, RewardTerm], inputs: RewardInputs) -> dict[str, jnp.ndarray]:
+  """The unscaled values ``{name: []}`` of every term of ``table``."""
+  return {name: term.kernel(inputs) for name, term in table.items()}
+
+
+def split_reward(
+    table: Mapping[str, RewardTerm], scaled: Mapping[str, jnp.ndarray]
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+  """(imitation reward, total reward) of scaled terms: the sum of the terms that count toward the imitation
+  return, and that plus the others (table order)."""
+  imitation = sum(scaled[name] for name, term in table.items() if term.imitation)
+  return imitation, imitation + sum(scaled[name] for name, term in table.items() if not term.imitation)
+
+
 def compute_imitation_terms(
     config: ImitationRewardConfig, sim: TrackingFeatures, ref: TrackingFeatures
 ) -> dict[str, jnp.ndarray]:
-  """The unscaled reward table ``{name: exp(−coef·error)}`` [...] for every name in :data:`REWARD_NAMES`."""
-  c = config
-  return {
-      "reward_pose": compute_exp_reward(compute_sum_sq(sim.joint_pos, ref.joint_pos), c.coef_pose),
-      "reward_velocity": compute_exp_reward(
-          compute_sum_sq(sim.joint_vel, ref.joint_vel), c.coef_velocity
-      ),
-      "reward_end_effector": compute_exp_reward(
-          compute_end_effector_error(sim.foot, ref.foot, c.end_effector_height_weight),
-          c.coef_end_effector,
-      ),
-      "reward_root_pose": compute_exp_reward(
-          compute_root_pose_error(
-              sim.root_pos, ref.root_pos, sim.root_quat, ref.root_quat, c.root_angle_weight
-          ),
-          c.coef_root_pose,
-      ),
-      "reward_root_velocity": compute_exp_reward(
-          compute_root_velocity_error(
-              sim.root_lin_vel,
-              ref.root_lin_vel,
-              sim.root_ang_vel,
-              ref.root_ang_vel,
-              c.root_angular_velocity_weight,
-          ),
-          c.coef_root_velocity,
-      ),
-  }
+  """The unscaled imitation terms ``{name: exp(−coef·error)}`` [...] for every name in :data:`REWARD_NAMES`."""
+  return compute_terms(imitation_terms(config), RewardInputs(sim=sim, ref=ref))
 
 
 def scale_rewards(

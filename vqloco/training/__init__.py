@@ -20,12 +20,12 @@ from vqloco.training.checkpoint import (
     to_json_dict,
     write_run_config,
 )
-from vqloco.training.logging import MetricsLogger, ProgressBar, ThroughputMeter, read_metrics
+from vqloco.training.metrics_log import MetricsLogger, ProgressBar, ThroughputMeter, read_metrics
 from vqloco.training.policy_io import LoadedPolicy, RunConfig, load_policy, load_run_config, load_training_state
 from vqloco.training.policy_io import load_training_state as load_checkpoint
 from vqloco.training.imitation import load_configs, resolve_clips, train_imitation
 from vqloco.training.evaluate import Evaluator, evaluate_imitation, make_evaluator
-from vqloco.training.demos import Demos, load_demos, record_demos
+from vqloco.training.demo_pairs import Demos, load_demos, record_demos
 from vqloco.training.gait_config import AMPConfig, ContextNetworkConfig, GaitTrainConfig, load_gait_configs
 from vqloco.training.gait import (
     GaitRunConfig,
@@ -35,7 +35,7 @@ from vqloco.training.gait import (
     train_gait_activation,
 )
 from vqloco.training.gait_eval import GaitEvalConfig, evaluate_gait
-from vqloco.training.ppo_loop import (
+from vqloco.training.imitation_ppo import (
     AXIS,
     LearnerState,
     Trainer,

@@ -170,13 +170,14 @@ _MISSING = object()
 def prepare_run_dir(
     run_dir: Path, config: Mapping[str, Any], resume: bool,
     write_files: Callable[[Path], None] | None = None, defaults: Mapping[str, Any] | None = None,
+    upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> int | None:
   """Starts a run directory or checks it for a resume; returns the step to resume from (None: fresh start).
 
   A new run gets ``write_files(run_dir)`` (e.g. the clips) and then ``config.json``, which marks the folder
   as holding a run and so is written last. A resume needs the same config (keys the saved one lacks may hold
-  their ``defaults``, :func:`config_differences`); a folder with a config but no complete checkpoint starts
-  afresh.
+  their ``defaults``, :func:`config_differences`; ``upgrade`` first converts a saved config of an older
+  format); a folder with a config but no complete checkpoint starts afresh.
 
   Raises:
     FileExistsError: the folder holds a run and ``resume`` is False.
@@ -186,7 +187,8 @@ def prepare_run_dir(
   if has_config and not resume:
     raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
   if has_config:
-    diff = config_differences(read_run_config(run_dir), config, defaults)
+    saved = read_run_config(run_dir)
+    diff = config_differences(upgrade(saved) if upgrade else saved, config, defaults)
     if diff:
       raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
     step = latest_step(run_dir)
@@ -444,6 +446,7 @@ def load_checkpoint(
     *,
     expected_config: Mapping[str, Any] | None = None,
     config_defaults: Mapping[str, Any] | None = None,
+    config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
   """Restores a saved training state and the config saved with it.
 
@@ -456,6 +459,7 @@ def load_checkpoint(
       local device, typed PRNG keys included.
     expected_config: when given, the saved config must equal it (see :func:`config_differences`).
     config_defaults: defaults forgiven where the saved config lacks a key (:func:`config_differences`).
+    config_upgrade: converts a saved config of an older format before it is compared.
 
   Returns:
     ``(state, config)``.
@@ -468,7 +472,8 @@ def load_checkpoint(
   folder = _resolve_step(run_dir, step)
   config = _read_json(folder / CONFIG_ITEM / CONFIG_FILE, "checkpoint config")
   if expected_config is not None:
-    diff = config_differences(config, expected_config, config_defaults)
+    diff = config_differences(config_upgrade(config) if config_upgrade else config, expected_config,
+                              config_defaults)
     if diff:
       raise ValueError(f"checkpoint {folder} was saved with a different config; differing keys: {diff}")
   return _restore_state(folder, target), config

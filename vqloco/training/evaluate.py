@@ -35,7 +35,9 @@ from vqloco import networks
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations, randomize
 from vqloco.motion.clip import GAITS, MotionLibrary
+from vqloco.motion import clip_spec
 from vqloco.motion.sampling import sample_reference
+from vqloco.training import policy_io
 
 DEFAULT_EPISODES = 4
 MAX_LOOP_SECONDS = 20.0  # a looping clip is evaluated for this long
@@ -121,11 +123,11 @@ def reset_to(
   ref, future = jax.tree.map(lambda x: x[0], refs), jax.tree.map(lambda x: x[1:], refs)
   data = env.reference_data(ref)
   proprio = jnp.tile(observations.proprio_from_state(robot, data.qpos, data.qvel)[None],
-                     (observations.HISTORY_STEPS, 1))
+                     (state.proprio_history.shape[0], 1))
   actions = jnp.zeros_like(state.action_history)
   obs = observations.compute_observation(
       robot, data.qpos, data.qvel, future, observations.clip_phase(lib, clip_id, clip_time), proprio,
-      actions, randomize.params_vector(state.domain, cfg.pd),
+      actions, randomize.params_vector(state.domain, cfg.pd, robot.torque_scale),
   )
   duration = lib.duration[clip_id]
   steps_left = jnp.maximum(jnp.floor((duration - clip_time) / env.dt + 1e-4), 1.0).astype(jnp.int32)
@@ -337,15 +339,13 @@ def evaluate_imitation(
     ValueError: an empty ``randomization``, bad ``episodes``, or a ``friction`` below the feet's (MuJoCo
       takes the larger of floor and foot friction, so a lower floor value would not act).
   """
-  from vqloco.training import imitation, policy_io  # noqa: PLC0415  (imitation imports this module)
-
   settings = tuple(dict.fromkeys(bool(r) for r in randomization))
   if not settings:
     raise ValueError("randomization must name at least one setting (True and/or False)")
   policy = policy_io.load_policy(run_dir, step)
-  clip_list = imitation.read_run_clips(run_dir) if clips is None else imitation.resolve_clips(clips)[0]
-  physics = imitation.make_physics(policy.run.env)
-  library = imitation.make_library(clip_list, physics.robot)
+  clip_list = policy_io.read_run_clips(run_dir) if clips is None else clip_spec.resolve_clips(clips)[0]
+  physics = policy_io.make_physics(policy.run.env)
+  library = policy_io.make_library(clip_list, physics.robot)
   per_setting = {}
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,

@@ -2,9 +2,9 @@
 
 :func:`train_gait_activation` loads the stage-1 run (its networks, parameters and normaliser; the codebook,
 decoder and s^p statistics become the constant :class:`~vqloco.networks.context.FrozenDecoder`), the demos
-file (vqloco.training.demos), builds the gait env (vqloco.envs.gait_activation, actuation copied from the
+file (vqloco.training.demo_pairs), builds the gait env (vqloco.envs.gait_activation, actuation copied from the
 stage-1 run), the context encoder / value (vqloco.networks.context) and the discriminator, and runs the
-stage-1 host loop (vqloco.training.imitation) around the jitted iteration of vqloco.training.gait_loop:
+host loop (vqloco.training.host_loop) around the jitted iteration of vqloco.training.gait_ppo:
 progress bar, ``metrics.csv`` + TensorBoard, atomic orbax checkpoints of the whole state (params,
 optimizer, discriminator and its optimizer, normalisers, frozen decoder, env states, PRNG key, iteration)
 with the run config JSON. ``resume=True`` continues from the latest checkpoint; the result equals an
@@ -12,7 +12,7 @@ uninterrupted run's (bitwise on CPU).
 
 Run directory::
 
-    config.json     {"format": 1, "kind": "gait_activation", "train", "env", "network_kwargs",
+    config.json     {"format": 2, "kind": "gait_activation", "train", "env", "network_kwargs",
                      "discriminator_kwargs", "stage1": {"run_dir", "step", "network_kwargs"},
                      "demos": {"path", "pairs"}}
     checkpoints/    vqloco.training.checkpoint
@@ -22,8 +22,6 @@ Run directory::
 from __future__ import annotations
 
 import dataclasses
-import json
-import types
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -32,21 +30,21 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
+from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
-from vqloco.training import checkpoint, demos as demos_lib, imitation, policy_io
-from vqloco.training import logging as logging_lib
+from vqloco.training import checkpoint, demo_pairs as demos_lib, host_loop, policy_io
 from vqloco.training.gait_config import GaitTrainConfig, check_env_matches_stage1, gait_env_config_from_dict
 from vqloco.training.gait_config import gait_env_config_from_stage1
-from vqloco.training.gait_loop import DemoPairs, demo_sampling_cdf, make_gait_train
+from vqloco.training.gait_ppo import DemoPairs, demo_sampling_cdf, make_gait_train
 
 RUN_KIND = "gait_activation"
 PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
                  "vq/perplexity", "train/env_steps_per_s")
 # A run saved before a training option existed ran with its default: resuming it with the default is allowed.
-RUN_CONFIG_DEFAULTS = {"train": GaitTrainConfig().to_dict()}
+RUN_CONFIG_DEFAULTS = {"train": GaitTrainConfig().to_dict(),
+                       "env": policy_io.env_config_to_dict(gait_env.default_gait_config())}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +68,7 @@ class GaitRunConfig:
   @classmethod
   def from_dict(cls, values: Mapping[str, Any], where: str = "gait run config") -> "GaitRunConfig":
     """Parses :meth:`to_dict`'s layout; raises ValueError naming what is missing."""
+    values = policy_io.upgrade_run_config(values)
     if values.get("kind") != RUN_KIND:
       raise ValueError(f"{where}: kind {values.get('kind')!r}, expected {RUN_KIND!r} (not a train-gait run)")
     fields = ("train", "env", "network_kwargs", "discriminator_kwargs", "stage1", "demos")
@@ -129,51 +128,9 @@ def frozen_from_policy(policy: policy_io.LoadedPolicy) -> context_lib.FrozenDeco
   return context_lib.make_frozen_decoder(policy.params, policy.normalizer, policy.nets.observation_sizes[0])
 
 
-class _GaitLoop:
-  """The host-loop bookkeeping vqloco.training.imitation._run_iterations drives (same interface)."""
-
-  def __init__(self, run_dir: Path, run: GaitRunConfig, step_fn, start: int, extra: dict | None, progress: bool,
-               total: int, unit: str):
-    self.run, self.trainer = run, types.SimpleNamespace(step=step_fn)
-    self.steps_per_iteration = run.train.ppo.num_envs * run.train.ppo.unroll_length
-    self.meter = logging_lib.ThroughputMeter(env_steps=start * self.steps_per_iteration,
-                                             walltime_s=float((extra or {}).get("walltime_s", 0.0)))
-    self.logger = logging_lib.MetricsLogger(run_dir, resume_from_step=start or None, overwrite=not start)
-    self.checkpointer = checkpoint.Checkpointer(run_dir)
-    self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS, unit=unit,
-                                       disable=None if progress else True)
-    self.saved_step: int | None = None
-
-  def env_steps(self, iteration: int) -> int:
-    return iteration * self.steps_per_iteration
-
-  def save(self, state: Any, iteration: int, metrics: dict[str, float]) -> None:
-    if self.saved_step != iteration:
-      extra = {"iteration": iteration, "env_steps": self.env_steps(iteration),
-               "walltime_s": self.meter.walltime_s, "metrics": metrics}
-      self.checkpointer.save(iteration, state, config=self.run.to_dict(), extra_json=extra)
-      self.saved_step = iteration
-
-  def close(self) -> None:
-    self.bar.close()
-    self.logger.close()
-    self.checkpointer.close()
-
-
-def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int | None):
-  """(state, start iteration, extra JSON): fresh from the seed, or restored from ``start_step``."""
-  key = jax.random.PRNGKey(run.train.seed)
-  if start_step is None:
-    return trainer.init(key), 0, None
-  target = jax.eval_shape(trainer.init, key)
-  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
-                                       config_defaults=RUN_CONFIG_DEFAULTS)
-  return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
-
-
 def demo_height_classes(context: np.ndarray) -> np.ndarray:
-  """[N] index into gait_env.HEIGHT_CLASS_NAMES of the target height nearest each context's [N, 6] (s^c)."""
-  heights = np.asarray(gait_env.TARGET_HEIGHTS)
+  """[N] index into vqloco.motion.gaits.HEIGHT_CLASS_NAMES of the target height nearest each context's [N, 6] (s^c)."""
+  heights = np.asarray(gaits.TARGET_HEIGHTS)
   return np.abs(np.asarray(context)[:, gait_env.CONTEXT_TARGET_HEIGHT, None] - heights).argmin(axis=1)
 
 
@@ -195,8 +152,8 @@ def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: P
                      f"has {num_codes} codes")
   height_class = demo_height_classes(demo_data.context)
   include = None
-  if set(config.kickstart_heights) != set(gait_env.HEIGHT_CLASS_NAMES):
-    include = np.isin(height_class, [gait_env.HEIGHT_CLASS_NAMES.index(n) for n in config.kickstart_heights])
+  if set(config.kickstart_heights) != set(gaits.HEIGHT_CLASS_NAMES):
+    include = np.isin(height_class, [gaits.HEIGHT_CLASS_NAMES.index(n) for n in config.kickstart_heights])
     if not include.any():
       raise ValueError(f"config kickstart_heights {list(config.kickstart_heights)}: demos file {path} has no pair "
                        f"commanding those heights")
@@ -223,7 +180,7 @@ def train_gait_activation(
   Args:
     config: training config (``ppo.num_iterations`` is the default budget).
     stage1_run: the stage-1 run directory whose decoder and codebook are frozen.
-    demos: the demos ``.npz`` of :func:`vqloco.training.demos.record_demos`.
+    demos: the demos ``.npz`` of :func:`vqloco.training.demo_pairs.record_demos`.
     run_dir: the stage-2 run directory (created; must not hold a run unless ``resume``).
     iterations: stop after this many iterations in total; minutes: after this much wall time in this call.
     resume: continue from the latest checkpoint (same config, stage-1 run and demos required).
@@ -239,7 +196,7 @@ def train_gait_activation(
     FileNotFoundError: missing stage-1 run or demos file.
     ValueError: bad budget, config, demos, or a resume with a different config.
   """
-  iterations, seconds = imitation._budget(config, iterations, minutes)  # noqa: SLF001
+  iterations, seconds = host_loop.budget(config.ppo.num_iterations, iterations, minutes)
   run_dir = Path(run_dir)
   stage1 = _Stage1(Path(stage1_run), policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
@@ -248,26 +205,18 @@ def train_gait_activation(
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
-  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS)
+  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS,
+                                          upgrade=policy_io.upgrade_run_config)
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
   pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
-  state, start, extra = _initial_state(trainer, run, run_dir, start_step)
-  total = int(seconds) if seconds is not None else iterations
-  loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,
-                   "s" if seconds else "it")
-  try:
-    state, iteration, metrics = imitation._run_iterations(  # noqa: SLF001
-        loop, state, start, iterations, seconds, 0, config.checkpoint_every)
-    loop.save(state, iteration, metrics)
-  finally:
-    loop.close()
-  summary = {"run_dir": str(run_dir), "iterations": iteration, "start_iteration": start,
-             "env_steps": loop.env_steps(iteration), "walltime_s": loop.meter.walltime_s,
-             "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics}
-  fileio.write_text_atomic(run_dir / imitation.SUMMARY_FILE,
-                           json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n")
-  return summary
+  state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step, run.to_dict(),
+                                                RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
+  loop = host_loop.LoopConfig(
+      run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
+      checkpoint_every=config.checkpoint_every, progress_keys=PROGRESS_KEYS, progress=progress,
+  )
+  return host_loop.run_training(loop, lambda s: trainer.step(s, pairs), state, start, extra, iterations, seconds)
 
 
 # --------------------------------------------------------------------------------------------- loading

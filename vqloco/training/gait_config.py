@@ -5,7 +5,7 @@ gait env config derived from the stage-1 run.
     cfg = cfg.with_overrides(["num_envs=32", "amp.learning_rate=1e-4", "network.encoder_hidden=128,128"])
 
 Keys are dotted paths (``amp.learning_rate``) or, when unambiguous, bare field names, exactly like
-vqloco.training.config.TrainConfig (whose value coercion this module reuses). Env settings (the gait env's
+vqloco.training.config.TrainConfig (both on the one engine, vqloco.configs.engine). Env settings (the gait env's
 :class:`~vqloco.envs.gait_activation.GaitActivationEnvConfig`) are separate; ``env.`` overrides go there.
 """
 
@@ -17,15 +17,15 @@ from typing import Any, Mapping, Sequence
 
 from vqloco.envs import gait_activation as gait_env
 from vqloco.learning import amp as amp_lib
+from vqloco.motion import gaits
 from vqloco.learning import ppo as ppo_lib
 from vqloco.rewards import adversarial as adversarial_lib
-from vqloco.training import config as config_lib
-from vqloco.training import policy_io
-from vqloco.training.config import PPOConfig
+from vqloco.configs import engine
+from vqloco.learning.sharded_ppo import PPOConfig
 
-_require = config_lib._require  # noqa: SLF001  (the shared "config KEY: expected ..." error)
+_require = engine.require
 # Fields copied from the stage-1 env config: the frozen decoder only makes sense with the same actuation.
-SHARED_ENV_FIELDS: tuple[str, ...] = ("action_space", "action_scale", "action_prior_gain", "pd")
+SHARED_ENV_FIELDS: tuple[str, ...] = ("robot", "action_space", "action_scale", "action_prior_gain", "pd")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,21 +103,21 @@ class ContextNetworkConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class GaitTrainConfig(config_lib.SectionedConfig):
+class GaitTrainConfig(engine.SectionedConfig):
   """Everything a stage-2 run needs besides the env config, the stage-1 run and the demos.
 
   Attributes:
     seed: master PRNG seed.
     checkpoint_every: iterations between checkpoints (0: only the final one).
-    ppo: PPO settings (vqloco.training.config.PPOConfig; ``entropy_coef`` weighs the categorical entropy;
+    ppo: PPO settings (vqloco.learning.sharded_ppo.PPOConfig; ``entropy_coef`` weighs the categorical entropy;
       ``teacher_coef`` / ``teacher_iterations`` kickstart the context encoder from the demos' stage-1 codes,
-      vqloco.training.gait_loop, beyond the paper, off by default).
+      vqloco.training.gait_ppo, beyond the paper, off by default).
     amp: discriminator and adversarial reward.
     network: context encoder / value sizes.
     kickstart_balance_targets: draw the kickstarting demo samples with the same total probability for each
       target height class of their contexts (sit / walk / jump; beyond the paper: the demos hold few sit and
       jump commands, e.g. 730 and 387 of 6868 pairs); False: drawn as the discriminator's reals.
-    kickstart_heights: the commanded height classes (names of vqloco.envs.gait_activation.HEIGHT_CLASS_NAMES)
+    kickstart_heights: the commanded height classes (names of vqloco.motion.gaits.HEIGHT_CLASS_NAMES)
       whose demo pairs the kickstarting term draws from; the others are left to PPO alone (beyond the paper:
       e.g. ``["sit", "jump"]`` guides the rare gaits while walking and running learn from the rewards only).
   """
@@ -130,11 +130,11 @@ class GaitTrainConfig(config_lib.SectionedConfig):
   amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
   network: ContextNetworkConfig = dataclasses.field(default_factory=ContextNetworkConfig)
   kickstart_balance_targets: bool = False
-  kickstart_heights: tuple[str, ...] = gait_env.HEIGHT_CLASS_NAMES
+  kickstart_heights: tuple[str, ...] = gaits.HEIGHT_CLASS_NAMES
 
   def __post_init__(self):
-    _require(len(self.kickstart_heights) > 0 and set(self.kickstart_heights) <= set(gait_env.HEIGHT_CLASS_NAMES),
-             "kickstart_heights", f"a non-empty list of {list(gait_env.HEIGHT_CLASS_NAMES)}",
+    _require(len(self.kickstart_heights) > 0 and set(self.kickstart_heights) <= set(gaits.HEIGHT_CLASS_NAMES),
+             "kickstart_heights", f"a non-empty list of {list(gaits.HEIGHT_CLASS_NAMES)}",
              self.kickstart_heights)
     _require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
     _require(self.checkpoint_every >= 0, "checkpoint_every", "an integer >= 0", self.checkpoint_every)
@@ -188,8 +188,7 @@ def gait_env_config_from_dict(
     values: Mapping[str, Any], base: gait_env.GaitActivationEnvConfig | None = None
 ) -> gait_env.GaitActivationEnvConfig:
   """A gait env config from (partial, nested or dotted) dicts; errors name the ``env.`` key."""
-  base = base or gait_env.default_gait_config()
-  return policy_io._replace_dataclass(base, policy_io._nest(values, "env"), "env")  # noqa: SLF001
+  return engine.replace_fields(base or gait_env.default_gait_config(), values, "env")
 
 
 def load_gait_configs(
@@ -203,12 +202,11 @@ def load_gait_configs(
     FileNotFoundError: no such config file.
     ValueError: unreadable file, unknown keys or bad values.
   """
-  values = {} if config_file is None else config_lib.read_config_file(config_file)
+  values = {} if config_file is None else engine.read_config_file(config_file)
   values = dict(values)
   env = gait_env_config_from_dict(values.pop("env", {}), gait_env_config_from_stage1(stage1_env))
-  env_items = [o for o in overrides if o.strip().startswith("env.")]
-  env_values = {k[len("env."):]: v for k, v in config_lib.parse_overrides(env_items).items()}
-  env = gait_env_config_from_dict(env_values, env)
-  train = GaitTrainConfig.from_dict(values).with_overrides([o for o in overrides if o not in env_items])
+  env_items, train_items = engine.split_overrides(overrides, "env")
+  env = engine.with_overrides(env, env_items, "env")
+  train = GaitTrainConfig.from_dict(values).with_overrides(train_items)
   check_env_matches_stage1(env, stage1_env)
   return train, env

@@ -36,18 +36,19 @@ import numpy as np
 
 from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
+from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
 from vqloco.training import gait as gait_lib
 
 GRID_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 GRID_DIRECTIONS_DEG: tuple[float, ...] = tuple(22.5 * i for i in range(16))
-WALK_HEIGHT = 0.3
+WALK_HEIGHT = gaits.WALK_HEIGHT
 # name: (speed before, height before, speed after, height after, measured quantity)
 SWITCHES: dict[str, tuple[float, float, float, float, str]] = {
-    "walk_to_run": (1.0, 0.3, 2.5, 0.3, "speed"),
-    "run_to_walk": (2.5, 0.3, 1.0, 0.3, "speed"),
-    "stand_to_sit": (0.0, 0.3, 0.0, 0.1, "height"),
-    "walk_to_jump": (1.0, 0.3, 1.0, 0.5, "height"),
+    "walk_to_run": (1.0, gaits.WALK_HEIGHT, 2.5, gaits.WALK_HEIGHT, "speed"),
+    "run_to_walk": (2.5, gaits.WALK_HEIGHT, 1.0, gaits.WALK_HEIGHT, "speed"),
+    "stand_to_sit": (0.0, gaits.WALK_HEIGHT, 0.0, gaits.SIT_HEIGHT, "height"),
+    "walk_to_jump": (1.0, gaits.WALK_HEIGHT, 1.0, gaits.JUMP_HEIGHT, "height"),
 }
 
 
@@ -126,7 +127,7 @@ class GaitEvalConfig:
   speeds: tuple[float, ...] = GRID_SPEEDS
   directions_deg: tuple[float, ...] = GRID_DIRECTIONS_DEG
   seconds: float = 5.0
-  heights: tuple[float, ...] = gait_env.TARGET_HEIGHTS
+  heights: tuple[float, ...] = gaits.TARGET_HEIGHTS
   height_speed: float = 1.0
   sit_speed: float = 0.0
   settle_s: float = 1.0

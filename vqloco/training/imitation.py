@@ -1,7 +1,8 @@
 """Stage-1 training: motion imitation with the VQ encoder/decoder policy (paper Sec. II-B).
 
 :func:`train_imitation` builds the motion library, the env (vqloco.envs.imitation) and the networks, then
-runs a thin host loop around the jitted PPO iteration of vqloco.training.ppo_loop:
+runs the host loop (vqloco.training.host_loop) around the jitted PPO iteration of
+vqloco.training.imitation_ppo:
 
 * progress bar with ETA (iterations, or seconds for a ``minutes`` budget) and the key metrics;
 * metrics to ``run_dir/metrics.csv`` and TensorBoard (``train/``, ``reward/``, ``vq/``, ``eval/``,
@@ -19,32 +20,30 @@ only the training iterations (compilation, checkpoints and evaluations are left 
 
 from __future__ import annotations
 
-import dataclasses
-import fnmatch
-import json
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
-import jax
 import numpy as np
 
-from vqloco import fileio
+from vqloco.configs import engine
 from vqloco import robot as robot_lib
-from vqloco.envs import base
+from vqloco.envs import env_config as env_config_lib
 from vqloco.envs import imitation as imitation_env
-from vqloco.motion import builtin as builtin_lib
 from vqloco.motion import clip as clip_lib
-from vqloco.motion import formats
-from vqloco.training import checkpoint, evaluate, policy_io
-from vqloco.training import logging as logging_lib
-from vqloco.training.config import TrainConfig, read_config_file
-from vqloco.training.ppo_loop import Trainer, make_train
+from vqloco.motion.clip_spec import ClipsArg, clip_sources, resolve_clips  # noqa: F401  (re-exported)
+from vqloco.training import checkpoint, evaluate, host_loop, policy_io
+from vqloco.training.config import TrainConfig
+from vqloco.training.host_loop import SUMMARY_FILE  # noqa: F401  (re-exported)
+from vqloco.training.imitation_ppo import make_train
+from vqloco.training.policy_io import (  # noqa: F401  (re-exported: the run directory's env)
+    abstract_train_state, make_env, make_library, make_physics, read_run_clips,
+)
 
-ClipsArg = str | Path | clip_lib.MotionClip | Sequence[str | Path | clip_lib.MotionClip]
+# Keys older configs and command lines gave the training config that the env config now holds (one place:
+# the env consumes them); load_configs moves them there.
+MOVED_TO_ENV: tuple[str, ...] = ("action_space",)
 PROGRESS_KEYS = ("train/episode_return", "episode/normalized_return", "eval/normalized_return",
                  "vq/perplexity", "train/env_steps_per_s")
-SUMMARY_FILE = "summary.json"
 # A run saved before a training or env option existed ran with its default: resuming it with the default is
 # allowed (vqloco.training.checkpoint.config_differences); a non-default value still refuses.
 RUN_CONFIG_DEFAULTS = {
@@ -55,154 +54,65 @@ RUN_CONFIG_DEFAULTS = {
 # ------------------------------------------------------------------------------------- clips and env
 
 
-def _builtin_subset(spec: str) -> list[clip_lib.MotionClip]:
-  """``builtin`` or ``builtin:PATTERN,PATTERN`` (fnmatch on clip names, e.g. ``builtin:walk_*,trot_*``)."""
-  clips = builtin_lib.builtin_clips()
-  if spec == "builtin":
-    return clips
-  patterns = [p.strip() for p in spec.split(":", 1)[1].split(",") if p.strip()]
-  if not patterns:
-    raise ValueError(f"clips {spec!r}: expected builtin:PATTERN[,PATTERN...]")
-  names = [c.name for c in clips]
-  chosen = []
-  for pattern in patterns:
-    hits = [n for n in names if fnmatch.fnmatchcase(n, pattern)]
-    if not hits:
-      raise ValueError(f"clips {spec!r}: pattern {pattern!r} matches no built-in clip; they are {names}")
-    chosen += [n for n in hits if n not in chosen]
-  return [c for c in clips if c.name in chosen]
-
-
-def resolve_clips(clips: ClipsArg) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
-  """(clips, sources) from ``"builtin"``, ``"builtin:walk_*,trot_*"``, clip files / folders, MotionClips,
-  or a list mixing them.
-
-  Raises:
-    FileNotFoundError: a missing file or folder.
-    ValueError: an empty selection, a pattern matching nothing, duplicate names, or a bad file.
-  """
-  items = [clips] if isinstance(clips, (str, Path, clip_lib.MotionClip)) else list(clips)
-  if not items:
-    raise ValueError("clips: expected 'builtin', clip files/folders or MotionClips, got an empty list")
-  out = []
-  for item in items:
-    if isinstance(item, clip_lib.MotionClip):
-      out.append(item)
-    elif str(item) == "builtin" or str(item).startswith("builtin:"):
-      out += _builtin_subset(str(item))
-    else:
-      out += formats.load_clips([item])
-  names = [c.name for c in out]
-  repeated = sorted({n for n in names if names.count(n) > 1})
-  if repeated:
-    raise ValueError(f"clips: names must be unique, repeated: {repeated}")
-  return out, clip_sources(items)
-
-
-def clip_sources(clips: ClipsArg) -> tuple[str, ...]:
-  """The ``sources`` :func:`resolve_clips` records for ``clips``, without reading any clip."""
-  items = [clips] if isinstance(clips, (str, Path, clip_lib.MotionClip)) else list(clips)
-  return tuple(
-      f"clip:{item.name}" if isinstance(item, clip_lib.MotionClip)
-      else str(item) if str(item) == "builtin" or str(item).startswith("builtin:")
-      else str(Path(item).resolve())
-      for item in items
-  )
-
-
 def _run_clips(
-    run_dir: Path, clips: ClipsArg, resume: bool
+    run_dir: Path, clips: ClipsArg, resume: bool, robot: str
 ) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
-  """A resumed run's own clips (``clips.npz``; ``clips`` must name the same sources), else ``clips``."""
+  """A resumed run's own clips (``clips.npz``; ``clips`` must name the same sources), else ``clips`` (built-in
+  clips retargeted to ``robot``)."""
   if resume and (run_dir / checkpoint.RUN_CONFIG_FILE).is_file():
     saved = policy_io.load_run_config(run_dir)
     if clip_sources(clips) != saved.clip_sources:
       raise ValueError(f"cannot resume {run_dir}: it trained on clips {list(saved.clip_sources)}, "
                        f"got {list(clip_sources(clips))}")
     return read_run_clips(run_dir), saved.clip_sources
-  return resolve_clips(clips)
-
-
-def read_run_clips(run_dir: str | Path) -> list[clip_lib.MotionClip]:
-  """The clips a run trained on (``run_dir/clips.npz``)."""
-  path = Path(run_dir) / policy_io.CLIPS_FILE
-  if not path.is_file():
-    raise FileNotFoundError(f"run clips not found: {path}")
-  return clip_lib.read_clips_file(path)[0]
-
-
-def make_physics(config: imitation_env.ImitationEnvConfig) -> base.Physics:
-  """The MJX physics of the flat-ground scene with the env's PD config."""
-  return base.make_physics(config.pd)
-
-
-def make_library(clips: Sequence[clip_lib.MotionClip], robot: robot_lib.RobotModel) -> clip_lib.MotionLibrary:
-  """The flat-array library (uniform clip weights)."""
-  return clip_lib.MotionLibrary.from_clips(list(clips), robot)
-
-
-def make_env(
-    clips: Sequence[clip_lib.MotionClip], config: imitation_env.ImitationEnvConfig
-) -> imitation_env.ImitationEnv:
-  """The stage-1 env on ``clips``."""
-  physics = make_physics(config)
-  return imitation_env.ImitationEnv(make_library(clips, physics.robot), config, physics)
-
-
-def env_config_for(
-    config: TrainConfig, env_config: imitation_env.ImitationEnvConfig | None
-) -> imitation_env.ImitationEnvConfig:
-  """``env_config`` (default: the paper's) with the training config's action space."""
-  return dataclasses.replace(env_config or imitation_env.default_config(), action_space=config.action_space)
-
-
-def abstract_train_state(train: TrainConfig, env: imitation_env.ImitationEnv, nets: Any) -> Any:
-  """Shape/dtype/sharding tree of the run's ``TrainState`` (the checkpoint restore target)."""
-  return jax.eval_shape(make_train(train, env, nets).init, jax.random.PRNGKey(0))
+  return resolve_clips(clips, robot_lib.make_robot(spec=robot))
 
 
 def load_configs(
-    config_file: str | Path | None = None, overrides: Sequence[str] = ()
+    config_file: str | Path | None = None, overrides: Sequence[str] = (), robot: str | None = None
 ) -> tuple[TrainConfig, imitation_env.ImitationEnvConfig]:
   """(training config, env config) from a JSON or TOML file (or a bundled config's name, e.g. ``stage1_cpu``:
   vqloco.configs) and ``key=value`` overrides.
 
   The file holds TrainConfig sections and keys (``{"seed": 1, "ppo": {"num_envs": 64}}``) and optionally an
   ``"env"`` section of ImitationEnvConfig fields; overrides starting with ``env.`` go to the env config
-  (``env.action_scale=0.5``), the others to the training config (``num_envs=64``, ``vq.beta=0.5``).
+  (``env.action_scale=0.5``), the others to the training config (``num_envs=64``, ``vq.beta=0.5``). The keys
+  of :data:`MOVED_TO_ENV` (``action_space``), which older configs gave the training config, go to the env.
+  ``robot`` (or an ``env.robot`` key of the file or the overrides) picks the robot; its gains and torque
+  limits (vqloco.envs.env_config.for_robot) are the defaults the file and the overrides then change.
 
   Raises:
     FileNotFoundError: no such config file.
     ValueError: unreadable file, unknown keys or bad values (naming the key).
   """
-  values = read_config_file(config_file) if config_file is not None else {}
-  values = dict(values)
-  env_values = values.pop("env", {})
-  train = TrainConfig.from_dict(values)
-  env = policy_io.env_config_from_dict(env_values)
-  env_overrides = [o for o in overrides if o.strip().startswith("env.")]
-  train = train.with_overrides([o for o in overrides if not o.strip().startswith("env.")])
-  return train, policy_io.with_env_overrides(env, env_overrides)
+  values = dict(engine.read_config_file(config_file) if config_file is not None else {})
+  env_values = dict(values.pop("env", {}))
+  for key in MOVED_TO_ENV:
+    if key in values:
+      env_values.setdefault(key, values.pop(key))
+  env_items, train_items = engine.split_overrides(overrides, "env")
+  robot = robot or engine.parse_overrides([i for i in env_items if i.split("=", 1)[0].strip() == "robot"]).get(
+      "robot", env_values.get("robot"))
+  base = imitation_env.default_config()
+  env = policy_io.env_config_from_dict(env_values, base if robot is None else env_config_lib.for_robot(base, robot))
+  moved = [item for item in train_items if item.split("=", 1)[0].strip() in MOVED_TO_ENV]
+  train_items = [item for item in train_items if item not in moved]
+  env = engine.with_overrides(env, [item.strip() for item in moved] + env_items, "env")
+  if robot is not None and env.robot != robot:
+    raise ValueError(f"config env.robot: expected {robot!r} (the robot asked for), got {env.robot!r}")
+  return TrainConfig.from_dict(values).with_overrides(train_items), env
 
 
-# ------------------------------------------------------------------------------------------- run state
-
-
-def _budget(
-    config: TrainConfig, iterations: int | None, minutes: float | None
-) -> tuple[int | None, float | None]:
-  """(iteration cap, seconds cap); neither given: ``ppo.num_iterations`` iterations."""
-  if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
-    raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
-  if minutes is not None and not minutes > 0:
-    raise ValueError(f"minutes must be > 0, got {minutes!r}")
-  if iterations is None and minutes is None:
-    iterations = config.ppo.num_iterations
-  return iterations, (None if minutes is None else 60.0 * minutes)
-
-
-def _scalars(metrics: dict[str, Any]) -> dict[str, float]:
-  return {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items()}
+def make_run(
+    config: TrainConfig, env_config: imitation_env.ImitationEnvConfig, clips: Sequence[clip_lib.MotionClip],
+    sources: Sequence[str],
+) -> tuple[Any, policy_io.RunConfig]:
+  """(the stage-1 networks, the run config) of a run training with ``config`` on ``clips`` in the env of
+  ``env_config`` (used as given: it holds the actuation)."""
+  nets = policy_io.make_networks(config, env_config)
+  run = policy_io.RunConfig(train=config, env=env_config, network_kwargs=nets.kwargs,
+                            clip_names=tuple(c.name for c in clips), clip_sources=tuple(sources))
+  return nets, run
 
 
 def _eval_metrics(rows: list[dict[str, Any]], library) -> dict[str, float]:
@@ -213,76 +123,6 @@ def _eval_metrics(rows: list[dict[str, Any]], library) -> dict[str, float]:
     by_gait.setdefault(evaluate.clip_gait(library, c), []).append(row["normalized_return"])
   out.update({f"eval/normalized_return_{g}": float(np.mean(v)) for g, v in by_gait.items()})
   return out
-
-
-class _Loop:
-  """The host loop's bookkeeping: logger, checkpointer, progress bar, throughput and evaluation."""
-
-  def __init__(self, run_dir: Path, run: policy_io.RunConfig, trainer: Trainer, start: int,
-               extra: dict[str, Any] | None, evaluator, progress: bool, total: int, unit: str):
-    self.run_dir, self.run, self.trainer, self.evaluator = run_dir, run, trainer, evaluator
-    ppo = run.train.ppo
-    self.steps_per_iteration = ppo.num_envs * ppo.unroll_length
-    extra = extra or {}
-    self.meter = logging_lib.ThroughputMeter(env_steps=start * self.steps_per_iteration,
-                                             walltime_s=float(extra.get("walltime_s", 0.0)))
-    self.logger = logging_lib.MetricsLogger(
-        run_dir, resume_from_step=start if start else None, overwrite=not start
-    )
-    self.checkpointer = checkpoint.Checkpointer(run_dir)
-    self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS,
-                                       unit=unit, disable=None if progress else True)
-    self.last_eval: dict[str, Any] | None = None
-    self.saved_step: int | None = None
-
-  def env_steps(self, iteration: int) -> int:
-    return iteration * self.steps_per_iteration
-
-  def save(self, state: Any, iteration: int, metrics: dict[str, float]) -> None:
-    if self.saved_step == iteration:
-      return
-    extra = {"iteration": iteration, "env_steps": self.env_steps(iteration),
-             "walltime_s": self.meter.walltime_s, "metrics": metrics, "eval": self.last_eval}
-    self.checkpointer.save(iteration, state, config=self.run.to_dict(), extra_json=extra)
-    self.saved_step = iteration
-
-  def evaluate(self, state: Any) -> dict[str, float]:
-    learner = state.learner
-    rows = self.evaluator(learner.params, learner.normalizer)
-    metrics = _eval_metrics(rows, self.evaluator.env.library)
-    self.last_eval = {"metrics": metrics, "clips": dict(zip(self.evaluator.env.library.names, rows))}
-    return metrics
-
-  def close(self) -> None:
-    self.bar.close()
-    self.logger.close()
-    self.checkpointer.close()
-
-
-def _run_iterations(loop: _Loop, state: Any, start: int, iterations: int | None, seconds: float | None,
-                    eval_every: int, checkpoint_every: int) -> tuple[Any, int, dict[str, float]]:
-  """The host loop proper; returns (state, last iteration, last metrics)."""
-  t0, iteration, metrics = time.perf_counter(), start, {}
-  loop.meter.mark(loop.env_steps(start))
-  first = True
-  while (iterations is None or iteration < iterations) and (
-      seconds is None or time.perf_counter() - t0 < seconds):
-    state, raw = loop.trainer.step(state)
-    metrics = _scalars(raw)
-    iteration += 1
-    rate = loop.meter.metrics(loop.env_steps(iteration))
-    if first:  # the first iteration of a session includes compilation: no rate
-      del rate["train/env_steps_per_s"]
-      first = False
-    metrics.update(rate)
-    if eval_every and iteration % eval_every == 0:
-      metrics.update(loop.evaluate(state))
-    loop.logger.log(iteration, metrics)
-    if checkpoint_every and iteration % checkpoint_every == 0:
-      loop.save(state, iteration, metrics)
-    loop.meter.mark(loop.env_steps(iteration))  # evaluation and checkpoint time are not training time
-    loop.bar.update(int(time.perf_counter() - t0) if seconds else iteration, metrics)
-  return state, iteration, metrics
 
 
 def train_imitation(
@@ -308,7 +148,7 @@ def train_imitation(
     resume: continue from the latest checkpoint of ``run_dir`` (same config required); starts afresh
       when the directory holds no checkpoint.
     progress: show the progress bar (when stderr is a terminal).
-    env_config: env settings (default: the paper's); its action space is replaced by ``config``'s.
+    env_config: env settings, the actuation (action space, scale, PD) included (default: the paper's).
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
 
   Returns:
@@ -320,49 +160,34 @@ def train_imitation(
     FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
     ValueError: bad budget, clips or config; a resume with a different config.
   """
-  iterations, seconds = _budget(config, iterations, minutes)
+  iterations, seconds = host_loop.budget(config.ppo.num_iterations, iterations, minutes)
   eval_every = config.checkpoint_every if eval_every is None else eval_every
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
   run_dir = Path(run_dir)
-  env_cfg = env_config_for(config, env_config)
-  clip_list, sources = _run_clips(run_dir, clips, resume)
-  nets = policy_io.make_networks(config, policy_io.observation_size(env_cfg), robot_lib.NUM_JOINTS)
-  run = policy_io.RunConfig(train=config, env=env_cfg, network_kwargs=nets.kwargs,
-                            clip_names=tuple(c.name for c in clip_list), clip_sources=sources)
+  env_cfg = env_config or imitation_env.default_config()
+  clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot)
+  nets, run = make_run(config, env_cfg, clip_list, sources)
   start_step = checkpoint.prepare_run_dir(
       run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list),
-      defaults=RUN_CONFIG_DEFAULTS,
+      defaults=RUN_CONFIG_DEFAULTS, upgrade=policy_io.upgrade_run_config,
   )
   # Train on the clips as read back from the run directory, so a resumed run's library is identical.
   env = make_env(read_run_clips(run_dir), env_cfg)
   trainer = make_train(config, env, nets)
-  extra = None
-  if start_step is None:
-    state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
-  else:
-    target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
-    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
-                                          config_defaults=RUN_CONFIG_DEFAULTS)
-    start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+  state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step, run.to_dict(),
+                                                RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
   evaluator = None
   if eval_every:
-    evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
-                                        physics=env.physics)
-  total = int(seconds) if seconds is not None else iterations
-  loop = _Loop(run_dir, run, trainer, start, extra, evaluator, progress, total, "s" if seconds else "it")
-  try:
-    state, iteration, metrics = _run_iterations(loop, state, start, iterations, seconds, eval_every,
-                                                config.checkpoint_every)
-    loop.save(state, iteration, metrics)  # the final state is always saved
-  finally:
-    loop.close()
-  summary = {
-      "run_dir": str(run_dir), "iterations": iteration, "start_iteration": start,
-      "env_steps": loop.env_steps(iteration), "walltime_s": loop.meter.walltime_s,
-      "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics,
-      "eval": None if loop.last_eval is None else loop.last_eval["metrics"],
-  }
-  text = json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n"
-  fileio.write_text_atomic(run_dir / SUMMARY_FILE, text)
-  return summary
+    evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False, physics=env.physics)
+
+  def evaluation(state) -> host_loop.Evaluation:
+    rows = evaluator(state.learner.params, state.learner.normalizer)
+    metrics = _eval_metrics(rows, env.library)
+    return host_loop.Evaluation(metrics, {"metrics": metrics, "clips": dict(zip(env.library.names, rows))})
+
+  loop = host_loop.LoopConfig(
+      run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
+      checkpoint_every=config.checkpoint_every, eval_every=eval_every, progress_keys=PROGRESS_KEYS, progress=progress,
+  )
+  return host_loop.run_training(loop, trainer.step, state, start, extra, iterations, seconds, evaluation)

@@ -2,7 +2,7 @@
 
 ``train_imitation`` (vqloco.training.imitation) writes ``run_dir/config.json`` (:class:`RunConfig`)::
 
-    {"format": 1,
+    {"format": 2,
      "train": TrainConfig.to_dict(),            the PPO / VQ / network settings and the seed
      "env": {...},                              ImitationEnvConfig as nested dicts (env_config_to_dict)
      "network_kwargs": {...},                   make_vq_policy_networks(**network_kwargs) rebuilds the nets
@@ -15,11 +15,11 @@ rebuilds the env (from the run's clips) to restore the typed ``TrainState``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import enum
-import typing
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -27,13 +27,18 @@ import numpy as np
 from brax.training.acme import running_statistics
 
 from vqloco import networks
+from vqloco import robot as robot_lib
+from vqloco import robots
+from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations
-from vqloco.training import checkpoint
-from vqloco.training import config as config_lib
+from vqloco.configs import engine
+from vqloco.motion import clip as clip_lib
+from vqloco.training import checkpoint, imitation_ppo
 from vqloco.training.config import TrainConfig
 
-RUN_FORMAT = 1
+RUN_FORMAT = 2
+RUN_FORMATS_READ = (1, 2)  # format 1: before the env config held the action space (train.action_space)
 CLIPS_FILE = "clips.npz"
 PathLike = checkpoint.PathLike
 
@@ -68,8 +73,7 @@ def env_config_from_dict(
   Raises:
     ValueError: an unknown key or a value of the wrong type, naming the dotted ``env.`` key.
   """
-  base = base or imitation_env.default_config()
-  return _replace_dataclass(base, _nest(values, "env"), "env")
+  return engine.replace_fields(base or imitation_env.default_config(), values, "env")
 
 
 def with_env_overrides(
@@ -82,55 +86,10 @@ def with_env_overrides(
   Raises:
     ValueError: an item without ``=``, a key not starting with ``env.``, or a bad key/value.
   """
-  values: dict[str, Any] = {}
-  for item in overrides:
-    if "=" not in item:
-      raise ValueError(f"override {item!r}: expected the form env.key=value")
-    key, text = (s.strip() for s in item.split("=", 1))
-    if not key.startswith("env."):
-      raise ValueError(f"override {item!r}: env overrides start with 'env.'")
-    values[key[len("env."):]] = config_lib.parse_text(text)
-  return env_config_from_dict(values, config)
-
-
-def _nest(values: Mapping[str, Any], where: str) -> dict[str, Any]:
-  if not isinstance(values, Mapping):
-    raise ValueError(f"config {where}: expected a mapping, got {type(values).__name__}")
-  out: dict[str, Any] = {}
-  for key, value in values.items():
-    head, _, rest = str(key).partition(".")
-    if rest:
-      out.setdefault(head, {})
-      if not isinstance(out[head], dict):
-        raise ValueError(f"config {where}.{head}: given both as a value and as a section")
-      out[head][rest] = value
-    elif isinstance(value, Mapping):
-      out.setdefault(head, {}).update(value)
-    else:
-      out[head] = value
-  return {k: _nest(v, f"{where}.{k}") if isinstance(v, dict) else v for k, v in out.items()}
-
-
-def _replace_dataclass(base: Any, values: Mapping[str, Any], where: str) -> Any:
-  hints = typing.get_type_hints(type(base))
-  names = [f.name for f in dataclasses.fields(base)]
-  changes = {}
-  for key, value in values.items():
-    if key not in names:
-      raise ValueError(f"unknown config key {where}.{key}; valid keys: {names}")
-    current = getattr(base, key)
-    if dataclasses.is_dataclass(current):
-      if not isinstance(value, Mapping):
-        raise ValueError(f"config {where}.{key}: expected a mapping of {type(current).__name__} fields")
-      changes[key] = _replace_dataclass(current, value, f"{where}.{key}")
-    else:
-      changes[key] = config_lib.coerce_value(value, hints[key], f"{where}.{key}")
-  try:
-    return dataclasses.replace(base, **changes)
-  except (TypeError, ValueError) as e:
-    raise ValueError(f"config {where}: {e}") from e
-
-
+  inside, outside = engine.split_overrides(overrides, "env")
+  if outside:
+    raise ValueError(f"override {outside[0]!r}: env overrides start with 'env.'")
+  return engine.with_overrides(config, inside, "env")
 
 
 # ------------------------------------------------------------------------------------------- run config
@@ -142,7 +101,7 @@ class RunConfig:
 
   Attributes:
     train: the training config.
-    env: the env config the run trained with (action space = ``train.action_space``).
+    env: the env config the run trained with (its actuation: action space, scale, prior, PD).
     network_kwargs: ``make_vq_policy_networks`` keyword arguments (JSON-able).
     clip_names: [C] names of the clips in ``run_dir/clips.npz``.
     clip_sources: where the clips came from (``builtin[:patterns]``, absolute paths, or ``clips``).
@@ -170,8 +129,9 @@ class RunConfig:
     missing = [k for k in ("format", "train", "env", "network_kwargs", "clips") if k not in values]
     if missing:
       raise ValueError(f"{where}: missing field(s) {missing} (not a vqloco stage-1 run directory?)")
-    if values["format"] != RUN_FORMAT:
-      raise ValueError(f"{where}: format {values['format']!r}, this vqloco reads format {RUN_FORMAT}")
+    if values["format"] not in RUN_FORMATS_READ:
+      raise ValueError(f"{where}: format {values['format']!r}, this vqloco reads formats {list(RUN_FORMATS_READ)}")
+    values = upgrade_run_config(values)
     clips = values["clips"]
     if not isinstance(clips, Mapping) or "names" not in clips:
       raise ValueError(f"{where}: field 'clips' must be an object with 'names'")
@@ -182,6 +142,21 @@ class RunConfig:
         clip_names=tuple(clips["names"]),
         clip_sources=tuple(clips.get("sources", ())),
     )
+
+
+def upgrade_run_config(values: Mapping[str, Any]) -> dict[str, Any]:
+  """A run's ``config.json`` (either stage) in the current format; older formats are converted, the caller's
+  mapping is not modified. Format 1 -> 2: the stage-1 ``train.action_space`` moves to ``env.action_space``
+  (format 1 runs wrote the same value to both)."""
+  values = copy.deepcopy(dict(values))
+  if values.get("format") == 1:
+    train, env = values.get("train"), values.get("env")
+    if isinstance(train, dict) and "action_space" in train:
+      space = train.pop("action_space")
+      if isinstance(env, dict):
+        env.setdefault("action_space", space)
+    values["format"] = RUN_FORMAT
+  return values
 
 
 def load_run_config(run_dir: PathLike) -> RunConfig:
@@ -195,26 +170,18 @@ def load_run_config(run_dir: PathLike) -> RunConfig:
   return RunConfig.from_dict(checkpoint.read_run_config(run_dir), where=str(path))
 
 
-def observation_size(config: imitation_env.ImitationEnvConfig) -> dict[str, tuple[int]]:
-  """The env's ``observation_size`` for ``config`` (it depends only on the number of future targets)."""
-  k = len(config.future_offsets_s)
-  return {"state": (observations.policy_obs_size(k),), "privileged_state": (observations.critic_obs_size(k),)}
+def observation_layout(config: imitation_env.ImitationEnvConfig) -> observations.ObservationLayout:
+  """The observation layout of the env of ``config`` (its robot's joint count and the future targets)."""
+  return observations.ObservationLayout(robots.get_spec(config.robot).num_joints, len(config.future_offsets_s))
 
 
-def make_networks(
-    train: TrainConfig, observation_size: Mapping[str, tuple[int]], action_size: int
-) -> networks.VQPolicyNetworks:
-  """The stage-1 networks for an env's ``observation_size``.
-
-  Args:
-    train: the training config (network sizes).
-    observation_size: ``{"state": (P + F,), "privileged_state": (C,)}``.
-    action_size: A.
-  """
-  proprio = observations.PROPRIO_SIZE
-  policy, critic = observation_size["state"][0], observation_size["privileged_state"][0]
+def make_networks(train: TrainConfig, env_config: imitation_env.ImitationEnvConfig) -> networks.VQPolicyNetworks:
+  """The stage-1 networks of the env of ``env_config`` (sizes from its :func:`observation_layout`; one action
+  per joint of its robot) with ``train``'s network settings."""
+  layout = observation_layout(env_config)
   return networks.make_vq_policy_networks(
-      proprio, policy - proprio, critic, action_size=action_size, **train.network.network_kwargs()
+      layout.proprio_size, layout.future_size, layout.critic_size, action_size=layout.num_joints,
+      **train.network.network_kwargs(),
   )
 
 
@@ -327,6 +294,37 @@ def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
   return LoadedPolicy(run=run, step=step, nets=nets, params=params, normalizer=normalizer)
 
 
+def read_run_clips(run_dir: PathLike) -> list[clip_lib.MotionClip]:
+  """The clips a run trained on (``run_dir/clips.npz``)."""
+  path = Path(run_dir) / CLIPS_FILE
+  if not path.is_file():
+    raise FileNotFoundError(f"run clips not found: {path}")
+  return clip_lib.read_clips_file(path)[0]
+
+
+def make_physics(config: imitation_env.ImitationEnvConfig) -> base.Physics:
+  """The MJX physics of the env's robot on its flat-ground scene with the env's PD config."""
+  return base.make_physics(config.pd, robot=config.robot)
+
+
+def make_library(clips: Sequence[clip_lib.MotionClip], robot: robot_lib.RobotModel) -> clip_lib.MotionLibrary:
+  """The flat-array library (uniform clip weights)."""
+  return clip_lib.MotionLibrary.from_clips(list(clips), robot)
+
+
+def make_env(
+    clips: Sequence[clip_lib.MotionClip], config: imitation_env.ImitationEnvConfig
+) -> imitation_env.ImitationEnv:
+  """The stage-1 env on ``clips``."""
+  physics = make_physics(config)
+  return imitation_env.ImitationEnv(make_library(clips, physics.robot), config, physics)
+
+
+def abstract_train_state(train: TrainConfig, env: imitation_env.ImitationEnv, nets: Any) -> Any:
+  """Shape/dtype/sharding tree of the run's ``TrainState`` (the checkpoint restore target)."""
+  return jax.eval_shape(imitation_ppo.make_train(train, env, nets).init, jax.random.PRNGKey(0))
+
+
 def load_training_state(run_dir: PathLike, step: int | None = None) -> Any:
   """The typed ``TrainState`` (a pytree) of a run's latest (or ``step``) checkpoint.
 
@@ -337,10 +335,8 @@ def load_training_state(run_dir: PathLike, step: int | None = None) -> Any:
     FileNotFoundError: no run directory, config, clips file or complete checkpoint.
     ValueError: the checkpoint does not match the run's structure.
   """
-  from vqloco.training import imitation  # noqa: PLC0415  (imitation imports this module)
-
   run = load_run_config(run_dir)
-  env = imitation.make_env(imitation.read_run_clips(run_dir), run.env)
+  env = make_env(read_run_clips(run_dir), run.env)
   nets = networks_from_kwargs(run.network_kwargs)
-  target = imitation.abstract_train_state(run.train, env, nets)
+  target = abstract_train_state(run.train, env, nets)
   return checkpoint.load_checkpoint(run_dir, step, target=target)[0]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from vqloco import story
+from vqloco import end_to_end as story
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from vqloco.training import logging as log_lib
+from vqloco.training import metrics_log as log_lib
 
 
 def read_events(run_dir) -> list:

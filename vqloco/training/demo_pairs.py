@@ -46,8 +46,9 @@ import numpy as np
 from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
-from vqloco.motion.clip import GAITS, MotionLibrary
-from vqloco.motion.labels import GaitLabelConfig
+from vqloco.motion.clip import MotionLibrary
+from vqloco.motion import gaits
+from vqloco.motion.gaits import GAIT_TARGET_HEIGHT, GAITS  # noqa: F401  (re-exported)
 from vqloco.motion.sampling import sample_reference, sample_root_height
 from vqloco.networks import policy as policy_lib
 from vqloco.training import evaluate, policy_io
@@ -55,8 +56,6 @@ from vqloco.training import evaluate, policy_io
 DEMO_KEYS: tuple[str, ...] = ("proprio", "action", "gait", "clip_id", "clip_names", "gait_names", "meta")
 OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
 TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
-# The target height class (m, gait_env.TARGET_HEIGHTS) that asks for each gait of vqloco.motion.clip.GAITS.
-GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "jump": 0.5, "sit": 0.1}
 # The demo's target height class comes from the reference's root height ahead, so the command comes *before*
 # the motion it asks for, while the robot is still at rest, as a person's command would: the built-in sit
 # descent takes 1.25 s from standing to SIT_BELOW_M, so the sit command starts when the reference will be down
@@ -66,8 +65,8 @@ GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "
 SIT_LOOKAHEAD_S = 1.5  # s
 SIT_RELEASE_S = 0.25  # s
 JUMP_LOOKAHEAD_S = 0.75  # s
-SIT_BELOW_M = GaitLabelConfig().sit_height  # m: the reference sits when its root is this low
-JUMP_ABOVE_M = GaitLabelConfig().jump_window_height  # m: a jump when its root rises above this in the window
+SIT_BELOW_M = gaits.SIT_BELOW  # m: the reference sits when its root is this low (the gait table's boundary)
+JUMP_ABOVE_M = gaits.JUMP_ABOVE  # m: a jump when its root rises above this in the window
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,16 +195,14 @@ def record_demos(
     FileNotFoundError: no stage-1 run there.
     ValueError: non-positive seconds or episodes, or no step survived.
   """
-  from vqloco.training import imitation  # noqa: PLC0415  (imitation imports evaluate, as we do)
-
   if not seconds_per_clip > 0 or episodes_per_clip < 1 or starts_per_clip < 1:
     raise ValueError(f"record_demos needs seconds_per_clip > 0, episodes_per_clip >= 1 and starts_per_clip >= 1, "
                      f"got {seconds_per_clip}, {episodes_per_clip} and {starts_per_clip}")
   policy = policy_io.load_policy(stage1_run)
-  clips = imitation.read_run_clips(stage1_run)
+  clips = policy_io.read_run_clips(stage1_run)
   config = policy.run.env
   num_steps = max(1, int(math.ceil(seconds_per_clip / config.pd.control_dt - 1e-6)))
-  env = evaluate.make_eval_env(imitation.make_library(clips, imitation.make_physics(config).robot), config,
+  env = evaluate.make_eval_env(policy_io.make_library(clips, policy_io.make_physics(config).robot), config,
                                randomization)
   env = imitation_env.ImitationEnv(env.library, dataclasses.replace(env.config, max_episode_steps=num_steps),
                                    env.physics)

@@ -1,7 +1,7 @@
-"""``vqloco demo``: the end-to-end story on built-in defaults.
+"""``vqloco demo --stand``: the 20-second MJX check that a robot holds its home pose under PD.
 
-For now (foundation): load the robot, step a batch of robots in MJX under PD holding the home pose from a
-perturbed start, and print trunk heights and steps/s (compile time reported apart).
+Steps a batch of robots (any registered robot, vqloco.robots) in MJX under PD holding the home pose from a
+perturbed start, and prints trunk heights and steps/s (compile time reported apart).
 """
 
 from __future__ import annotations
@@ -13,29 +13,35 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vqloco import envs
+from vqloco import envs, robots
+
+# A robot stands when its trunk ends above this share of its home height (0.25 m for the Max's 0.3235 m).
+STANDING_FRACTION = 0.77
 
 
 @dataclasses.dataclass(frozen=True)
-class DemoConfig:
-  """Attributes: num_envs (batch), seconds (simulated), joint_noise (rad, initial perturbation), seed."""
+class StandCheckConfig:
+  """Attributes: num_envs (batch), seconds (simulated), joint_noise (rad, initial perturbation), seed, robot
+  (a registered name)."""
 
   num_envs: int = 64
   seconds: float = 2.0
   joint_noise: float = 0.1
   seed: int = 0
+  robot: str = robots.DEFAULT_ROBOT
 
 
-def run_stand_demo(config: DemoConfig, print_fn=print) -> dict:
-  """Holds the home pose under PD for ``config.seconds`` in a batch of MJX envs; returns the measurements."""
-  physics = envs.make_physics()
+def run_stand_check(config: StandCheckConfig, print_fn=print) -> dict:
+  """Holds the home pose under PD for ``config.seconds`` in a batch of MJX envs; returns the measurements
+  (standing: every trunk above ``STANDING_FRACTION`` of its home height at the end)."""
+  physics = envs.make_physics(robot=config.robot)
   robot = physics.robot
   steps = int(round(config.seconds / physics.control_dt))
   key = jax.random.PRNGKey(config.seed)
   home = jnp.asarray(robot.home_qpos)
-  noise = config.joint_noise * jax.random.normal(key, (config.num_envs, 12))
+  noise = config.joint_noise * jax.random.normal(key, (config.num_envs, robot.num_joints))
   qpos = jnp.tile(home, (config.num_envs, 1)).at[:, robot.joint_qpos_adr].add(noise)
-  params = envs.PDParams.nominal(physics.pd)
+  params = envs.PDParams.nominal(physics.pd, robot)
   target = jnp.asarray(robot.home_joint_angles)
 
   def rollout(data):
@@ -61,7 +67,7 @@ def run_stand_demo(config: DemoConfig, print_fn=print) -> dict:
       env_steps_per_s=control_sps, physics_steps_per_s=control_sps * physics.n_substeps,
       final_height_mean=float(heights[-1].mean()), final_height_min=float(heights[-1].min()),
       final_height_max=float(heights[-1].max()), home_height=robot.home_height,
-      all_standing=bool((heights[-1] > 0.25).all()),
+      all_standing=bool((heights[-1] > STANDING_FRACTION * robot.home_height).all()),
   )
   for t in np.linspace(0, steps - 1, 5).astype(int):
     row = heights[t]

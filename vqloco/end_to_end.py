@@ -103,7 +103,7 @@ def _video(config: StoryConfig, out: Path, say: Callable[[str], None]) -> str | 
 
 
 def _stage2(config: StoryConfig, out: Path, say: Callable[[str], None]) -> dict[str, Any]:
-  from vqloco.training import demos, gait, gait_config, gait_eval, policy_io  # noqa: PLC0415
+  from vqloco.training import demo_pairs as demos, gait, gait_config, gait_eval, policy_io  # noqa: PLC0415
 
   recorded = demos.record_demos(out / "stage1", out / "demos.npz", seconds_per_clip=5.0, seed=config.seed)
   say(f"demos: {recorded['pairs']:,} (s^p, a) pairs of the stage-1 tracker -> {recorded['path']}")

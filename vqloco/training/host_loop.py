@@ -1,0 +1,194 @@
+"""The one host loop both training stages run: budget, run directory and resume, metrics log, progress bar,
+checkpoints, the evaluation hook and the run summary.
+
+:func:`run_training` drives a jitted ``step(state) -> (state, metrics)`` (vqloco.training.imitation_ppo or
+vqloco.training.gait_ppo):
+
+* progress bar with ETA (iterations, or seconds for a ``minutes`` budget) and the stage's key metrics;
+* metrics to ``run_dir/metrics.csv`` and TensorBoard at step = iteration, plus ``train/env_steps_per_s``
+  (vqloco.training.metrics_log; the first iteration of a session includes compilation, so it logs no rate,
+  and checkpoint and evaluation time are not counted as training time);
+* atomic orbax checkpoints of the whole state every ``checkpoint_every`` iterations and at the end, with the
+  run config JSON and ``{"iteration", "env_steps", "walltime_s", "metrics"[, "eval"]}`` beside them
+  (vqloco.training.checkpoint);
+* an optional evaluation hook every ``eval_every`` iterations whose metrics are logged with the iteration's;
+* ``run_dir/summary.json`` at the end.
+
+A resumed run (:func:`initial_state` from the latest checkpoint) continues the logs and the wall-time count;
+the jitted step is a pure function of the state, so the result equals an uninterrupted run's (bitwise on CPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import jax
+import numpy as np
+
+from vqloco import fileio
+from vqloco.training import checkpoint
+from vqloco.training import metrics_log
+
+SUMMARY_FILE = "summary.json"
+
+
+def budget(
+    num_iterations: int, iterations: int | None, minutes: float | None
+) -> tuple[int | None, float | None]:
+  """(iteration cap, seconds cap) of a run; neither given: ``num_iterations`` (the config's) iterations.
+
+  Raises:
+    ValueError: ``iterations`` not an int >= 1, or ``minutes`` not > 0.
+  """
+  if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
+    raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
+  if minutes is not None and not minutes > 0:
+    raise ValueError(f"minutes must be > 0, got {minutes!r}")
+  if iterations is None and minutes is None:
+    iterations = num_iterations
+  return iterations, (None if minutes is None else 60.0 * minutes)
+
+
+def scalars(metrics: Mapping[str, Any]) -> dict[str, float]:
+  """Device metrics -> Python floats."""
+  return {k: float(np.asarray(v)) for k, v in jax.device_get(dict(metrics)).items()}
+
+
+def initial_state(
+    init: Callable[[jax.Array], Any], seed: int, run_dir: Path, start_step: int | None,
+    run_config: Mapping[str, Any], config_defaults: Mapping[str, Any] | None = None,
+    config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
+) -> tuple[Any, int, dict | None]:
+  """(state, start iteration, the checkpoint's extra JSON): fresh from ``init(PRNGKey(seed))``, or restored
+  from checkpoint ``start_step`` of ``run_dir`` (the state's ``iteration`` field gives the start), whose saved
+  config must equal ``run_config`` after ``config_upgrade`` (vqloco.training.checkpoint.load_checkpoint)."""
+  key = jax.random.PRNGKey(seed)
+  if start_step is None:
+    return init(key), 0, None
+  target = jax.eval_shape(init, key)
+  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run_config,
+                                       config_defaults=config_defaults, config_upgrade=config_upgrade)
+  return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+  """What an evaluation hook returns: ``metrics`` (``eval/*`` scalars, logged) and ``record`` (JSON-able, kept
+  in the checkpoints' extra JSON under ``"eval"``)."""
+
+  metrics: dict[str, float]
+  record: dict[str, Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+  """How :func:`run_training` runs.
+
+  Attributes:
+    run_dir: the run directory (prepared: vqloco.training.checkpoint.prepare_run_dir).
+    run_config: the run's config JSON (saved with every checkpoint).
+    steps_per_iteration: env steps per iteration (num_envs * unroll_length).
+    checkpoint_every: iterations between checkpoints (0: only the final one).
+    eval_every: iterations between evaluations (0: never).
+    progress_keys: metrics shown on the progress bar.
+    progress: show the progress bar (when stderr is a terminal).
+  """
+
+  run_dir: Path
+  run_config: Mapping[str, Any]
+  steps_per_iteration: int
+  checkpoint_every: int
+  eval_every: int = 0
+  progress_keys: Sequence[str] = metrics_log.DEFAULT_PROGRESS_KEYS
+  progress: bool = True
+
+
+class _Session:
+  """The host-side bookkeeping of one training call: logger, checkpointer, progress bar, throughput."""
+
+  def __init__(self, cfg: LoopConfig, start: int, extra: dict | None, total: int, unit: str):
+    self.cfg = cfg
+    self.meter = metrics_log.ThroughputMeter(env_steps=start * cfg.steps_per_iteration,
+                                             walltime_s=float((extra or {}).get("walltime_s", 0.0)))
+    self.logger = metrics_log.MetricsLogger(cfg.run_dir, resume_from_step=start or None, overwrite=not start)
+    self.checkpointer = checkpoint.Checkpointer(cfg.run_dir)
+    self.bar = metrics_log.ProgressBar(total, initial=0 if unit == "s" else start, keys=cfg.progress_keys,
+                                       unit=unit, disable=None if cfg.progress else True)
+    self.last_eval: Evaluation | None = None
+    self.saved_step: int | None = None
+
+  def env_steps(self, iteration: int) -> int:
+    return iteration * self.cfg.steps_per_iteration
+
+  def save(self, state: Any, iteration: int, metrics: dict[str, float], with_eval: bool) -> None:
+    if self.saved_step == iteration:
+      return
+    extra = {"iteration": iteration, "env_steps": self.env_steps(iteration),
+             "walltime_s": self.meter.walltime_s, "metrics": metrics}
+    if with_eval:
+      extra["eval"] = None if self.last_eval is None else self.last_eval.record
+    self.checkpointer.save(iteration, state, config=dict(self.cfg.run_config), extra_json=extra)
+    self.saved_step = iteration
+
+  def close(self) -> None:
+    self.bar.close()
+    self.logger.close()
+    self.checkpointer.close()
+
+
+def run_training(
+    cfg: LoopConfig, step: Callable[[Any], tuple[Any, Mapping]], state: Any, start: int, extra: dict | None,
+    iterations: int | None, seconds: float | None,
+    evaluate: Callable[[Any], Evaluation] | None = None,
+) -> dict[str, Any]:
+  """Runs ``step`` from iteration ``start`` until ``iterations`` (in total) or ``seconds`` (in this call; the
+  iteration running then completes), checkpointing, logging and evaluating (module docstring); the final
+  state is always saved.
+
+  Returns:
+    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
+    "metrics": the last iteration's metrics}`` plus ``"eval"`` (the last evaluation's metrics or None) when
+    ``evaluate`` is given; also written to ``run_dir/summary.json``.
+  """
+  total = int(seconds) if seconds is not None else iterations
+  session = _Session(cfg, start, extra, total, "s" if seconds else "it")
+  with_eval = evaluate is not None
+  try:
+    t0, iteration, metrics = time.perf_counter(), start, {}
+    session.meter.mark(session.env_steps(start))
+    first = True
+    while (iterations is None or iteration < iterations) and (
+        seconds is None or time.perf_counter() - t0 < seconds):
+      state, raw = step(state)
+      metrics = scalars(raw)
+      iteration += 1
+      rate = session.meter.metrics(session.env_steps(iteration))
+      if first:  # the first iteration of a session includes compilation: no rate
+        del rate["train/env_steps_per_s"]
+        first = False
+      metrics.update(rate)
+      if with_eval and cfg.eval_every and iteration % cfg.eval_every == 0:
+        session.last_eval = evaluate(state)
+        metrics.update(session.last_eval.metrics)
+      session.logger.log(iteration, metrics)
+      if cfg.checkpoint_every and iteration % cfg.checkpoint_every == 0:
+        session.save(state, iteration, metrics, with_eval)
+      session.meter.mark(session.env_steps(iteration))  # evaluation and checkpoint time are not training time
+      session.bar.update(int(time.perf_counter() - t0) if seconds else iteration, metrics)
+    session.save(state, iteration, metrics, with_eval)  # the final state is always saved
+  finally:
+    session.close()
+  summary = {
+      "run_dir": str(cfg.run_dir), "iterations": iteration, "start_iteration": start,
+      "env_steps": session.env_steps(iteration), "walltime_s": session.meter.walltime_s,
+      "checkpoint_step": checkpoint.latest_step(cfg.run_dir), "metrics": metrics,
+  }
+  if with_eval:
+    summary["eval"] = None if session.last_eval is None else session.last_eval.metrics
+  text = json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n"
+  fileio.write_text_atomic(cfg.run_dir / SUMMARY_FILE, text)
+  return summary
