@@ -29,12 +29,13 @@ if __package__ in (None, ""):
 
 from experiments import common, rollout  # noqa: E402
 from vqloco.motion import formats  # noqa: E402
+from vqloco.motion import labels as labels_lib  # noqa: E402
 from vqloco.training import policy_io  # noqa: E402
 
 STUDY = "jump_ablation"
 MAX_CLIP = "lifelike_max_motions/dog_jump_002_ret.txt"
 BUILTIN_CLIP, BUILTIN_SECONDS = "jump_standing", 8.0
-APEX_HALF_WINDOW_S = 0.3
+APEX_HALF_WINDOW_S = labels_lib.APEX_HALF_WINDOW_S
 VARIANTS = {  # name: (env overrides, plot colour) -- the paper's colours
     "PS+ET": ({}, "tab:blue"),
     "PS only": ({"termination": {"early_termination": False}}, "tab:green"),
@@ -84,7 +85,7 @@ def apex_table(clip: Any, trajs: dict[str, rollout.Trajectory], dt: float) -> li
   half = int(round(APEX_HALF_WINDOW_S / dt))
   rows = []
   for name, traj in trajs.items():
-    errors = rollout.apex_errors(traj.ref_root_pos[:, 0, 2], traj.root_pos[:, 0, 2], traj.alive[:, 0],
+    errors = labels_lib.apex_errors(traj.ref_root_pos[:, 0, 2], traj.root_pos[:, 0, 2], traj.alive[:, 0],
                                  apexes, half)
     rows += [{"variant": name, "apex": i, "time_s": e["step"] * dt, **e} for i, e in enumerate(errors)]
   return rows

@@ -190,24 +190,6 @@ def masked_rmse(sim: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> float:
   return float(np.sqrt(np.mean((np.asarray(sim)[mask] - np.asarray(ref)[mask]) ** 2)))
 
 
-def apex_errors(
-    ref_height: np.ndarray, sim_height: np.ndarray, alive: np.ndarray, apex_steps: Sequence[int],
-    half_window: int,
-) -> list[dict[str, float]]:
-  """Per reference jump apex: the reference apex and the simulated peak height within ±``half_window``
-  steps ([T] arrays of one episode, m). A window the episode did not live through has a NaN peak."""
-  rows = []
-  for step in apex_steps:
-    lo, hi = max(0, step - half_window), min(len(sim_height), step + half_window + 1)
-    if step >= len(sim_height):
-      continue
-    lived = bool(np.all(alive[lo:hi]))
-    peak = float(np.max(sim_height[lo:hi])) if lived else float("nan")
-    rows.append({"step": int(step), "ref_apex_m": float(ref_height[step]), "sim_peak_m": peak,
-                 "abs_error_m": abs(peak - float(ref_height[step])) if lived else float("nan")})
-  return rows
-
-
 def apex_steps(clip: clip_lib.MotionClip, dt: float) -> list[int]:
   """Control steps of the clip's jump apexes (vqloco.motion.labels.detect_jump_apexes)."""
   return [int(round(f / clip.fps / dt)) for f in labels_lib.detect_jump_apexes(clip)]

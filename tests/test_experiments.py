@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from experiments import common, reproduce, rollout
+from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import GAITS, MotionClip
 from vqloco.motion.kinematics import np_quat_from_yaw
 
@@ -145,7 +146,7 @@ def test_apex_errors_and_per_gait_return():
   ref = np.array([0.3, 0.5, 0.6, 0.5, 0.3, 0.3])
   sim = np.array([0.3, 0.4, 0.5, 0.55, 0.3, 0.3])
   alive = np.array([True, True, True, True, False, False])
-  rows = rollout.apex_errors(ref, sim, alive, [2, 4], half_window=1)
+  rows = labels_lib.apex_errors(ref, sim, alive, [2, 4], half_window=1)
   assert rows[0]["sim_peak_m"] == pytest.approx(0.55) and rows[0]["abs_error_m"] == pytest.approx(0.05)
   assert math.isnan(rows[1]["abs_error_m"])  # the episode was over by then
   # 2 steps x 2 envs: env 0 walks (rewards 1.0, 0.5), env 1 stands (0.8, then fallen -> 0)

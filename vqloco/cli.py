@@ -133,6 +133,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
   summary = imitation.train_imitation(
       config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
       resume=args.resume, env_config=env_config, eval_every=args.eval_every,
+      eval_randomized_episodes=args.eval_randomized_episodes,
   )
   m = summary["metrics"]
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
@@ -155,14 +156,17 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
       friction=args.friction,
   )
-  print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s} "
-        f"{'slip m/s':>8s}")
+  labels = [(k, b) for k, b in (("randomization_on", "rand."), ("randomization_off", "nominal"))
+            if k in result[result["meta"]["clips"][0]]]
+  print(f"{'clip':28s} {'class':>5s}" + "".join(f" {b + ' return':>14s} {'success':>7s}" for _, b in labels)
+        + f" {'joint rmse':>10s} {'root err m':>10s} {'slip m/s':>8s}")
   for name in result["meta"]["clips"]:
     row = result[name]
-    print(f"{name[:28]:28s} {row['gait']:>5s} {row['normalized_return']:7.3f} {row['success_rate']:7.2f} "
-          f"{row['joint_rmse_rad']:10.3f} {row['root_pos_error_m']:10.3f} {row['stance_slip_m_s']:8.3f}")
-  print(f"mean normalized return {result['mean_normalized_return']:.3f} ({result['meta']['headline']}); "
-        f"wrote {args.json}")
+    print(f"{name[:28]:28s} {row['gait_class']:>5s}"
+          + "".join(f" {row[k]['normalized_return']:14.3f} {row[k]['success_rate']:7.2f}" for k, _ in labels)
+          + f" {row['joint_rmse_rad']:10.3f} {row['root_pos_error_m']:10.3f} {row['stance_slip_m_s']:8.3f}")
+  print(evaluate.format_protocol_table(result))
+  print(f"wrote {args.json}")
   return 0
 
 
@@ -370,6 +374,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue the run in --out from its latest checkpoint")
   train.add_argument("--eval-every", type=int, default=None,
                      help="iterations between evaluations (default checkpoint_every)")
+  train.add_argument("--eval-randomized-episodes", type=int, default=0, metavar="N",
+                     help="also evaluate under the evaluation protocol's randomization (the paper's ranges) "
+                          "with N episodes per clip at every evaluation, logged as eval_randomized/* "
+                          "(default 0: only the nominal eval/*)")
   train.set_defaults(func=_cmd_train_imitation)
 
   evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")

@@ -58,3 +58,42 @@ def shared_data_dir() -> Path | None:
     if folder.is_dir():
       return folder
   return None
+
+
+PRETRAINED_PREFIX = "pretrained:"
+PRETRAINED_STAGES = ("stage1", "stage2")
+
+
+def pretrained_root() -> Path:
+  """The folder of the shipped pretrained skills (``vqloco/pretrained/<name>/<stage>/``)."""
+  return Path(__file__).resolve().parent / "pretrained"
+
+
+def pretrained_names() -> list[str]:
+  """Names of the shipped pretrained skill sets (folders holding at least a stage-1 policy)."""
+  root = pretrained_root()
+  return sorted(p.name for p in root.iterdir() if (p / "stage1" / "config.json").is_file()) if root.is_dir() else []
+
+
+def resolve_run_dir(run_dir: str | os.PathLike, stage: str = "stage1") -> Path:
+  """The folder a run argument names: ``pretrained:NAME`` is the shipped ``stage`` run of skill set NAME
+  (``vqloco/pretrained/NAME/stage1`` or ``stage2``); anything else is a path, returned as given.
+
+  Raises:
+    FileNotFoundError: an unknown pretrained name, or a skill set without that stage.
+    ValueError: ``stage`` is not one of :data:`PRETRAINED_STAGES`.
+  """
+  if stage not in PRETRAINED_STAGES:
+    raise ValueError(f"pretrained stage: expected one of {PRETRAINED_STAGES}, got {stage!r}")
+  text = os.fspath(run_dir)
+  if not text.startswith(PRETRAINED_PREFIX):
+    return Path(text)
+  name = text[len(PRETRAINED_PREFIX):]
+  folder = pretrained_root() / name / stage
+  if not (folder / "config.json").is_file():
+    names = pretrained_names()
+    if name in names:
+      raise FileNotFoundError(f"{text}: the shipped skill set {name!r} has no {stage} policy "
+                              f"(expected {folder / 'config.json'})")
+    raise FileNotFoundError(f"{text}: no such pretrained skill set; shipped: {names or 'none'}")
+  return folder

@@ -117,7 +117,7 @@ def test_load_policy_matches_the_networks(runs):
   np.testing.assert_array_equal(np.asarray(policy.normalizer.mean.proprio), normalizer_mean)
 
 
-def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path):
+def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path, capsys):
   a, _, _, _ = runs
   out = tmp_path / "eval.json"
   assert cli.main(["evaluate-imitation", str(a), "--json", str(out), "--episodes", "2"]) == 0
@@ -145,6 +145,45 @@ def test_evaluate_cli_json_has_the_keys_and_values_in_range(runs, tmp_path):
   # the deterministic evaluation repeats the training loop's eval at the same checkpoint
   logged = logging_lib.read_metrics(a)["eval/normalized_return"][-1]
   np.testing.assert_allclose(result["summary"]["off"]["normalized_return"], logged, rtol=1e-5)
+  # the evaluation protocol's blocks: per gait class means over the member clips, randomized = paper ranges
+  assert result["stand"]["gait_class"] == "stand" and result["walk_straight"]["gait_class"] == "walk"
+  for block, setting in (("randomized", "randomization_on"), ("nominal", "randomization_off")):
+    by_gait = result[block]["by_gait"]
+    assert sorted(by_gait) == ["stand", "walk"]
+    for gait, name in (("stand", "stand"), ("walk", "walk_straight")):
+      assert by_gait[gait]["clips"] == 1
+      np.testing.assert_allclose(by_gait[gait]["normalized_return"], result[name][setting]["normalized_return"])
+      np.testing.assert_allclose(by_gait[gait]["success_rate"], result[name][setting]["success_rate"])
+    np.testing.assert_allclose(result[block]["mean_normalized_return"],
+                               np.mean([result[n][setting]["normalized_return"] for n in names]), rtol=1e-6)
+    assert "jump_apex_error_m" not in result[block]  # no clip here has a jump apex
+  protocol = result["meta"]["protocol_randomization"]
+  assert protocol["friction_range"] == [0.9, 2.0] and protocol["friction_power"] == 1.0
+  assert protocol["torque_limit_range"] == [16.0, 20.0] and protocol["push_force_range"] == [0.0, 10.0]
+  assert protocol["push_duration_s"] == 0.2 and result["meta"]["trained_randomization_is_protocol"]
+  printed = capsys.readouterr().out
+  assert re.search(r"^walk\s+1\s+[0-9.]+\s+[0-9.]+\s+[0-9.]+\s+[0-9.]+$", printed, re.M), printed
+
+
+def test_evaluate_clips_it_never_trained_on_reports_the_jump_apex(runs, tmp_path, capsys):
+  """``--clips`` evaluates the policy on other clips (here a jump clip) with the same keys, and jump clips
+  report the Fig. 6 apex error (None in JSON when no apex window was lived through)."""
+  a, _, _, _ = runs
+  out = tmp_path / "eval.json"
+  assert cli.main(["evaluate-imitation", str(a), "--json", str(out), "--clips", "builtin:jump_standing",
+                   "--randomization", "on", "--episodes", "2"]) == 0
+  result = json.loads(out.read_text())
+  row = result["jump_standing"]
+  assert result["meta"]["clips"] == ["jump_standing"] and row["gait_class"] == "jump"
+  assert row["jump_apexes"] == 6 and 0.0 <= row["jump_apexes_reached"] <= 1.0
+  block = result["randomized"]
+  assert list(block["by_gait"]) == ["jump"] and "nominal" not in result
+  assert block["jump_apexes_reached"] == row["jump_apexes_reached"]
+  if row["jump_apexes_reached"] > 0:
+    assert 0.0 <= block["jump_apex_error_m"] < 1.0 and result["jump_apex_error_m"] == block["jump_apex_error_m"]
+  else:
+    assert block["jump_apex_error_m"] is None and row["jump_apex_error_m"] is None
+  assert "jump apex error (randomized)" in capsys.readouterr().out
 
 
 def test_evaluate_at_a_fixed_floor_friction(runs, tmp_path):
@@ -316,3 +355,28 @@ def test_bundled_config_by_name():
   assert (env.action_scale, env.action_prior_gain) == (10.0, 1.0)
   with pytest.raises(FileNotFoundError, match="bundled configs: .*stage1_cpu"):
     imitation.load_configs("no_such_config")
+
+
+def test_policy_only_run_directory_loads_the_same_policy(runs, tmp_path):
+  """vqloco.pretrained.write_stage1 turns a run into a policy-only run directory (config.json, clips.npz,
+  policy.npz): it loads the same parameters, normaliser, clips and actions as the run's checkpoint."""
+  from vqloco import pretrained
+
+  a, _, _, _ = runs
+  shipped = pretrained.write_stage1(a, tmp_path / "skills" / "stage1")
+  assert sorted(p.name for p in shipped.iterdir()) == ["clips.npz", "config.json", "policy.npz"]
+  original, loaded = policy_io.load_policy(a), policy_io.load_policy(shipped)
+  assert loaded.step == original.step == ITERATIONS
+  for x, y in zip(jax.tree.leaves((original.params, original.normalizer)),
+                  jax.tree.leaves((loaded.params, loaded.normalizer))):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  p, f, c = original.nets.observation_sizes
+  k1, k2 = jax.random.split(jax.random.PRNGKey(3))
+  obs = {"state": jax.random.normal(k1, (5, p + f)), "privileged_state": jax.random.normal(k2, (5, c))}
+  np.testing.assert_array_equal(np.asarray(original.act(obs)[0]), np.asarray(loaded.act(obs)[0]))
+  assert [c.name for c in imitation.read_run_clips(shipped)] == ["stand", "walk_straight"]
+  with pytest.raises(ValueError, match="policy-only run directory"):
+    policy_io.load_policy(shipped, step=2)
+  (shipped / "policy.npz").write_bytes(b"not a zip")
+  with pytest.raises(ValueError, match="not a readable policy file"):
+    policy_io.load_policy(shipped)

@@ -112,10 +112,43 @@ def find_height_peaks(heights: np.ndarray, min_height: float, min_distance: int)
   return peaks[keep]
 
 
-def detect_jump_apexes(clip: MotionClip, min_height: float = 0.5, min_spacing_s: float = 1.0) -> np.ndarray:
-  """Frame indices of the clip's jump apexes: root-height peaks above ``min_height`` m spaced at least
-  ``min_spacing_s`` s apart (the lifelike obstacle rule)."""
-  return find_height_peaks(clip.root_pos[:, 2], min_height, int(round(min_spacing_s * clip.fps)))
+JUMP_APEX_MIN_HEIGHT_M, JUMP_APEX_SPACING_S = 0.5, 1.0  # the lifelike obstacle rule
+
+
+def jump_apex_frames(root_height: np.ndarray, fps: float, min_height: float = JUMP_APEX_MIN_HEIGHT_M,
+                     min_spacing_s: float = JUMP_APEX_SPACING_S) -> np.ndarray:
+  """Frame indices of jump apexes in [T] root heights (m) at ``fps``: peaks above ``min_height`` m spaced at
+  least ``min_spacing_s`` s apart (the lifelike obstacle rule)."""
+  return find_height_peaks(root_height, min_height, int(round(min_spacing_s * fps)))
+
+
+def detect_jump_apexes(clip: MotionClip, min_height: float = JUMP_APEX_MIN_HEIGHT_M,
+                       min_spacing_s: float = JUMP_APEX_SPACING_S) -> np.ndarray:
+  """Frame indices of the clip's jump apexes (:func:`jump_apex_frames` of its root heights)."""
+  return jump_apex_frames(clip.root_pos[:, 2], clip.fps, min_height, min_spacing_s)
+
+
+
+APEX_HALF_WINDOW_S = 0.3  # a simulated jump's peak is looked for within this much of the reference apex
+
+
+def apex_errors(
+    ref_height: np.ndarray, sim_height: np.ndarray, alive: np.ndarray, apex_steps: Sequence[int],
+    half_window: int,
+) -> list[dict[str, float]]:
+  """Per reference jump apex (paper Fig. 6): the reference apex and the simulated peak height within
+  ±``half_window`` steps ([T] arrays of one episode, m). A window the episode did not live through has a
+  NaN peak and error; apexes at or after the episode's last step are left out."""
+  rows = []
+  for step in apex_steps:
+    lo, hi = max(0, step - half_window), min(len(sim_height), step + half_window + 1)
+    if step >= len(sim_height):
+      continue
+    lived = bool(np.all(alive[lo:hi]))
+    peak = float(np.max(sim_height[lo:hi])) if lived else float("nan")
+    rows.append({"step": int(step), "ref_apex_m": float(ref_height[step]), "sim_peak_m": peak,
+                 "abs_error_m": abs(peak - float(ref_height[step])) if lived else float("nan")})
+  return rows
 
 
 # ------------------------------------------------------------------------------------------- labels

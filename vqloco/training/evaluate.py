@@ -34,12 +34,19 @@ from flax import struct
 from vqloco import networks
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations, randomize
+from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import GAITS, MotionLibrary
 from vqloco.motion.sampling import sample_reference
 
 DEFAULT_EPISODES = 4
 MAX_LOOP_SECONDS = 20.0  # a looping clip is evaluated for this long
 REASONS = imitation_env.TERMINATION_REASONS
+# The evaluation protocol's randomized block: the paper's domain randomization (Sec. II-D) whatever a run
+# trained with -- floor friction U(0.9, 2.0) drawn uniformly, torque limits U(16, 20) N m, pushes of
+# U(0, 10) N for 0.2 s every 2 s -- so that runs are compared under one setting.
+PROTOCOL_RANDOMIZATION = randomize.RandomizationConfig()
+GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jump, see clip_gait_class
+GAIT_CLASS_MIN_FRACTION = 0.15
 
 
 @struct.dataclass
@@ -55,6 +62,9 @@ class EpisodeResult:
     stance_slip: [B] Σ over the episode's steps of the mean stance-foot slip speed, m/s.
     reasons: [B, R] bool, the termination reasons (vqloco.envs.imitation.TERMINATION_REASONS) at the end.
     code_counts: [B, G, K] steps each code was chosen while the reference was in each gait.
+    root_height: [B, T] root height at each step's start, m (the jump apex metric).
+    ref_root_height: [B, T] the reference's root height at each step's start, m.
+    alive: [B, T] bool, the first episode had not ended before that step.
   """
 
   normalized_return: jnp.ndarray
@@ -65,6 +75,9 @@ class EpisodeResult:
   stance_slip: jnp.ndarray
   reasons: jnp.ndarray
   code_counts: jnp.ndarray
+  root_height: jnp.ndarray | None = None
+  ref_root_height: jnp.ndarray | None = None
+  alive: jnp.ndarray | None = None
 
 
 def clip_steps(library: MotionLibrary, control_dt: float, max_loop_s: float = MAX_LOOP_SECONDS) -> np.ndarray:
@@ -185,10 +198,11 @@ def make_rollout(
           code_counts=acc.code_counts.at[jnp.arange(b), ref.gait, out.quantized.index].add(
               alive.astype(jnp.int32)),
       )
-      return (nxt, alive & ~done, acc), None
+      return (nxt, alive & ~done, acc), (qpos[:, r + 2], ref.root_pos[:, 2], alive)
 
-    (_, _, acc), _ = jax.lax.scan(step, (state, jnp.ones(b, bool), init), None, length=num_steps)
-    return acc
+    (_, _, acc), (height, ref_height, alive) = jax.lax.scan(
+        step, (state, jnp.ones(b, bool), init), None, length=num_steps)
+    return acc.replace(root_height=height.T, ref_root_height=ref_height.T, alive=alive.T)
 
   return jax.jit(run)
 
@@ -212,13 +226,42 @@ def codebook_usage(counts: np.ndarray) -> dict[str, dict[str, float]]:
 
 def clip_gait(library: MotionLibrary, clip: int) -> str:
   """The most frequent gait label of a clip's frames."""
+  return GAITS[int(_gait_fractions(library, clip).argmax())]
+
+
+def _gait_fractions(library: MotionLibrary, clip: int) -> np.ndarray:
   start, num = int(library.start_idx[clip]), int(library.num_frames[clip])
   labels = np.asarray(library.gait[start : start + num])
-  return GAITS[int(np.bincount(labels, minlength=len(GAITS)).argmax())]
+  return np.bincount(labels, minlength=len(GAITS)) / max(num, 1)
+
+
+def clip_jump_apex_steps(library: MotionLibrary, clip: int, control_dt: float) -> list[int]:
+  """Control steps (from the clip's first frame) of its reference jump apexes
+  (vqloco.motion.labels.jump_apex_frames of the library's root heights)."""
+  start, num = int(library.start_idx[clip]), int(library.num_frames[clip])
+  fps = float(library.fps[clip])
+  heights = np.asarray(library.root_pos[start : start + num, 2])
+  frames = labels_lib.jump_apex_frames(heights, fps)
+  return [int(round(f / fps / control_dt)) for f in frames]
+
+
+def clip_gait_class(library: MotionLibrary, clip: int, control_dt: float) -> str:
+  """The gait class a clip counts toward in the per-gait means: the most dynamic of its gaits that holds
+  at least :data:`GAIT_CLASS_MIN_FRACTION` of its frames, in the order jump > sit > run > walk > stand
+  (a clip with a detected jump apex is a jump clip). The built-in ``jump_running`` is 65 % walk frames but
+  is a jump clip; ``sprint_turns`` is run; the lifelike ``dog_back_002`` (33 % sit) is sit."""
+  if clip_jump_apex_steps(library, clip, control_dt):
+    return "jump"
+  fractions = _gait_fractions(library, clip)
+  for gait in GAIT_CLASS_ORDER:
+    if fractions[GAITS.index(gait)] >= GAIT_CLASS_MIN_FRACTION:
+      return gait
+  return GAITS[int(fractions.argmax())]
 
 
 def summarize(
-    result: EpisodeResult, clip_ids: np.ndarray, num_clips: int, control_dt: float
+    result: EpisodeResult, clip_ids: np.ndarray, num_clips: int, control_dt: float,
+    apex_steps: Sequence[Sequence[int]] | None = None,
 ) -> list[dict[str, Any]]:
   """Per clip (index order) means over its episodes of the module docstring's metrics.
 
@@ -227,13 +270,17 @@ def summarize(
     clip_ids: [B] clip of every episode.
     num_clips: C.
     control_dt: control step, s.
+    apex_steps: per clip, the control steps of its reference jump apexes (:func:`clip_jump_apex_steps`);
+      clips with apexes get ``jump_apex_error_m`` (mean |simulated peak − reference apex| over the apexes
+      the episodes lived through, NaN when none), ``jump_apexes`` (per episode) and
+      ``jump_apexes_reached`` (fraction of apex windows lived through).
   """
   res = jax.tree.map(np.asarray, result)
   rows = []
   for c in range(num_clips):
     m = clip_ids == c
     length = np.maximum(res.length[m], 1.0)
-    rows.append({
+    row = {
         "normalized_return": float(np.mean(res.normalized_return[m])),
         "success_rate": float(np.mean(res.success[m])),
         "joint_rmse_rad": float(np.sqrt(np.sum(res.joint_sq_error[m]) / np.sum(length))),
@@ -243,8 +290,53 @@ def summarize(
         "episodes": int(np.sum(m)),
         "terminations": {x: float(np.mean(res.reasons[m, i])) for i, x in enumerate(REASONS)},
         "codebook": codebook_usage(res.code_counts[m].sum(axis=0)),
-    })
+    }
+    if apex_steps is not None and apex_steps[c] and res.root_height is not None:
+      half = int(round(labels_lib.APEX_HALF_WINDOW_S / control_dt))
+      errors = [e["abs_error_m"]
+                for i in np.flatnonzero(m)
+                for e in labels_lib.apex_errors(res.ref_root_height[i], res.root_height[i], res.alive[i],
+                                                apex_steps[c], half)]
+      reached = [e for e in errors if np.isfinite(e)]
+      row["jump_apex_error_m"] = float(np.mean(reached)) if reached else float("nan")
+      row["jump_apexes"] = len(apex_steps[c])
+      row["jump_apexes_reached"] = len(reached) / max(len(errors), 1)
+    rows.append(row)
   return rows
+
+
+def protocol_block(rows: Sequence[dict[str, Any]], gait_classes: Sequence[str]) -> dict[str, Any]:
+  """One block of the evaluation protocol: means over clips, per gait class, and the pooled jump apex error.
+
+  Args:
+    rows: per-clip metric dicts (:func:`summarize`).
+    gait_classes: per clip, its :func:`clip_gait_class`.
+
+  Returns:
+    ``{"mean_normalized_return", "mean_success_rate", "by_gait": {class: {"normalized_return",
+    "success_rate", "clips"}}, "jump_apex_error_m", "jump_apexes_reached"}``; the apex numbers are
+    means over the jump clips (weighted by their apexes; NaN / absent when no clip has an apex).
+  """
+  by_gait: dict[str, dict[str, Any]] = {}
+  for gait in GAITS:
+    members = [r for r, g in zip(rows, gait_classes) if g == gait]
+    if members:
+      by_gait[gait] = {"normalized_return": float(np.mean([r["normalized_return"] for r in members])),
+                       "success_rate": float(np.mean([r["success_rate"] for r in members])),
+                       "clips": len(members)}
+  out = {"mean_normalized_return": float(np.mean([r["normalized_return"] for r in rows])),
+         "mean_success_rate": float(np.mean([r["success_rate"] for r in rows])),
+         "by_gait": by_gait}
+  jumps = [r for r in rows if "jump_apexes" in r]
+  if jumps:
+    weights = np.array([r["jump_apexes"] * r["episodes"] * r["jump_apexes_reached"] for r in jumps])
+    errors = np.array([r["jump_apex_error_m"] for r in jumps])
+    ok = weights > 0
+    out["jump_apex_error_m"] = float(np.sum(errors[ok] * weights[ok]) / np.sum(weights[ok])) if ok.any() \
+        else float("nan")
+    total = sum(r["jump_apexes"] * r["episodes"] for r in jumps)
+    out["jump_apexes_reached"] = float(np.sum(weights) / max(total, 1))
+  return out
 
 
 def mean_metrics(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -273,7 +365,13 @@ class Evaluator:
     """Per-clip metric dicts (clip index order)."""
     result = self.rollout(params, normalizer, jnp.asarray(self.clip_ids, jnp.int32),
                           jax.random.PRNGKey(self.seed))
-    return summarize(jax.device_get(result), self.clip_ids, self.env.library.num_clips, self.env.dt)
+    lib = self.env.library
+    apexes = [clip_jump_apex_steps(lib, c, self.env.dt) for c in range(lib.num_clips)]
+    return summarize(jax.device_get(result), self.clip_ids, lib.num_clips, self.env.dt, apexes)
+
+  def gait_classes(self) -> list[str]:
+    """Per clip, the gait class it counts toward (:func:`clip_gait_class`)."""
+    return [clip_gait_class(self.env.library, c, self.env.dt) for c in range(self.env.library.num_clips)]
 
 
 def make_evaluator(
@@ -286,15 +384,20 @@ def make_evaluator(
     seed: int = 0,
     physics: Any | None = None,
     friction: float | None = None,
+    protocol: bool = True,
 ) -> Evaluator:
   """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization), at the
-  floor ``friction`` if given (:func:`make_eval_env`).
+  floor ``friction`` if given (:func:`make_eval_env`). With ``protocol`` (the default) randomization on means
+  :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges) whatever ``config`` trained with; without it, ``config``'s
+  own ranges.
 
   Raises:
     ValueError: ``episodes`` < 1.
   """
   if episodes < 1:
     raise ValueError(f"evaluation episodes must be >= 1, got {episodes}")
+  if protocol:
+    config = dataclasses.replace(config, randomization=PROTOCOL_RANDOMIZATION)
   env = make_eval_env(library, config, randomization, physics, friction)
   count = episodes if randomization else 1
   clip_ids = np.repeat(np.arange(library.num_clips), count)
@@ -327,10 +430,15 @@ def evaluate_imitation(
       randomized range when on, the MJCF floor's value when off.
 
   Returns:
-    ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m",
-    "stance_slip_m_s", "duration_s", "randomization_on": {...}, "randomization_off": {...}}, "mean_normalized_return",
-    "mean_success_rate", "summary": {"on"|"off": means}, "meta": {...}}``. The per-clip top-level numbers
-    and the ``mean_*`` values are those with randomization off when it was evaluated, else on.
+    ``{clip name: {"gait", "gait_class", "normalized_return", "success_rate", "joint_rmse_rad",
+    "root_pos_error_m", "stance_slip_m_s", "duration_s", "randomization_on": {...}, "randomization_off":
+    {...}}, "mean_normalized_return", "mean_success_rate", "summary": {"on"|"off": means},
+    "randomized": block, "nominal": block, "jump_apex_error_m", "meta": {...}}``, a block being
+    :func:`protocol_block` (means, ``by_gait`` per gait class, jump apex error). The evaluation protocol's
+    headline is ``randomized``: randomization on means :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges),
+    ``episodes`` per clip; ``nominal`` is the MJCF floor with every randomization off, one episode per clip.
+    The per-clip top-level numbers and the ``mean_*`` values are those with randomization off when it was
+    evaluated, else on (kept for older readers); ``jump_apex_error_m`` is the randomized block's when it ran.
 
   Raises:
     FileNotFoundError: no run directory / config / checkpoint / clips.
@@ -346,15 +454,16 @@ def evaluate_imitation(
   clip_list = imitation.read_run_clips(run_dir) if clips is None else imitation.resolve_clips(clips)[0]
   physics = imitation.make_physics(policy.run.env)
   library = imitation.make_library(clip_list, physics.robot)
-  per_setting = {}
+  per_setting, classes = {}, []
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,
                                seed=seed, physics=physics, friction=friction)
     per_setting["on" if on else "off"] = evaluator(policy.params, policy.normalizer)
+    classes = evaluator.gait_classes()
   headline = "off" if "off" in per_setting else "on"
   out: dict[str, Any] = {}
   for c, name in enumerate(library.names):
-    entry = {"gait": clip_gait(library, c), "duration_s": float(library.duration[c])}
+    entry = {"gait": clip_gait(library, c), "gait_class": classes[c], "duration_s": float(library.duration[c])}
     entry.update({k: v for k, v in per_setting[headline][c].items()})
     for label, rows in per_setting.items():
       entry[f"randomization_{label}"] = rows[c]
@@ -363,11 +472,57 @@ def evaluate_imitation(
   out["mean_normalized_return"] = summary[headline]["normalized_return"]
   out["mean_success_rate"] = summary[headline]["success_rate"]
   out["summary"] = summary
+  for label, block in (("on", "randomized"), ("off", "nominal")):
+    if label in per_setting:
+      out[block] = protocol_block(per_setting[label], classes)
+  first = out.get("randomized", out.get("nominal"))
+  if "jump_apex_error_m" in first:
+    out["jump_apex_error_m"] = first["jump_apex_error_m"]
+  trained = policy.run.env.randomization
   out["meta"] = {
       "run_dir": str(run_dir), "step": policy.step, "episodes_randomized": episodes, "seed": seed,
       "headline": f"randomization_{headline}", "clips": list(library.names), "friction": friction,
+      "protocol_randomization": dataclasses.asdict(PROTOCOL_RANDOMIZATION),
+      "trained_randomization_is_protocol": dataclasses.replace(trained, enabled=True) == PROTOCOL_RANDOMIZATION,
   }
   if json_path is not None:
     Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-    Path(json_path).write_text(json.dumps(out, indent=2) + "\n")
+    Path(json_path).write_text(json.dumps(json_safe(out), indent=2, allow_nan=False) + "\n")
   return out
+
+
+def json_safe(value: Any) -> Any:
+  """``value`` with every non-finite float replaced by None (strict JSON has no NaN)."""
+  if isinstance(value, dict):
+    return {k: json_safe(v) for k, v in value.items()}
+  if isinstance(value, (list, tuple)):
+    return [json_safe(v) for v in value]
+  if isinstance(value, float) and not math.isfinite(value):
+    return None
+  return value
+
+
+def format_protocol_table(result: dict[str, Any]) -> str:
+  """The per-gait-class table of an :func:`evaluate_imitation` result: randomized (the headline) and nominal
+  normalized return / success per class, the means and the jump apex error."""
+  blocks = [b for b in ("randomized", "nominal") if b in result]
+  gaits = [g for g in GAITS if any(g in result[b]["by_gait"] for b in blocks)]
+  head = f"{'gait class':10s} {'clips':>5s}" + "".join(f" {b + ' return':>17s} {b[:4] + ' success':>12s}"
+                                                         for b in blocks)
+  lines = [head]
+  for g in gaits:
+    first = next(result[b]["by_gait"][g] for b in blocks if g in result[b]["by_gait"])
+    line = f"{g:10s} {first['clips']:5d}"
+    for b in blocks:
+      row = result[b]["by_gait"].get(g)
+      line += f" {row['normalized_return']:17.3f} {row['success_rate']:12.2f}" if row else " " * 31
+    lines.append(line)
+  line = f"{'all':10s} {len(result['meta']['clips']):5d}"
+  for b in blocks:
+    line += f" {result[b]['mean_normalized_return']:17.3f} {result[b]['mean_success_rate']:12.2f}"
+  lines.append(line)
+  for b in blocks:
+    if "jump_apex_error_m" in result[b]:
+      lines.append(f"jump apex error ({b}): {result[b]['jump_apex_error_m']:.3f} m over the apexes reached "
+                   f"({result[b]['jump_apexes_reached']:.0%} of them)")
+  return "\n".join(lines)

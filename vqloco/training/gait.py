@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import fileio
+from vqloco import fileio, paths
 from vqloco.envs import gait_activation as gait_env
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
@@ -107,7 +107,9 @@ def _build_run(config: GaitTrainConfig, env: gait_env.GaitActivationEnv, stage1:
                         encoder_hidden=list(net.encoder_hidden), value_hidden=list(net.value_hidden),
                         activation=net.activation, logits_init_scale=net.logits_init_scale)
   disc_kwargs = dict(proprio_size=p, action_size=stage1.nets.action_size, hidden_sizes=list(config.amp.hidden))
-  stage1_info = {"run_dir": str(Path(stage1.run_dir).resolve()), "step": stage1.policy.step,
+  shipped = str(stage1.run_dir).startswith(paths.PRETRAINED_PREFIX)  # recorded by name, not install path
+  stage1_info = {"run_dir": str(stage1.run_dir) if shipped else str(Path(stage1.run_dir).resolve()),
+                 "step": stage1.policy.step,
                  "network_kwargs": stage1.nets.kwargs}
   return GaitRunConfig(train=config, env=env.config, network_kwargs=network_kwargs,
                        discriminator_kwargs=disc_kwargs, stage1=stage1_info,
@@ -116,7 +118,7 @@ def _build_run(config: GaitTrainConfig, env: gait_env.GaitActivationEnv, stage1:
 
 @dataclasses.dataclass(frozen=True)
 class _Stage1:
-  run_dir: Path
+  run_dir: str | Path  # a path or pretrained:NAME
   policy: policy_io.LoadedPolicy
 
   @property
@@ -241,7 +243,7 @@ def train_gait_activation(
   """
   iterations, seconds = imitation._budget(config, iterations, minutes)  # noqa: SLF001
   run_dir = Path(run_dir)
-  stage1 = _Stage1(Path(stage1_run), policy_io.load_policy(stage1_run))
+  stage1 = _Stage1(stage1_run, policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
   check_env_matches_stage1(env_cfg, stage1.policy.run.env)
   p, a = stage1.nets.observation_sizes[0], stage1.nets.action_size

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import jax
 import numpy as np
 
-from vqloco import fileio
+from vqloco import fileio, paths
 from vqloco import robot as robot_lib
 from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
@@ -124,8 +124,8 @@ def _run_clips(
 
 
 def read_run_clips(run_dir: str | Path) -> list[clip_lib.MotionClip]:
-  """The clips a run trained on (``run_dir/clips.npz``)."""
-  path = Path(run_dir) / policy_io.CLIPS_FILE
+  """The clips a run trained on (``run_dir/clips.npz``; ``run_dir`` may be ``pretrained:NAME``)."""
+  path = paths.resolve_run_dir(run_dir) / policy_io.CLIPS_FILE
   if not path.is_file():
     raise FileNotFoundError(f"run clips not found: {path}")
   return clip_lib.read_clips_file(path)[0]
@@ -205,13 +205,16 @@ def _scalars(metrics: dict[str, Any]) -> dict[str, float]:
   return {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items()}
 
 
-def _eval_metrics(rows: list[dict[str, Any]], library) -> dict[str, float]:
-  """``eval/*``: means over clips, plus the normalized return per gait of the clips."""
-  out = {f"eval/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
-  by_gait: dict[str, list[float]] = {}
-  for c, row in enumerate(rows):
-    by_gait.setdefault(evaluate.clip_gait(library, c), []).append(row["normalized_return"])
-  out.update({f"eval/normalized_return_{g}": float(np.mean(v)) for g, v in by_gait.items()})
+def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: str) -> dict[str, float]:
+  """``<prefix>/*``: means over clips, the normalized return and success rate per gait class
+  (vqloco.training.evaluate.protocol_block) and the jump apex error."""
+  out = {f"{prefix}/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
+  block = evaluate.protocol_block(rows, classes)
+  for gait, row in block["by_gait"].items():
+    out[f"{prefix}/normalized_return_{gait}"] = row["normalized_return"]
+    out[f"{prefix}/success_rate_{gait}"] = row["success_rate"]
+  if "jump_apex_error_m" in block:
+    out[f"{prefix}/jump_apex_error_m"] = block["jump_apex_error_m"]
   return out
 
 
@@ -247,10 +250,13 @@ class _Loop:
     self.saved_step = iteration
 
   def evaluate(self, state: Any) -> dict[str, float]:
-    learner = state.learner
-    rows = self.evaluator(learner.params, learner.normalizer)
-    metrics = _eval_metrics(rows, self.evaluator.env.library)
-    self.last_eval = {"metrics": metrics, "clips": dict(zip(self.evaluator.env.library.names, rows))}
+    """Runs every evaluator (``{log prefix: Evaluator}``) on the state's policy; the metrics of all."""
+    learner, metrics, clips = state.learner, {}, {}
+    for prefix, evaluator in self.evaluator.items():
+      rows = evaluator(learner.params, learner.normalizer)
+      metrics.update(_eval_metrics(rows, evaluator.gait_classes(), prefix))
+      clips[prefix] = dict(zip(evaluator.env.library.names, rows))
+    self.last_eval = {"metrics": metrics, "clips": clips["eval"] if len(clips) == 1 else clips}
     return metrics
 
   def close(self) -> None:
@@ -296,6 +302,7 @@ def train_imitation(
     progress: bool = True,
     env_config: imitation_env.ImitationEnvConfig | None = None,
     eval_every: int | None = None,
+    eval_randomized_episodes: int = 0,
 ) -> dict[str, Any]:
   """Trains the stage-1 policy (see module docstring) and returns a run summary.
 
@@ -310,6 +317,9 @@ def train_imitation(
     progress: show the progress bar (when stderr is a terminal).
     env_config: env settings (default: the paper's); its action space is replaced by ``config``'s.
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
+    eval_randomized_episodes: with ``eval_every``, also evaluate under the evaluation protocol's
+      randomization (vqloco.training.evaluate.PROTOCOL_RANDOMIZATION) with this many episodes per clip,
+      logged as ``eval_randomized/*`` (0: only the nominal ``eval/*``).
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
@@ -324,6 +334,8 @@ def train_imitation(
   eval_every = config.checkpoint_every if eval_every is None else eval_every
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
+  if eval_randomized_episodes < 0:
+    raise ValueError(f"eval_randomized_episodes must be >= 0, got {eval_randomized_episodes}")
   run_dir = Path(run_dir)
   env_cfg = env_config_for(config, env_config)
   clip_list, sources = _run_clips(run_dir, clips, resume)
@@ -345,10 +357,14 @@ def train_imitation(
     state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
                                           config_defaults=RUN_CONFIG_DEFAULTS)
     start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
-  evaluator = None
+  evaluator = {}
   if eval_every:
-    evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
-                                        physics=env.physics)
+    evaluator["eval"] = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
+                                                physics=env.physics)
+    if eval_randomized_episodes:
+      evaluator["eval_randomized"] = evaluate.make_evaluator(
+          env.library, env_cfg, nets, randomization=True, episodes=eval_randomized_episodes,
+          physics=env.physics)
   total = int(seconds) if seconds is not None else iterations
   loop = _Loop(run_dir, run, trainer, start, extra, evaluator, progress, total, "s" if seconds else "it")
   try:

@@ -10,7 +10,10 @@
 
 plus ``clips.npz`` (the motion library it trained on) and ``checkpoints/`` (vqloco.training.checkpoint).
 :func:`load_policy` needs only the config and the latest checkpoint; :func:`load_training_state` also
-rebuilds the env (from the run's clips) to restore the typed ``TrainState``.
+rebuilds the env (from the run's clips) to restore the typed ``TrainState``. A *policy-only* run directory
+(the shipped skills, ``vqloco/pretrained/NAME/stage1``, named ``pretrained:NAME`` wherever a run directory
+is expected) holds ``config.json``, ``clips.npz`` and ``policy.npz`` (:func:`save_policy_file`) instead of
+``checkpoints/``.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import networks
+from vqloco import fileio, networks, paths
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations
 from vqloco.training import checkpoint
@@ -35,6 +38,7 @@ from vqloco.training.config import TrainConfig
 
 RUN_FORMAT = 1
 CLIPS_FILE = "clips.npz"
+POLICY_FILE = "policy.npz"  # a policy-only run directory's parameters (save_policy_file)
 PathLike = checkpoint.PathLike
 
 
@@ -185,13 +189,14 @@ class RunConfig:
 
 
 def load_run_config(run_dir: PathLike) -> RunConfig:
-  """Reads ``run_dir/config.json``.
+  """Reads ``run_dir/config.json`` (``run_dir`` may be ``pretrained:NAME``, vqloco.paths.resolve_run_dir).
 
   Raises:
     FileNotFoundError: the run directory or its config.json is missing.
     ValueError: the JSON is not a stage-1 run config.
   """
-  path = Path(run_dir) / checkpoint.RUN_CONFIG_FILE
+  run_dir = paths.resolve_run_dir(run_dir)
+  path = run_dir / checkpoint.RUN_CONFIG_FILE
   return RunConfig.from_dict(checkpoint.read_run_config(run_dir), where=str(path))
 
 
@@ -301,16 +306,62 @@ class LoadedPolicy:
     return self._act(self.params, self.normalizer, obs)
 
 
+def save_policy_file(policy: LoadedPolicy, path: PathLike) -> Path:
+  """Writes a policy's parameters and normaliser as one ``.npz`` (:data:`POLICY_FILE` of a policy-only run
+  directory; arrays keyed ``params/<pytree path>`` and ``normalizer/<pytree path>``, plus ``step``)."""
+  arrays: dict[str, np.ndarray] = {"step": np.asarray(policy.step, np.int64)}
+  trees = {"params": policy.params, "normalizer": policy.normalizer}
+  for name, tree in trees.items():
+    if tree is None:
+      continue
+    for key_path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+      arrays["/".join((name,) + _path_key(key_path))] = np.asarray(leaf)
+  path = Path(path)
+  fileio.savez_atomic(path, **arrays)
+  return path
+
+
+def _read_policy_file(path: Path) -> dict[str, Any]:
+  """The nested ``{"learner": {"params", "normalizer"}, "iteration"}`` of a :func:`save_policy_file` file,
+  shaped like an untyped checkpoint restore (for :func:`fill_like`)."""
+  try:
+    with np.load(path) as data:
+      flat = {k: data[k] for k in data.files}
+  except (OSError, ValueError) as e:
+    raise ValueError(f"{path}: not a readable policy file ({e})") from e
+  learner: dict[str, Any] = {}
+  for key, value in flat.items():
+    if key == "step":
+      continue
+    node = learner
+    *parents, leaf = key.split("/")
+    for part in parents:
+      node = node.setdefault(part, {})
+    node[leaf] = value
+  if "params" not in learner or "step" not in flat:
+    raise ValueError(f"{path}: not a policy file (expected 'step' and 'params/...' arrays)")
+  learner.setdefault("normalizer", None)
+  return {"learner": learner, "iteration": flat["step"]}
+
+
 def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
-  """Rebuilds a run's policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint.
+  """Rebuilds a run's policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint, or from
+  ``run_dir/policy.npz`` in a policy-only run directory (the shipped skills: ``pretrained:NAME``).
 
   Raises:
-    FileNotFoundError: no run directory, config.json or complete checkpoint.
+    FileNotFoundError: no run directory, config.json or complete checkpoint / policy file.
     ValueError: a config that is not a stage-1 run's, or a checkpoint without the expected leaves.
   """
+  run_dir = paths.resolve_run_dir(run_dir)
   run = load_run_config(run_dir)
   nets = networks_from_kwargs(run.network_kwargs)
-  state, _ = checkpoint.load_checkpoint(run_dir, step)
+  policy_file = run_dir / POLICY_FILE
+  if policy_file.is_file() and not (run_dir / checkpoint.CHECKPOINTS_DIR).is_dir():
+    if step is not None:
+      raise ValueError(f"{run_dir} is a policy-only run directory ({POLICY_FILE}); it has no step {step}")
+    state = _read_policy_file(policy_file)
+  else:
+    state, _ = checkpoint.load_checkpoint(run_dir, step)
   if "learner" not in state:
     raise ValueError(f"checkpoint of {run_dir} holds no 'learner' (not a stage-1 training state)")
   learner = state["learner"]

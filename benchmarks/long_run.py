@@ -1,0 +1,253 @@
+"""The long stage-1 run (the dynamic-skills recipe on the whole built-in library + the real Max clips): start,
+snapshot into the repository, resume on a fresh machine, and its curves.
+
+The run trains in a git-ignored folder (``runs/long_s1/run`` by default). ``snapshot`` copies its resumable
+state -- ``config.json``, ``clips.npz``, ``metrics.csv`` and the newest complete orbax checkpoint (the whole
+training state: parameters, optimizer, normaliser, sampler scores, env states, PRNG key; ~6 MB) -- into
+``benchmarks/long_run/state/`` (committed), and writes the curves (``curves.png``, ``curves.csv``) and the
+evaluation table of the newest periodic evaluation (``eval_table.md``) beside it. ``resume`` copies the
+committed state back when the training folder is missing (a fresh machine) and starts the training in the
+background with ``--resume``, which continues bitwise as if never interrupted.
+
+  python benchmarks/long_run.py start      # a new run with the recipe below
+  python benchmarks/long_run.py snapshot   # then: git add benchmarks/long_run && git commit
+  python benchmarks/long_run.py resume     # next session / machine
+  python benchmarks/long_run.py status     # iteration, env steps, hours, the newest evaluations
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+RUN_DIR = REPO / "runs" / "long_s1" / "run"
+STATE_DIR = REPO / "benchmarks" / "long_run" / "state"
+OUT_DIR = REPO / "benchmarks" / "long_run"
+# The recipe: the bundled CPU config with the paper's uniform friction draw (the evaluation protocol's).
+RECIPE = ["--config", "stage1_cpu", "--set", "env.randomization.friction_power=1", "--set", "checkpoint_every=100"]
+CLIPS = ["builtin", "MAX_CLIPS"]  # MAX_CLIPS: the shared data's lifelike_max_motions folder
+EVAL = ["--eval-every", "400", "--eval-randomized-episodes", "4"]
+CPU_DEVICES = os.environ.get("LONG_RUN_CPU_DEVICES", "2")
+GAITS = ("stand", "walk", "run", "jump", "sit")
+
+
+def _max_clips() -> str:
+  sys.path.insert(0, str(REPO))
+  from vqloco import paths  # noqa: PLC0415
+
+  data = paths.shared_data_dir()
+  if data is None:
+    raise SystemExit("long_run: the shared motion data (../shared/data or $VQLOCO_DATA) is not found")
+  return str(data / "lifelike_max_motions")
+
+
+def _train_command(run_dir: Path, resume: bool) -> list[str]:
+  cmd = [sys.executable, "-m", "vqloco.cli", "--cpu-devices", CPU_DEVICES, "train-imitation", "--out", str(run_dir),
+         "--minutes", "100000"] + EVAL
+  if resume:
+    return cmd + ["--resume"]
+  return cmd + RECIPE + ["--clips"] + [_max_clips() if c == "MAX_CLIPS" else c for c in CLIPS]
+
+
+def _launch(run_dir: Path, resume: bool) -> None:
+  log = run_dir.parent / "stdout.log"
+  run_dir.parent.mkdir(parents=True, exist_ok=True)
+  cmd = _train_command(run_dir, resume)
+  with open(log, "a") as f:
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+  (run_dir.parent / "pid").write_text(f"{proc.pid}\n")
+  print(f"started pid {proc.pid}: {' '.join(cmd)}\nlog: {log}")
+
+
+def _complete_steps(run_dir: Path) -> list[int]:
+  folder = run_dir / "checkpoints"
+  if not folder.is_dir():
+    return []
+  return sorted(int(p.name) for p in folder.iterdir()
+                if p.name.isdigit() and (p / "commit_success.txt").is_file() and (p / "state").is_dir())
+
+
+def snapshot(run_dir: Path, state_dir: Path) -> int:
+  """Copies the newest complete checkpoint (+ config, clips, metrics) into ``state_dir`` atomically."""
+  steps = _complete_steps(run_dir)
+  if not steps:
+    raise SystemExit(f"long_run: {run_dir} has no complete checkpoint yet")
+  step = steps[-1]
+  tmp = state_dir.with_name(state_dir.name + ".tmp")
+  shutil.rmtree(tmp, ignore_errors=True)
+  (tmp / "checkpoints").mkdir(parents=True)
+  for name in ("config.json", "clips.npz"):
+    shutil.copy2(run_dir / name, tmp / name)
+  shutil.copytree(run_dir / "checkpoints" / f"{step:012d}", tmp / "checkpoints" / f"{step:012d}")
+  _copy_metrics_up_to(run_dir / "metrics.csv", tmp / "metrics.csv", step)
+  old = state_dir.with_name(state_dir.name + ".old")
+  shutil.rmtree(old, ignore_errors=True)
+  if state_dir.exists():
+    state_dir.rename(old)
+  tmp.rename(state_dir)
+  shutil.rmtree(old, ignore_errors=True)
+  return step
+
+
+def _copy_metrics_up_to(src: Path, dst: Path, step: int) -> None:
+  """The CSV rows with step <= ``step`` (what a resume from that checkpoint keeps)."""
+  with open(src, newline="") as f:
+    rows = list(csv.reader(f))
+  with open(dst, "w", newline="") as f:
+    writer = csv.writer(f)
+    writer.writerow(rows[0])
+    writer.writerows(r for r in rows[1:] if r and int(r[0]) <= step)
+
+
+def _read(run_dir: Path) -> dict[str, np.ndarray]:
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import logging as logging_lib  # noqa: PLC0415
+
+  return logging_lib.read_metrics(run_dir)
+
+
+def curves(run_dir: Path, out_dir: Path) -> dict[str, float]:
+  """Writes ``curves.csv`` (the evaluation rows) and ``curves.png``; returns the newest evaluation row."""
+  import matplotlib  # noqa: PLC0415
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # noqa: PLC0415
+
+  m = _read(run_dir)
+  env_steps = m["train/env_steps"] / 1e6
+  hours = m["train/walltime_s"] / 3600
+  keys = ["eval/normalized_return", "eval/success_rate"] + [f"eval/normalized_return_{g}" for g in GAITS]
+  keys += [k.replace("eval/", "eval_randomized/") for k in keys] + ["eval_randomized/jump_apex_error_m",
+                                                                   "eval/jump_apex_error_m"]
+  keys = [k for k in keys if k in m]
+  rows = np.flatnonzero(np.isfinite(m["eval/normalized_return"])) if "eval/normalized_return" in m else []
+  out_dir.mkdir(parents=True, exist_ok=True)
+  with open(out_dir / "curves.csv", "w", newline="") as f:
+    writer = csv.writer(f)
+    writer.writerow(["iteration", "env_steps_M", "train_hours"] + keys)
+    for i in rows:
+      writer.writerow([int(m["step"][i]), f"{env_steps[i]:.3f}", f"{hours[i]:.3f}"]
+                      + [f"{m[k][i]:.4f}" for k in keys])
+  fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+  smooth = np.convolve(np.nan_to_num(m["episode/normalized_return"]), np.ones(50) / 50, mode="same")
+  axes[0].plot(env_steps, smooth, lw=1)
+  axes[0].set(title="training episodes: normalized return (50-it mean)", xlabel="env steps (M)")
+  for ax, prefix in ((axes[1], "eval"), (axes[2], "eval_randomized")):
+    for g in GAITS:
+      k = f"{prefix}/normalized_return_{g}"
+      if k in m:
+        ok = np.isfinite(m[k])
+        ax.plot(env_steps[ok], m[k][ok], marker=".", label=g)
+    k = f"{prefix}/normalized_return"
+    if k in m:
+      ok = np.isfinite(m[k])
+      ax.plot(env_steps[ok], m[k][ok], "k-", lw=2, label="all")
+    ax.set(title=f"{prefix}: normalized return per gait class", xlabel="env steps (M)", ylim=(0, 1))
+    ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(out_dir / "curves.png", dpi=90)
+  plt.close(fig)
+  last = int(rows[-1]) if len(rows) else -1
+  return {k: float(m[k][last]) for k in ["step", "train/env_steps", "train/walltime_s"] + keys} if last >= 0 else {}
+
+
+def window_means(run_dir: Path, window_iterations: int) -> list[dict[str, float]]:
+  """Means of the periodic evaluations per window of ``window_iterations`` iterations (the A/B statistic)."""
+  m = _read(run_dir)
+  out = []
+  for prefix in ("eval", "eval_randomized"):
+    k = f"{prefix}/normalized_return"
+    if k not in m:
+      continue
+    ok = np.isfinite(m[k])
+    steps = m["step"][ok]
+    for lo in range(0, int(steps.max()) + 1 if len(steps) else 0, window_iterations):
+      sel = (steps > lo) & (steps <= lo + window_iterations)
+      if sel.any():
+        row = {"block": prefix, "iterations": f"{lo + 1}-{lo + window_iterations}", "evals": int(sel.sum())}
+        for g in ("",) + tuple(f"_{x}" for x in GAITS):
+          key = f"{prefix}/normalized_return{g}"
+          if key in m:
+            row[g.strip("_") or "all"] = float(np.nanmean(m[key][ok][sel]))
+        out.append(row)
+  return out
+
+
+def eval_table(run_dir: Path, step: int) -> str:
+  """Markdown table of the newest periodic evaluation stored with checkpoint ``step``."""
+  extra = json.loads((run_dir / "checkpoints" / f"{step:012d}" / "extra" / "extra.json").read_text())
+  ev = extra.get("eval") or {}
+  metrics = ev.get("metrics", {})
+  lines = [f"Periodic evaluation stored with checkpoint {step} (iteration {extra['iteration']}, "
+           f"{extra['env_steps'] / 1e6:.1f} M env steps, {extra['walltime_s'] / 3600:.2f} h of training):", "",
+           "| gait class | nominal return | nominal success | randomized return | randomized success |",
+           "| --- | ---: | ---: | ---: | ---: |"]
+  for g in GAITS + ("",):
+    suffix = f"_{g}" if g else ""
+    cells = []
+    for prefix in ("eval", "eval_randomized"):
+      r = metrics.get(f"{prefix}/normalized_return{suffix}")
+      s = metrics.get(f"{prefix}/success_rate{suffix}")
+      cells += [f"{r:.3f}" if r is not None else "", f"{s:.2f}" if s is not None else ""]
+    lines.append(f"| {g or 'all'} | " + " | ".join(cells) + " |")
+  for prefix in ("eval", "eval_randomized"):
+    if f"{prefix}/jump_apex_error_m" in metrics:
+      lines.append(f"\n{prefix} jump apex error: {metrics[f'{prefix}/jump_apex_error_m']:.3f} m")
+  return "\n".join(lines) + "\n"
+
+
+def status(run_dir: Path) -> None:
+  m = _read(run_dir)
+  i = -1
+  print(f"iteration {int(m['step'][i])}, {m['train/env_steps'][i] / 1e6:.1f} M env steps, "
+        f"{m['train/walltime_s'][i] / 3600:.2f} h training, {np.nanmedian(m['train/env_steps_per_s'][-200:]):.0f} "
+        f"env steps/s (median of the last 200)")
+  for row in window_means(run_dir, 1000)[-6:]:
+    print("  ", row)
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("action", choices=["start", "snapshot", "resume", "status", "curves"])
+  parser.add_argument("--run-dir", default=str(RUN_DIR))
+  parser.add_argument("--state-dir", default=str(STATE_DIR))
+  args = parser.parse_args(argv)
+  run_dir, state_dir = Path(args.run_dir), Path(args.state_dir)
+  if args.action == "start":
+    if run_dir.exists():
+      raise SystemExit(f"long_run: {run_dir} exists; use resume")
+    _launch(run_dir, resume=False)
+  elif args.action == "resume":
+    if not (run_dir / "config.json").is_file():
+      if not (state_dir / "config.json").is_file():
+        raise SystemExit(f"long_run: neither {run_dir} nor the committed state {state_dir} holds a run")
+      shutil.copytree(state_dir, run_dir)
+      print(f"restored {run_dir} from {state_dir} (checkpoint {_complete_steps(run_dir)[-1]})")
+    _launch(run_dir, resume=True)
+  elif args.action == "snapshot":
+    t0 = time.time()
+    step = snapshot(run_dir, state_dir)
+    last = curves(run_dir, OUT_DIR)
+    (OUT_DIR / "eval_table.md").write_text(eval_table(run_dir, step))
+    print(f"snapshot of checkpoint {step} -> {state_dir} ({time.time() - t0:.1f} s); newest eval: "
+          f"{json.dumps({k: round(v, 3) for k, v in last.items()})}")
+  elif args.action == "curves":
+    print(curves(run_dir, OUT_DIR))
+  else:
+    status(run_dir)
+  return 0
+
+
+if __name__ == "__main__":
+  os.environ.setdefault("PYTHONPATH", str(REPO))
+  sys.exit(main())
