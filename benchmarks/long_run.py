@@ -139,8 +139,9 @@ def curves(run_dir: Path, out_dir: Path) -> dict[str, float]:
       writer.writerow([int(m["step"][i]), f"{env_steps[i]:.3f}", f"{hours[i]:.3f}"]
                       + [f"{m[k][i]:.4f}" for k in keys])
   fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
-  smooth = np.convolve(np.nan_to_num(m["episode/normalized_return"]), np.ones(50) / 50, mode="same")
-  axes[0].plot(env_steps, smooth, lw=1)
+  window = min(50, len(env_steps))
+  smooth = np.convolve(np.nan_to_num(m["episode/normalized_return"]), np.ones(window) / window, mode="valid")
+  axes[0].plot(env_steps[window - 1:], smooth, lw=1)  # trailing means
   axes[0].set(title="training episodes: normalized return (50-it mean)", xlabel="env steps (M)")
   for ax, prefix in ((axes[1], "eval"), (axes[2], "eval_randomized")):
     for g in GAITS:
