@@ -13,6 +13,7 @@ background with ``--resume``, which continues bitwise as if never interrupted.
   python benchmarks/long_run.py snapshot   # then: git add benchmarks/long_run && git commit
   python benchmarks/long_run.py resume     # next session / machine
   python benchmarks/long_run.py status     # iteration, env steps, hours, the newest evaluations
+  python benchmarks/long_run.py ship       # evaluate the newest checkpoint and ship it as pretrained:max
 """
 
 from __future__ import annotations
@@ -207,6 +208,27 @@ def eval_table(run_dir: Path, step: int) -> str:
   return "\n".join(lines) + "\n"
 
 
+def ship(run_dir: Path, name: str) -> Path:
+  """Evaluates the newest complete checkpoint under the evaluation protocol (randomized and nominal, 4
+  episodes per clip) into ``benchmarks/long_run/eval_<iteration>.json`` and ships it as ``pretrained:<name>``
+  (vqloco.pretrained.ship_stage1) with its provenance and that evaluation."""
+  sys.path.insert(0, str(REPO))
+  from vqloco import pretrained  # noqa: PLC0415
+  from vqloco.training import evaluate  # noqa: PLC0415
+
+  step = _complete_steps(run_dir)[-1]
+  extra = json.loads((run_dir / "checkpoints" / f"{step:012d}" / "extra" / "extra.json").read_text())
+  t0 = time.time()
+  result = evaluate.evaluate_imitation(run_dir, step=step, json_path=OUT_DIR / f"eval_{step}.json")
+  print(f"evaluated checkpoint {step} in {time.time() - t0:.0f} s")
+  print(evaluate.format_protocol_table(result))
+  provenance = {"run": "benchmarks/long_run (python benchmarks/long_run.py start)", "iteration": step,
+                "env_steps": int(extra["env_steps"]), "train_walltime_h": extra["walltime_s"] / 3600,
+                "cpu_hours_2core_host": 2 * extra["walltime_s"] / 3600,
+                "shipped": time.strftime("%Y-%m-%d"), "recipe": " ".join(RECIPE)}
+  return pretrained.ship_stage1(run_dir, name, step=step, provenance=provenance, evaluation=result)
+
+
 def status(run_dir: Path) -> None:
   m = _read(run_dir)
   i = -1
@@ -219,7 +241,8 @@ def status(run_dir: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("action", choices=["start", "snapshot", "resume", "status", "curves"])
+  parser.add_argument("action", choices=["start", "snapshot", "resume", "status", "curves", "ship"])
+  parser.add_argument("--name", default="max", help="ship: the skill set's name (pretrained:NAME)")
   parser.add_argument("--run-dir", default=str(RUN_DIR))
   parser.add_argument("--state-dir", default=str(STATE_DIR))
   args = parser.parse_args(argv)
@@ -242,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     (OUT_DIR / "eval_table.md").write_text(eval_table(run_dir, step))
     print(f"snapshot of checkpoint {step} -> {state_dir} ({time.time() - t0:.1f} s); newest eval: "
           f"{json.dumps({k: round(v, 3) for k, v in last.items()})}")
+  elif args.action == "ship":
+    print(f"shipped -> {ship(run_dir, args.name)}")
   elif args.action == "curves":
     print(curves(run_dir, OUT_DIR))
   else:

@@ -7,7 +7,10 @@
 4. stage 2: a short gait-activation run over the frozen decoder and codebook, then the paper's Fig. 9 grid,
    the root height per height target and the gait-switch times;
 5. a scripted stick path (walk a square) followed by the stage-2 policy, commanded vs achieved plots;
-6. ``summary.json`` and ``summary.md`` with the numbers, and where every file is.
+6. what the shipped skills (``pretrained:max``, vqloco.pretrained) do: videos of the sprint and a jump
+   against their reference ghosts, and their recorded evaluation table (the evaluation protocol's
+   randomized and nominal blocks per gait class), so a new user sees the trained behaviours in minutes;
+7. ``summary.json`` and ``summary.md`` with the numbers, and where every file is.
 
 The training budgets are fractions of ``minutes`` (:class:`StoryConfig`); compilation, evaluation, recording
 and rendering take the rest. Short budgets learn little: the summary states what was measured, not a claim.
@@ -36,6 +39,8 @@ class StoryConfig:
     stage1_overrides, stage2_overrides: ``key=value`` overrides of the two training configs.
     stick_path: the scripted stick path (vqloco.commands.stick.SCRIPTED_PATHS).
     video_clip: clip of the stage-1 video; video_seconds its length, s (0: no video).
+    shipped: the shipped skill set shown at the end (vqloco.pretrained; None: skip that step).
+    shipped_clips: (clip, seconds) of the shipped skills' videos.
     seed: master seed of both stages.
   """
 
@@ -49,6 +54,8 @@ class StoryConfig:
   stick_path: str = "square"
   video_clip: str = "trot_straight"
   video_seconds: float = 3.0
+  shipped: str | None = "max"
+  shipped_clips: tuple[tuple[str, float], ...] = (("sprint_turns", 8.0), ("jump_standing", 6.0))
   seed: int = 0
 
   def __post_init__(self):
@@ -127,6 +134,58 @@ def _stage2(config: StoryConfig, out: Path, say: Callable[[str], None]) -> dict[
   }
 
 
+def _shipped(config: StoryConfig, out: Path, say: Callable[[str], None]) -> dict[str, Any] | None:
+  """Videos of the shipped skills on ``config.shipped_clips`` and their recorded evaluation."""
+  from vqloco import pretrained, render  # noqa: PLC0415
+
+  if config.shipped is None:
+    return None
+  if config.shipped not in pretrained.names():
+    say(f"shipped skills: none named {config.shipped!r} in this install ({pretrained.names()})")
+    return None
+  record = pretrained.read_record(config.shipped)
+  spec = f"pretrained:{config.shipped}"
+  videos = []
+  reason = render.check_rendering()
+  if reason is not None:
+    say(f"shipped-skill videos skipped: {reason}")
+  else:
+    for clip, seconds in config.shipped_clips:
+      path = out / f"shipped_{clip}.mp4"
+      info = render.render_imitation(spec, clip, path, seconds, gif=True, width=480, height=360)
+      videos += [str(p) for p in info["paths"]]
+      say(f"shipped skills on {clip}: {path} ({info['seconds']:.1f} s, "
+          f"{'fell' if info['ended'] else 'kept up'}, joint RMSE {info['joint_rmse_rad']:.3f} rad)")
+  evaluation = record.get("evaluation", {})
+  prov = record.get("provenance", {})
+  block = evaluation.get("randomized", {})
+  say(f"shipped skills {spec} ({prov.get('iteration', '?')} iterations, "
+      f"{prov.get('env_steps', 0) / 1e6:.1f} M env steps): randomized normalized return "
+      + ", ".join(f"{g} {v['normalized_return']:.2f}" for g, v in block.get("by_gait", {}).items()))
+  return {"name": config.shipped, "provenance": prov, "videos": videos,
+          "randomized": block, "nominal": evaluation.get("nominal", {}),
+          "jump_apex_error_m": evaluation.get("jump_apex_error_m")}
+
+
+def _shipped_markdown(shipped: dict[str, Any] | None) -> list[str]:
+  if not shipped:
+    return []
+  prov = shipped["provenance"]
+  lines = [f"**Shipped skills** (`pretrained:{shipped['name']}`, iteration {prov.get('iteration', '?')}, "
+           f"{prov.get('env_steps', 0) / 1e6:.1f} M env steps): the evaluation protocol recorded at shipping "
+           "(randomized: the paper's friction / torque-limit / push ranges, 4 episodes per clip; nominal: the "
+           "MJCF floor).", "",
+           "| gait class | clips | randomized return | randomized success | nominal return | nominal success |",
+           "| --- | --- | --- | --- | --- | --- |"]
+  for gait, row in shipped["randomized"].get("by_gait", {}).items():
+    nominal = shipped["nominal"].get("by_gait", {}).get(gait, {})
+    lines.append(f"| {gait} | {row['clips']} | {row['normalized_return']:.3f} | {row['success_rate']:.2f} | "
+                 f"{_number(nominal.get('normalized_return'))} | {_number(nominal.get('success_rate'))} |")
+  lines += ["", f"Jump apex error: {_number(shipped['jump_apex_error_m'])} m. Videos: "
+            + ", ".join(f"`{Path(v).name}`" for v in shipped["videos"]), ""]
+  return lines
+
+
 def _number(value: Any) -> str:
   """``value`` to 3 decimals, or "none" (e.g. no fall)."""
   return "none" if value is None else f"{float(value):.3f}"
@@ -151,8 +210,9 @@ def _markdown(summary: dict[str, Any]) -> str:
       f"**Stick** ({summary['stick_path']}): {stick['steps']} steps, fell at {_number(stick['fell_at_s'])} s, "
       f"mean speed error {_number(stick['mean_speed_error'])} m/s, mean height error "
       f"{_number(stick['mean_height_error'])} m.", "",
-      "Files: " + ", ".join(f"`{f}`" for f in summary["files"]), "",
   ]
+  lines += _shipped_markdown(summary.get("shipped"))
+  lines += ["Files: " + ", ".join(f"`{f}`" for f in summary["files"]), ""]
   return "\n".join(lines)
 
 
@@ -181,11 +241,12 @@ def run_story(config: StoryConfig, print_fn: Callable[[str], None] = print) -> d
   stick = stick_rollout.run_stick(out / "stage2", config.stick_path, out / "stick", seed=config.seed)
   say(f"stick '{config.stick_path}': mean speed error {_number(stick['mean_speed_error'])} m/s, "
       f"mean height error {_number(stick['mean_height_error'])} m, fell at {_number(stick['fell_at_s'])} s")
+  shipped = _shipped(config, out, say)
   files = sorted(str(p.relative_to(out)) for p in out.rglob("*")
                  if p.is_file() and p.suffix in (".png", ".mp4", ".gif", ".json", ".csv"))
   summary = {"minutes": config.minutes, "walltime_s": time.perf_counter() - start, "stage1": stage1,
              "stage2": stage2, "stick": stick, "stick_path": config.stick_path, "video": video,
-             "files": files}
+             "shipped": shipped, "files": files}
   fileio.write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
   fileio.write_text_atomic(out / "summary.md", _markdown(summary))
   say(f"done: {out.resolve()} (summary.md, summary.json, {len(files)} files)")

@@ -96,6 +96,7 @@ def write_stage1(
   policy = policy_io.load_policy(run_dir, step)
   out_dir.parent.mkdir(parents=True, exist_ok=True)
   tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+  tmp.chmod(0o755)  # mkdtemp makes it private
   try:
     shutil.copy2(run_dir / checkpoint.RUN_CONFIG_FILE, tmp / checkpoint.RUN_CONFIG_FILE)
     shutil.copy2(run_dir / policy_io.CLIPS_FILE, tmp / policy_io.CLIPS_FILE)
