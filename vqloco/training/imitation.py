@@ -115,13 +115,16 @@ def make_run(
   return nets, run
 
 
-def _eval_metrics(rows: list[dict[str, Any]], library) -> dict[str, float]:
-  """``eval/*``: means over clips, plus the normalized return per gait of the clips."""
-  out = {f"eval/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
-  by_gait: dict[str, list[float]] = {}
-  for c, row in enumerate(rows):
-    by_gait.setdefault(evaluate.clip_gait(library, c), []).append(row["normalized_return"])
-  out.update({f"eval/normalized_return_{g}": float(np.mean(v)) for g, v in by_gait.items()})
+def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: str) -> dict[str, float]:
+  """``<prefix>/*``: means over clips, the normalized return and success rate per gait class
+  (vqloco.training.evaluate.protocol_block) and the jump apex error."""
+  out = {f"{prefix}/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
+  block = evaluate.protocol_block(rows, classes)
+  for gait, row in block["by_gait"].items():
+    out[f"{prefix}/normalized_return_{gait}"] = row["normalized_return"]
+    out[f"{prefix}/success_rate_{gait}"] = row["success_rate"]
+  if "jump_apex_error_m" in block:
+    out[f"{prefix}/jump_apex_error_m"] = block["jump_apex_error_m"]
   return out
 
 
@@ -136,6 +139,7 @@ def train_imitation(
     progress: bool = True,
     env_config: imitation_env.ImitationEnvConfig | None = None,
     eval_every: int | None = None,
+    eval_randomized_episodes: int = 0,
 ) -> dict[str, Any]:
   """Trains the stage-1 policy (see module docstring) and returns a run summary.
 
@@ -150,6 +154,9 @@ def train_imitation(
     progress: show the progress bar (when stderr is a terminal).
     env_config: env settings, the actuation (action space, scale, PD) included (default: the paper's).
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
+    eval_randomized_episodes: with ``eval_every``, also evaluate under the evaluation protocol's
+      randomization (vqloco.training.evaluate.PROTOCOL_RANDOMIZATION) with this many episodes per clip,
+      logged as ``eval_randomized/*`` (0: only the nominal ``eval/*``).
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
@@ -164,6 +171,8 @@ def train_imitation(
   eval_every = config.checkpoint_every if eval_every is None else eval_every
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
+  if eval_randomized_episodes < 0:
+    raise ValueError(f"eval_randomized_episodes must be >= 0, got {eval_randomized_episodes}")
   run_dir = Path(run_dir)
   env_cfg = env_config or imitation_env.default_config()
   clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot)
@@ -177,14 +186,23 @@ def train_imitation(
   trainer = make_train(config, env, nets)
   state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step, run.to_dict(),
                                                 RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
-  evaluator = None
+  evaluators = {}  # log prefix -> Evaluator
   if eval_every:
-    evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False, physics=env.physics)
+    evaluators["eval"] = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
+                                                 physics=env.physics)
+    if eval_randomized_episodes:
+      evaluators["eval_randomized"] = evaluate.make_evaluator(
+          env.library, env_cfg, nets, randomization=True, episodes=eval_randomized_episodes,
+          physics=env.physics)
 
   def evaluation(state) -> host_loop.Evaluation:
-    rows = evaluator(state.learner.params, state.learner.normalizer)
-    metrics = _eval_metrics(rows, env.library)
-    return host_loop.Evaluation(metrics, {"metrics": metrics, "clips": dict(zip(env.library.names, rows))})
+    """Every evaluator on the state's policy: the metrics of all; the per-clip rows kept for the checkpoint."""
+    metrics, clips = {}, {}
+    for prefix, evaluator in evaluators.items():
+      rows = evaluator(state.learner.params, state.learner.normalizer)
+      metrics.update(_eval_metrics(rows, evaluator.gait_classes(), prefix))
+      clips[prefix] = dict(zip(evaluator.env.library.names, rows))
+    return host_loop.Evaluation(metrics, {"metrics": metrics, "clips": clips["eval"] if len(clips) == 1 else clips})
 
   loop = host_loop.LoopConfig(
       run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
