@@ -106,14 +106,17 @@ class RenderStyle:
 
 
 @functools.lru_cache(maxsize=4)
-def make_render_model(width: int, height: int, multisamples: int = 0) -> mujoco.MjModel:
-  """The flat-ground scene restyled for videos: light floor with grid lines, light sky, no reflections.
+def make_render_model(
+    width: int, height: int, multisamples: int = 0, robot: str = robots.DEFAULT_ROBOT
+) -> mujoco.MjModel:
+  """A robot's flat-ground scene restyled for videos: light floor with grid lines, light sky, no reflections.
 
   Args:
     width, height: largest frame size the model's offscreen buffer must hold, pixels.
     multisamples: MSAA samples of the offscreen buffer.
+    robot: the registered robot (vqloco.robots) whose scene is drawn.
   """
-  spec = mujoco.MjSpec.from_file(str(paths.scene_xml()))
+  spec = mujoco.MjSpec.from_file(str(paths.asset(robots.get_spec(robot).scene)))
   for texture in spec.textures:
     if texture.builtin == mujoco.mjtBuiltin.mjBUILTIN_CHECKER:
       texture.rgb1, texture.rgb2, texture.markrgb = (0.66, 0.67, 0.68), (0.60, 0.61, 0.63), (0.4, 0.42, 0.45)
@@ -225,11 +228,13 @@ def render_frames(
     height: int = 480,
     camera: CameraConfig | None = None,
     style: RenderStyle | None = None,
+    robot: str = robots.DEFAULT_ROBOT,
 ) -> np.ndarray:
-  """Renders the robot at every pose, with an optional reference ghost and obstacles.
+  """Renders the robot (a registered name, vqloco.robots) at every pose, with an optional reference ghost and
+  obstacles.
 
   Args:
-    qpos: [T, nq] robot generalized positions (root xyz m, root quaternion (w, x, y, z), 12 joints rad).
+    qpos: [T, nq] robot generalized positions (root xyz m, root quaternion (w, x, y, z), joints rad).
     ghost_qpos: [T, nq] reference poses drawn as a translucent ghost, or None.
     obstacles: jump obstacles, static ([K] slots) or per frame ([T, K] slots), or None.
     width, height: frame size, pixels.
@@ -246,10 +251,10 @@ def render_frames(
   camera, style = camera or CameraConfig(), style or RenderStyle()
   if width < 1 or height < 1:
     raise ValueError(f"frame size must be positive, got {width}x{height}")
-  model = make_render_model(width, height, style.multisamples)
+  model = make_render_model(width, height, style.multisamples, robot)
   qpos = _check_qpos("qpos", qpos, model.nq)
   ghost = None if ghost_qpos is None else _check_qpos("ghost_qpos", ghost_qpos, model.nq, len(qpos)).copy()
-  root = robot_lib.make_robot(model).root_qpos_adr
+  root = robot_lib.make_robot(model, robot).root_qpos_adr
   tracked = qpos[:, root : root + 2]
   if ghost is not None:
     beside = style.ghost_layout == "beside"
@@ -349,8 +354,9 @@ def render_qpos_sequence(
     height: int = 480,
     camera: CameraConfig | None = None,
     style: RenderStyle | None = None,
+    robot: str = robots.DEFAULT_ROBOT,
 ) -> Path:
-  """Renders a pose sequence (e.g. a stage-2 stick rollout) straight to a video file.
+  """Renders a pose sequence (e.g. a stage-2 stick rollout) of ``robot`` straight to a video file.
 
   Args:
     qpos: [T, nq] robot poses; ghost_qpos: [T, nq] optional reference ghost (see :func:`render_frames`).

@@ -174,3 +174,39 @@ def test_steal_summary_skips_unmeasured_rows():
   rows = {"step": np.arange(4), "host/cpu_steal_fraction": np.array([np.nan, 0.0, 0.3, 0.1])}
   assert log_lib.steal_summary(rows) == {"median": 0.1, "max": 0.3}
   assert log_lib.steal_summary({"step": np.arange(2)}) == {"median": None, "max": None}  # an older run
+
+
+def test_host_loop_budget_and_stop_request(tmp_path):
+  """The one host loop of both stages: the iteration budget, a stop request at an iteration boundary, the
+  summary and the saved final state."""
+  import numpy as np  # noqa: PLC0415
+  from vqloco.training import checkpoint, host_loop  # noqa: PLC0415
+
+  assert host_loop.budget(7, None, None) == (7, None) and host_loop.budget(7, 3, None) == (3, None)
+  assert host_loop.budget(7, None, 0.5) == (None, 30.0)
+  with pytest.raises(ValueError, match="iterations must be an int >= 1"):
+    host_loop.budget(7, 0, None)
+
+  class Stop:
+    def __init__(self):
+      self.requested = False
+
+    def __bool__(self):
+      return self.requested
+
+  stop, calls = Stop(), []
+
+  def step(state):
+    calls.append(int(state["iteration"]))
+    if len(calls) == 3:
+      stop.requested = True  # e.g. SIGINT during the third iteration: it completes, then the loop ends
+    return {"iteration": state["iteration"] + 1, "w": state["w"] * 2.0}, {"train/loss": float(len(calls))}
+
+  cfg = host_loop.LoopConfig(run_dir=tmp_path, run_config={"format": 2}, steps_per_iteration=5,
+                             checkpoint_every=2, progress=False)
+  state = {"iteration": np.int32(0), "w": np.ones(2, np.float32)}
+  summary = host_loop.run_training(cfg, step, state, 0, None, iterations=10, seconds=None, stop=stop)
+  assert calls == [0, 1, 2] and summary["iterations"] == 3 and summary["env_steps"] == 15
+  assert checkpoint.all_steps(tmp_path) == [2, 3] and "eval" not in summary
+  saved, _ = checkpoint.load_checkpoint(tmp_path)
+  np.testing.assert_array_equal(saved["w"], [8.0, 8.0])

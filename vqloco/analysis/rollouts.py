@@ -170,9 +170,9 @@ class CodeRollout(NamedTuple):
   Attributes:
     codes: [T] the code index fed at every step.
     qpos: [T + 1, nq] MuJoCo positions, the home pose first.
-    joint_pos: [T + 1, 12] joint angles, rad.
+    joint_pos: [T + 1, J] joint angles, rad.
     root_pos: [T + 1, 3] trunk position, world frame, m.
-    actions: [T, 12] decoder mean actions (policy units, before the env's action scale).
+    actions: [T, J] decoder mean actions (policy units, before the env's action scale).
     fallen: [T] bool, the stage-2 fall test (trunk/thigh on the ground or tilt) after each step.
     control_dt: control step, s.
   """
@@ -216,7 +216,7 @@ def decoder_env_config(
 def make_decoder_rollout(
     env: gait_env.GaitActivationEnv, nets: networks.VQPolicyNetworks
 ) -> Callable[[Any, Any, jnp.ndarray, jax.Array], tuple[jnp.ndarray, ...]]:
-  """Jitted ``(params, normalizer, codes [T], heading []) -> (qpos [T, nq], actions [T, 12], fallen [T])``
+  """Jitted ``(params, normalizer, codes [T], heading []) -> (qpos [T, nq], actions [T, J], fallen [T])``
   of one env from the home pose (the states *after* each step)."""
   proprio_size, future_size, critic_size = nets.observation_sizes
 

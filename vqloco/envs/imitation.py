@@ -137,8 +137,8 @@ class ImitationState(brax_env.State):
     key: PRNG key for pushes and resets.
     clip_id: [] int32 clip being imitated.
     clip_time: [] time in the clip of the current sim state, s.
-    proprio_history: [3, 30] proprio states t−2..t.
-    action_history: [3, 12] policy actions t−3..t−1.
+    proprio_history: [3, 2J + 6] proprio states t−2..t.
+    action_history: [3, J] policy actions t−3..t−1.
     domain: this episode's randomized parameters.
     obstacles: the jump obstacles near the current clip time ([3K] slots).
     episode: running episode statistics.

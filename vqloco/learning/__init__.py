@@ -7,6 +7,7 @@ directly, so there is no normalizer module here.
 from vqloco.learning.ppo import (
     LossConfig,
     PPOBatch,
+    TeacherTargets,
     compute_gae,
     compute_policy_loss,
     compute_ppo_loss,
@@ -27,7 +28,7 @@ from vqloco.learning.amp import (
 )
 
 __all__ = [
-    "LossConfig", "PPOBatch", "compute_gae", "compute_policy_loss", "compute_ppo_loss",
+    "LossConfig", "PPOBatch", "TeacherTargets", "compute_gae", "compute_policy_loss", "compute_ppo_loss",
     "compute_value_loss", "gaussian_entropy", "gaussian_kl", "normalize_advantages", "compute_vq_loss",
     "AMPLossConfig", "DiscriminatorBatch", "compute_classification_loss", "compute_discriminator_loss",
     "compute_gradient_penalty", "compute_logit_loss", "compute_style_reward",

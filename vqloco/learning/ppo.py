@@ -141,6 +141,14 @@ class LossConfig:
   vq_codebook_term: bool = True
 
 
+class TeacherTargets(NamedTuple):
+  """The kickstarting term's inputs for a batch: a teacher's actions [N, A] and the term's weight [N] per sample
+  (the loop's decayed coefficient)."""
+
+  action: jnp.ndarray
+  weight: jnp.ndarray
+
+
 class PPOBatch(NamedTuple):
   """Flat training samples [N] (fields of ``obs`` are [N, ...]).
 
@@ -152,8 +160,7 @@ class PPOBatch(NamedTuple):
     value: [N] V(s) at collection time.
     advantage: [N] GAE advantages.
     target: [N] value targets (returns).
-    teacher: [N, A] a teacher's actions for the kickstarting term, or None.
-    teacher_weight: [N] that term's weight for each sample (the loop's decayed coefficient), or None.
+    teacher: the kickstarting term's :class:`TeacherTargets`, or None.
   """
 
   obs: policy_lib.Observation
@@ -164,8 +171,7 @@ class PPOBatch(NamedTuple):
   value: jnp.ndarray
   advantage: jnp.ndarray
   target: jnp.ndarray
-  teacher: jnp.ndarray | None = None
-  teacher_weight: jnp.ndarray | None = None
+  teacher: TeacherTargets | None = None
 
 
 def compute_teacher_loss(
@@ -222,10 +228,10 @@ def compute_ppo_loss(
   loss = policy_loss + coefs.value_coef * value_loss - coefs.entropy_coef * entropy + vq_term
   teacher_metrics = {}
   if batch.teacher is not None:
-    teacher_loss = compute_teacher_loss(out.mean, out.std, batch.teacher, batch.teacher_weight)
+    teacher_loss = compute_teacher_loss(out.mean, out.std, batch.teacher.action, batch.teacher.weight)
     loss = loss + teacher_loss
     teacher_metrics = {
-        "train/teacher_loss": teacher_loss, "train/teacher_weight": jnp.mean(batch.teacher_weight)
+        "train/teacher_loss": teacher_loss, "train/teacher_weight": jnp.mean(batch.teacher.weight)
     }
   kl = jnp.mean(gaussian_kl(batch.mean, batch.std, out.mean, out.std))
   metrics = {

@@ -170,7 +170,7 @@ def compute_clip_velocities(clip: MotionClip) -> tuple[np.ndarray, np.ndarray, n
   wrapped through the cycle transform for looping clips).
 
   Returns:
-    (joint_vel [T, 12] rad/s, root_lin_vel [T, 3] world m/s, root_ang_vel [T, 3] world rad/s).
+    (joint_vel [T, J] rad/s, root_lin_vel [T, 3] world m/s, root_ang_vel [T, 3] world rad/s).
   """
   (pos_p, pos_n), (quat_p, quat_n), (joint_p, joint_n), span = _neighbours(clip)
   joint_vel = (joint_n - joint_p) / span[:, None]

@@ -24,8 +24,8 @@ class ReferenceState:
   Attributes:
     root_pos: [..., 3] world root position, m.
     root_quat: [..., 4] world root orientation (w, x, y, z).
-    joint_pos: [..., 12] joint angles, rad.
-    joint_vel: [..., 12] joint velocities, rad/s.
+    joint_pos: [..., J] joint angles, rad.
+    joint_vel: [..., J] joint velocities, rad/s.
     root_lin_vel: [..., 3] world root linear velocity, m/s.
     root_ang_vel: [..., 3] world root angular velocity, rad/s.
     foot_pos: [..., 4, 3] world foot sphere centres, m.

@@ -2,8 +2,16 @@
 
 from vqloco.rewards.imitation import (
     REWARD_NAMES,
+    FootFrames,
     ImitationRewardConfig,
+    RewardInputs,
+    RewardTerm,
     TrackingFeatures,
+    compute_terms,
+    foot_slip_terms,
+    imitation_reward_table,
+    imitation_terms,
+    split_reward,
     compute_end_effector_error,
     compute_exp_reward,
     compute_foot_features,
@@ -45,8 +53,16 @@ from vqloco.rewards.adversarial import (
 
 __all__ = [
     "REWARD_NAMES",
+    "FootFrames",
     "ImitationRewardConfig",
+    "RewardInputs",
+    "RewardTerm",
     "TrackingFeatures",
+    "compute_terms",
+    "foot_slip_terms",
+    "imitation_reward_table",
+    "imitation_terms",
+    "split_reward",
     "compute_end_effector_error",
     "compute_exp_reward",
     "compute_foot_features",

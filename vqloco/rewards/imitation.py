@@ -296,9 +296,10 @@ def split_reward(
     table: Mapping[str, RewardTerm], scaled: Mapping[str, jnp.ndarray]
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
   """(imitation reward, total reward) of scaled terms: the sum of the terms that count toward the imitation
-  return, and that plus the others (table order)."""
-  imitation = sum(scaled[name] for name, term in table.items() if term.imitation)
-  return imitation, imitation + sum(scaled[name] for name, term in table.items() if not term.imitation)
+  return, and that plus the others. Each sum runs in sorted name order (the order the env's reward has been
+  summed in since its terms went through a ``jax.tree.map``, so recorded runs reproduce bitwise)."""
+  imitation = sum(scaled[name] for name in sorted(table) if table[name].imitation)
+  return imitation, imitation + sum(scaled[name] for name in sorted(table) if not table[name].imitation)
 
 
 def compute_imitation_terms(

@@ -227,7 +227,7 @@ def train_gait_activation(
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LoadedGaitPolicy:
-  """A trained stage-2 policy: ``act(obs, key, deterministic) -> (action [..., 12], code index [...])``.
+  """A trained stage-2 policy: ``act(obs, key, deterministic) -> (action [..., J], code index [...])``.
 
   ``obs`` is the gait env's observation dict, batched or not. Deterministic = the most likely code.
 
@@ -252,7 +252,7 @@ class LoadedGaitPolicy:
     return sample.action, sample.index
 
   def act(self, obs: Any, key: jax.Array | None = None, deterministic: bool = True):
-    """(action [..., 12], code index [...]) for gait env observations."""
+    """(action [..., J], code index [...]) for gait env observations."""
     key = jax.random.PRNGKey(0) if key is None else key
     return self._act(self.params, self.normalizer, obs, key, bool(deterministic))
 

@@ -143,11 +143,12 @@ class _Session:
 def run_training(
     cfg: LoopConfig, step: Callable[[Any], tuple[Any, Mapping]], state: Any, start: int, extra: dict | None,
     iterations: int | None, seconds: float | None,
-    evaluate: Callable[[Any], Evaluation] | None = None,
+    evaluate: Callable[[Any], Evaluation] | None = None, stop: Any = None,
 ) -> dict[str, Any]:
   """Runs ``step`` from iteration ``start`` until ``iterations`` (in total) or ``seconds`` (in this call; the
   iteration running then completes), checkpointing, logging and evaluating (module docstring); the final
-  state is always saved.
+  state is always saved. ``stop``, when given, is an object whose truth ends the loop at the next iteration
+  boundary (e.g. set by a signal handler; the final state is saved as after a budget).
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
@@ -161,7 +162,7 @@ def run_training(
     t0, iteration, metrics = time.perf_counter(), start, {}
     session.meter.mark(session.env_steps(start))
     first = True
-    while (iterations is None or iteration < iterations) and (
+    while not stop and (iterations is None or iteration < iterations) and (
         seconds is None or time.perf_counter() - t0 < seconds):
       state, raw = step(state)
       metrics = scalars(raw)

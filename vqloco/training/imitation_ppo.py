@@ -85,8 +85,7 @@ def make_batch(
       obs=jax.tree.map(flat, data.obs), action=flat(record.action), log_prob=flat(record.log_prob),
       mean=flat(record.mean), std=flat(record.std), value=flat(data.value), advantage=flat(advantages),
       target=flat(targets),
-      teacher=None if teacher is None else flat(teacher),
-      teacher_weight=None if teacher is None else jnp.full(flat(targets).shape, weight),
+      teacher=None if teacher is None else ppo_lib.TeacherTargets(flat(teacher), jnp.full(flat(targets).shape, weight)),
   )
 
 
@@ -99,7 +98,7 @@ def minibatch_step(
     return ppo_lib.compute_ppo_loss(params, carry.normalizer, batch, nets=nets, coefs=cfg.loss_config(),
                                     axis_name=AXIS)
 
-  hold = None if batch.teacher is None else batch.teacher_weight[0] > 0
+  hold = None if batch.teacher is None else batch.teacher.weight[0] > 0
   learner, metrics = core.gradient_step(cfg.ppo, loss, carry, hold)
   if cfg.vq.ema:
     # Assignments of the pre-update encoder (the ones the loss just used) drive the EMA codebook.

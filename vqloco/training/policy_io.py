@@ -241,7 +241,7 @@ class LoadedPolicy:
   """A trained stage-1 policy: ``policy(obs) -> action`` (deterministic: mean action of the nearest code).
 
   ``obs`` is the env's observation (``{"state", "privileged_state"}``, any layout
-  ``vqloco.networks.make_observation`` accepts), batched [..., ·] or not; the action is [..., 12].
+  ``vqloco.networks.make_observation`` accepts), batched [..., ·] or not; the action is [..., J].
 
   Attributes:
     run: the run's config.
@@ -265,11 +265,11 @@ class LoadedPolicy:
     return out.mean, out.quantized.index
 
   def __call__(self, obs: Any) -> jnp.ndarray:
-    """[..., 12] deterministic action (policy units, before the env's ``action_scale``)."""
+    """[..., J] deterministic action (policy units, before the env's ``action_scale``)."""
     return self._act(self.params, self.normalizer, obs)[0]
 
   def act(self, obs: Any) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """(action [..., 12], selected code index [...] int32)."""
+    """(action [..., J], selected code index [...] int32)."""
     return self._act(self.params, self.normalizer, obs)
 
 
