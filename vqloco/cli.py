@@ -133,7 +133,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
   summary = imitation.train_imitation(
       config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
       resume=args.resume, env_config=env_config, eval_every=args.eval_every,
-      eval_randomized_episodes=args.eval_randomized_episodes,
+      eval_randomized_episodes=args.eval_randomized_episodes, init_from=args.init_from,
   )
   m = summary["metrics"]
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
@@ -378,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also evaluate under the evaluation protocol's randomization (the paper's ranges) "
                           "with N episodes per clip at every evaluation, logged as eval_randomized/* "
                           "(default 0: only the nominal eval/*)")
+  train.add_argument("--init-from", default=None, metavar="RUN_DIR",
+                     help="start a new run from another run's latest checkpoint (learner, sampler scores, "
+                          "iteration; fresh envs): continue on another batch size / device, or branch an A/B")
   train.set_defaults(func=_cmd_train_imitation)
 
   evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")

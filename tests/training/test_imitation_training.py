@@ -380,3 +380,36 @@ def test_policy_only_run_directory_loads_the_same_policy(runs, tmp_path):
   (shipped / "policy.npz").write_bytes(b"not a zip")
   with pytest.raises(ValueError, match="not a readable policy file"):
     policy_io.load_policy(shipped)
+
+
+def test_warm_start_continues_another_run_at_another_batch_size(runs, tmp_path):
+  """--init-from: a new run with twice the envs starts from run A's learner, sampler scores, iteration, env
+  steps and wall time, with fresh envs, and trains on from there."""
+  a, _, _, _ = runs
+  out = tmp_path / "warm"
+  argv = ["train-imitation", "--out", str(out), "--clips", CLIPS, "--iterations", str(ITERATIONS + 2),
+          "--init-from", str(a)] + sum((["--set", s] for s in TINY + ["num_envs=4"]), [])
+  source = policy_io.load_training_state(a)
+  assert cli.main(argv) == 0
+  assert checkpoint.latest_step(out) == ITERATIONS + 2
+  steps = logging_lib.read_metrics(out)
+  assert list(steps["step"]) == [ITERATIONS + 1, ITERATIONS + 2]
+  per_iteration_a, per_iteration_new = 2 * 4, 4 * 4  # num_envs x unroll_length
+  np.testing.assert_array_equal(steps["train/env_steps"],
+                                ITERATIONS * per_iteration_a + per_iteration_new * np.array([1, 2]))
+  assert steps["train/walltime_s"][0] > logging_lib.read_metrics(a)["train/walltime_s"][-1]
+  # what it started from: run A's learner and sampler (the fresh state at iteration 4 is rebuilt here)
+  config = training.TrainConfig().with_overrides(TINY + ["num_envs=4"])
+  trainer = imitation.make_train(config, imitation.make_env(imitation.read_run_clips(a),
+                                                            imitation_env.default_config()),
+                                 policy_io.load_policy(a).nets)
+  warm, iteration, extra = imitation.warm_start(trainer.init(jax.random.PRNGKey(0)), a)
+  assert iteration == ITERATIONS and extra["env_steps"] == ITERATIONS * per_iteration_a
+  for x, y in zip(jax.tree.leaves(source.learner), jax.tree.leaves(warm.learner)):
+    np.testing.assert_array_equal(np.asarray(jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+                                             else x),
+                                  np.asarray(jax.random.key_data(y) if jnp.issubdtype(y.dtype, jax.dtypes.prng_key)
+                                             else y))
+  np.testing.assert_array_equal(np.asarray(warm.env_state.sampler.normalized_return),
+                                np.broadcast_to(np.asarray(source.env_state.sampler.normalized_return)[0], (4, 2)))
+  assert warm.env_state.obs["state"].shape[0] == 4

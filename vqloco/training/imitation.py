@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from vqloco import fileio, paths
@@ -227,7 +228,10 @@ class _Loop:
     ppo = run.train.ppo
     self.steps_per_iteration = ppo.num_envs * ppo.unroll_length
     extra = extra or {}
-    self.meter = logging_lib.ThroughputMeter(env_steps=start * self.steps_per_iteration,
+    # a warm start (warm_start) continues another run's count of env steps at another batch size
+    self.env_step_offset = int(extra.get("env_steps", start * self.steps_per_iteration)) \
+        - start * self.steps_per_iteration
+    self.meter = logging_lib.ThroughputMeter(env_steps=self.env_steps(start),
                                              walltime_s=float(extra.get("walltime_s", 0.0)))
     self.logger = logging_lib.MetricsLogger(
         run_dir, resume_from_step=start if start else None, overwrite=not start
@@ -239,7 +243,7 @@ class _Loop:
     self.saved_step: int | None = None
 
   def env_steps(self, iteration: int) -> int:
-    return iteration * self.steps_per_iteration
+    return iteration * self.steps_per_iteration + self.env_step_offset
 
   def save(self, state: Any, iteration: int, metrics: dict[str, float]) -> None:
     if self.saved_step == iteration:
@@ -291,6 +295,33 @@ def _run_iterations(loop: _Loop, state: Any, start: int, iterations: int | None,
   return state, iteration, metrics
 
 
+def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, Any]]:
+  """``fresh`` (a new run's initial ``TrainState``) with the learner (parameters, optimizer, normaliser, EMA
+  statistics, key), the prioritized sampler's per-clip scores and the iteration of ``source_run``'s latest
+  checkpoint; the envs stay ``fresh``'s (any batch size). Returns (state, iteration, the source's extra
+  JSON with its wall time and env steps).
+
+  Raises:
+    FileNotFoundError: no such run or checkpoint.
+    ValueError: the source's networks, optimizer or clips differ from the new run's (shapes named).
+  """
+  source_run = Path(source_run)
+  saved, _ = checkpoint.load_checkpoint(source_run)
+  step = checkpoint.latest_step(source_run)
+  learner = policy_io.fill_like(fresh.learner, saved["learner"], f"{source_run} learner")
+  sampler = fresh.env_state.sampler
+  saved_sampler = jax.tree.map(lambda x: np.asarray(x)[0], saved["env_state"]["sampler"])  # same in every env
+  single = jax.tree.map(lambda x: x[0], sampler)
+  restored = policy_io.fill_like(single, saved_sampler, f"{source_run} sampler (same clips?)")
+  sampler = jax.tree.map(lambda new, old: jnp.broadcast_to(old, new.shape).astype(new.dtype), sampler, restored)
+  iteration = int(np.asarray(saved["iteration"]))
+  state = fresh.replace(learner=learner, env_state=fresh.env_state.replace(sampler=sampler),
+                        iteration=jnp.asarray(iteration, fresh.iteration.dtype))
+  extra = checkpoint.load_extra_json(source_run, step) or {}
+  return state, iteration, {"walltime_s": float(extra.get("walltime_s", 0.0)),
+                            "env_steps": int(extra.get("env_steps", 0)), "warm_start": str(source_run)}
+
+
 def train_imitation(
     config: TrainConfig,
     *,
@@ -303,6 +334,7 @@ def train_imitation(
     env_config: imitation_env.ImitationEnvConfig | None = None,
     eval_every: int | None = None,
     eval_randomized_episodes: int = 0,
+    init_from: str | Path | None = None,
 ) -> dict[str, Any]:
   """Trains the stage-1 policy (see module docstring) and returns a run summary.
 
@@ -320,6 +352,9 @@ def train_imitation(
     eval_randomized_episodes: with ``eval_every``, also evaluate under the evaluation protocol's
       randomization (vqloco.training.evaluate.PROTOCOL_RANDOMIZATION) with this many episodes per clip,
       logged as ``eval_randomized/*`` (0: only the nominal ``eval/*``).
+    init_from: a new run starts from this run directory's latest checkpoint (:func:`warm_start`: its
+      learner, sampler scores, iteration and wall time; fresh envs), e.g. to continue on another batch size
+      or device, or to branch an A/B from a trained run. Ignored when resuming ``run_dir`` itself.
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
@@ -350,7 +385,9 @@ def train_imitation(
   env = make_env(read_run_clips(run_dir), env_cfg)
   trainer = make_train(config, env, nets)
   extra = None
-  if start_step is None:
+  if start_step is None and init_from is not None:
+    state, start, extra = warm_start(trainer.init(jax.random.PRNGKey(config.seed)), init_from)
+  elif start_step is None:
     state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
   else:
     target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
