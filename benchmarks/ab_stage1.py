@@ -1,0 +1,142 @@
+"""Side-by-side A/B of stage-1 settings, ranked by window means of the periodic evaluations.
+
+Every arm is warm-started from the same trained checkpoint (``--init-from``, by default the committed
+long-run state), so an A/B tests what a setting does to a policy that already tracks the easy clips, at the
+long run's cost per iteration; each arm runs ``--seeds`` seeds (the seed changes the fresh envs' resets,
+clips, domain draws and pushes) for ``--iterations`` iterations with evaluations every ``--eval-every``
+iterations (nominal and the evaluation protocol's randomized block). The table ranks the arms by the mean,
+over seeds, of each seed's mean over its evaluations in the last ``--window`` iterations; the spread is the
+range over seeds. One final deterministic evaluation cannot rank settings that differ by < 0.1.
+
+  python benchmarks/ab_stage1.py --arm control= --arm lr_floor_1e-5=ppo.min_learning_rate=1e-5 \\
+      --seeds 1 2 --iterations 600 --parallel 2 --out benchmarks/results/ab_lr_floor
+
+``--arm NAME=KEY=VALUE[,KEY=VALUE...]`` (``NAME=`` alone: the source run's own settings). Runs go to
+``--runs-dir`` (git-ignored); the table (``ab.md``), the per-run window means (``ab.json``) and the
+curves (``ab.png``) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+GAITS = ("stand", "walk", "run", "jump", "sit")
+
+
+def parse_arm(text: str) -> tuple[str, list[str]]:
+  """``NAME=KEY=VALUE,KEY=VALUE`` -> (NAME, ["KEY=VALUE", ...])."""
+  if "=" not in text:
+    raise SystemExit(f"--arm {text!r}: expected NAME= or NAME=KEY=VALUE[,KEY=VALUE...]")
+  name, rest = text.split("=", 1)
+  return name, [s for s in rest.split(",") if s]
+
+
+def source_config_file(source: Path, path: Path) -> Path:
+  """The source run's training + env config as a config file train-imitation reads (``--config``)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import policy_io  # noqa: PLC0415
+
+  run = policy_io.load_run_config(source)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  path.write_text(json.dumps({**run.train.to_dict(), "env": policy_io.env_config_to_dict(run.env)}, indent=2))
+  return path
+
+
+def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, iterations: int,
+                eval_every: int, episodes: int, devices: int) -> list[str]:
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import checkpoint  # noqa: PLC0415
+
+  start = checkpoint.latest_step(source)
+  config = source_config_file(source, run_dir.parent / "source_config.json")
+  cmd = [sys.executable, "-m", "vqloco.cli", "--cpu-devices", str(devices), "train-imitation", "--out", str(run_dir),
+         "--init-from", str(source), "--clips", str(source / "clips.npz"), "--config", str(config),
+         "--iterations", str(start + iterations), "--eval-every", str(eval_every),
+         "--eval-randomized-episodes", str(episodes), "--set", f"seed={seed}"]
+  for o in overrides:
+    cmd += ["--set", o]
+  return cmd
+
+
+def window_mean(run_dir: Path, window: int, key: str) -> float:
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import logging as logging_lib  # noqa: PLC0415
+
+  m = logging_lib.read_metrics(run_dir)
+  if key not in m:
+    return float("nan")
+  ok = np.isfinite(m[key])
+  steps, values = m["step"][ok], m[key][ok]
+  sel = steps > steps.max() - window if len(steps) else ok[:0]
+  return float(np.mean(values[sel])) if sel.any() else float("nan")
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--arm", action="append", required=True, help="NAME=KEY=VALUE[,KEY=VALUE...]")
+  parser.add_argument("--init-from", default=str(REPO / "benchmarks" / "long_run" / "state"))
+  parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+  parser.add_argument("--iterations", type=int, default=600)
+  parser.add_argument("--eval-every", type=int, default=100)
+  parser.add_argument("--episodes", type=int, default=4, help="randomized evaluation episodes per clip")
+  parser.add_argument("--window", type=int, default=300, help="iterations of the ranking window (the last ones)")
+  parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each on one CPU device)")
+  parser.add_argument("--out", required=True)
+  parser.add_argument("--runs-dir", default=str(REPO / "runs" / "ab"))
+  args = parser.parse_args(argv)
+  source, out, runs = Path(args.init_from), Path(args.out), Path(args.runs_dir) / Path(args.out).name
+  arms = dict(parse_arm(a) for a in args.arm)
+  jobs = [(name, seed, runs / f"{name}_s{seed}") for name in arms for seed in args.seeds]
+  pending, active, t0 = list(jobs), [], time.time()
+  while pending or active:
+    while pending and len(active) < args.parallel:
+      name, seed, run_dir = pending.pop(0)
+      if (run_dir / "summary.json").is_file():
+        continue
+      run_dir.parent.mkdir(parents=True, exist_ok=True)
+      cmd = run_command(source, run_dir, arms[name], seed, args.iterations, args.eval_every, args.episodes, 1)
+      log = open(run_dir.with_suffix(".log"), "w")
+      active.append((subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT), run_dir))
+      print(f"[{(time.time() - t0) / 60:5.1f} min] started {run_dir.name}", flush=True)
+    time.sleep(10)
+    for proc, run_dir in list(active):
+      if proc.poll() is not None:
+        active.remove((proc, run_dir))
+        print(f"[{(time.time() - t0) / 60:5.1f} min] {run_dir.name} ended with {proc.returncode}", flush=True)
+  rows = []
+  keys = ["eval_randomized/normalized_return"] + [f"eval_randomized/normalized_return_{g}" for g in GAITS] \
+      + ["eval/normalized_return"]
+  for name in arms:
+    per_seed = {seed: {k: window_mean(runs / f"{name}_s{seed}", args.window, k) for k in keys} for seed in args.seeds}
+    row = {"arm": name, "overrides": arms[name], "seeds": per_seed}
+    for k in keys:
+      vals = np.array([per_seed[s][k] for s in args.seeds])
+      row[k] = {"mean": float(np.nanmean(vals)), "min": float(np.nanmin(vals)), "max": float(np.nanmax(vals))}
+    rows.append(row)
+  rows.sort(key=lambda r: -r["eval_randomized/normalized_return"]["mean"])
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "ab.json").write_text(json.dumps({"source": str(source), "iterations": args.iterations,
+                                           "window": args.window, "seeds": args.seeds, "arms": rows}, indent=2))
+  lines = [f"A/B from `{source}` + {args.iterations} iterations, seeds {args.seeds}; window means of the last "
+           f"{args.window} iterations' evaluations (mean over seeds, [min, max])", "",
+           "| arm | overrides | randomized all | " + " | ".join(GAITS) + " | nominal all |",
+           "| --- | --- | --- | " + " | ".join("---" for _ in GAITS) + " | --- |"]
+  for r in rows:
+    cell = lambda k: f"{r[k]['mean']:.3f} [{r[k]['min']:.3f}, {r[k]['max']:.3f}]"  # noqa: E731
+    lines.append(f"| {r['arm']} | `{' '.join(r['overrides']) or '(source)'}` | {cell(keys[0])} | "
+                 + " | ".join(f"{r[k]['mean']:.3f}" for k in keys[1:-1]) + f" | {cell(keys[-1])} |")
+  (out / "ab.md").write_text("\n".join(lines) + "\n")
+  print("\n".join(lines))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
