@@ -63,7 +63,8 @@ def initial_state(
     run_config: Mapping[str, Any], config_defaults: Mapping[str, Any] | None = None,
     config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> tuple[Any, int, dict | None]:
-  """(state, start iteration, the checkpoint's extra JSON): fresh from ``init(PRNGKey(seed))``, or restored
+  """(state, start iteration, the checkpoint's extra JSON: wall time and env steps so far): fresh from
+  ``init(PRNGKey(seed))``, or restored
   from checkpoint ``start_step`` of ``run_dir`` (the state's ``iteration`` field gives the start), whose saved
   config must equal ``run_config`` after ``config_upgrade`` (vqloco.training.checkpoint.load_checkpoint)."""
   key = jax.random.PRNGKey(seed)
@@ -112,8 +113,11 @@ class _Session:
 
   def __init__(self, cfg: LoopConfig, start: int, extra: dict | None, total: int, unit: str):
     self.cfg = cfg
-    self.meter = metrics_log.ThroughputMeter(env_steps=start * cfg.steps_per_iteration,
-                                             walltime_s=float((extra or {}).get("walltime_s", 0.0)))
+    extra = extra or {}
+    # A warm start (another run's state at another batch size) continues that run's count of env steps.
+    self.env_step_offset = int(extra.get("env_steps", start * cfg.steps_per_iteration)) - start * cfg.steps_per_iteration
+    self.meter = metrics_log.ThroughputMeter(env_steps=self.env_steps(start),
+                                             walltime_s=float(extra.get("walltime_s", 0.0)))
     self.logger = metrics_log.MetricsLogger(cfg.run_dir, resume_from_step=start or None, overwrite=not start)
     self.checkpointer = checkpoint.Checkpointer(cfg.run_dir)
     self.bar = metrics_log.ProgressBar(total, initial=0 if unit == "s" else start, keys=cfg.progress_keys,
@@ -122,7 +126,7 @@ class _Session:
     self.saved_step: int | None = None
 
   def env_steps(self, iteration: int) -> int:
-    return iteration * self.cfg.steps_per_iteration
+    return iteration * self.cfg.steps_per_iteration + self.env_step_offset
 
   def save(self, state: Any, iteration: int, metrics: dict[str, float], with_eval: bool) -> None:
     if self.saved_step == iteration:
