@@ -68,7 +68,7 @@ def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, it
 
 def window_mean(run_dir: Path, window: int, key: str) -> float:
   sys.path.insert(0, str(REPO))
-  from vqloco.training import logging as logging_lib  # noqa: PLC0415
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
 
   m = logging_lib.read_metrics(run_dir)
   if key not in m:
