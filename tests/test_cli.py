@@ -51,6 +51,24 @@ def test_retarget_then_info_and_plot(shared_data, tmp_path, capsys):
   assert "dog_trot" in capsys.readouterr().out
 
 
+def test_retarget_to_the_go2(shared_data, tmp_path, capsys):
+  """``retarget --robot go2``: the dog mocap on the Go2's legs, a clip file that names its robot, and the
+  motion plot of it drawn with the Go2's joints."""
+  import json
+
+  from vqloco.motion import clip as clip_lib
+
+  src = shared_data / "dog_mocap" / "dog_trot_joint_pos.txt"
+  lib, report = tmp_path / "go2.npz", tmp_path / "REPORT.json"
+  assert cli.main(["retarget", str(src), "--robot", "go2", "--out", str(lib), "--report", str(report)]) == 0
+  row = json.loads(report.read_text())["dog_trot"]
+  assert row["foot_error_mm_mean"] < 1.0 and row["joint_limit_violations"] == 0 and row["footfall_agreement"] >= 0.9
+  clip = clip_lib.read_clips_file(lib)[0][0]
+  assert clip.robot == "go2" and clip.joint_pos.shape == (33, 12)
+  assert cli.main(["motions", "plot", str(lib), "--clip", "dog_trot", "--out", str(tmp_path / "trot.png")]) == 0
+  assert (tmp_path / "trot.png").stat().st_size > 10_000 and "to the go2" in capsys.readouterr().out
+
+
 def test_retarget_bad_input_is_a_clear_error(tmp_path, capsys):
   bad = tmp_path / "bad_joint_pos.txt"
   bad.write_text("1,2,3\n4,5,6\n")

@@ -83,3 +83,4 @@ def test_go2_trains_evaluates_and_resumes_through_the_cli(tmp_path):
                    "--randomization", "off"]) == 0
   result = json.loads((tmp_path / "eval.json").read_text())
   assert result["meta"]["clips"] == ["stand", "walk_straight"] and 0 <= result["mean_normalized_return"] <= 1
+  assert cli.main(["demo", "--stand", "--robot", "go2", "--num-envs", "4", "--seconds", "0.5"]) == 0
