@@ -94,7 +94,7 @@ def test_observation_sizes_and_layout(env, first, robot):
                                 np.concatenate([first.obs["state"], first.obs["context"]], -1))
   np.testing.assert_allclose(critic[:, 132 + 3], 0.3235, atol=1e-6)  # root height
   np.testing.assert_allclose(critic[:, 132 + 4], np.asarray(t.steps_left) / 120, atol=1e-6)
-  assert critic.shape[1] == 132 + observations.PRIVILEGED_EXTRA_SIZE
+  assert critic.shape[1] == 132 + observations.ObservationLayout(12).privileged_size == 132 + 47
 
 
 def test_targets_in_range(first):

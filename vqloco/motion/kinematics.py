@@ -300,7 +300,7 @@ class ForwardKinematics:
     joint_anchor: [B, 3] hinge anchor in the body frame, m (MjModel.jnt_pos).
     foot_offsets: [4, 3] foot sphere centres in their calf frames, m (legs FR, FL, HR, HL).
     parents: [B] local index of each body's parent (-1 for the root).
-    joint_index: [B] column of ``joint_pos`` (vqloco.robot.JOINT_NAMES order) driving each body, or -1.
+    joint_index: [B] column of ``joint_pos`` (the robot spec's joint order) driving each body, or -1.
     foot_bodies: [4] local index of the body carrying each foot.
     body_names: [B] MuJoCo body names.
     body_ids: [B] MuJoCo body ids.
@@ -333,7 +333,7 @@ def make_forward_kinematics(robot: robot_lib.RobotModel) -> ForwardKinematics:
 
   Raises:
     ValueError: when the root body has no free joint, a body has more than one joint or a non-hinge
-      joint, or a joint is not one of vqloco.robot.JOINT_NAMES.
+      joint, or a joint is not one of the robot spec's joints.
   """
   model = robot.model
   root = robot.trunk_body_id
@@ -377,7 +377,7 @@ def body_poses(
     fk: the kinematic tree.
     root_pos: [..., 3] root (trunk) position, m.
     root_quat: [..., 4] root orientation (normalised here, as MuJoCo does).
-    joint_pos: [..., 12] joint angles, rad, vqloco.robot.JOINT_NAMES order.
+    joint_pos: [..., J] joint angles, rad, the robot spec's joint order.
 
   Returns:
     (positions [..., B, 3] m, orientations [..., B, 4]), bodies in ``fk.body_names`` order.
