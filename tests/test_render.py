@@ -183,7 +183,7 @@ def test_render_errors_name_the_problem(gl, run_dir, tmp_path, capsys):
     render.render_imitation(run_dir, "trot_straight", tmp_path / "v.mp4", seconds=0)
   argv = ["render", str(tmp_path / "no_run"), "--clip", "trot_straight", "--out", str(tmp_path / "v.mp4")]
   assert cli.main(argv) == 2
-  assert "vqloco: error:" in capsys.readouterr().err
+  assert "vqloco render: error:" in capsys.readouterr().err
   assert not (tmp_path / "v.mp4").exists()
 
 

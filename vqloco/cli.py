@@ -15,6 +15,13 @@
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
   vqloco compare-gait A/eval.json B/eval.json --labels "Δq̇" "Δq" --out fig9_side_by_side.png
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
+
+Every command checks its inputs and outputs before working (vqloco.validate). Errors are one line on stderr,
+``vqloco COMMAND: error: ...`` with exit status 2; an unexpected exception is one line naming the command,
+its input and the exception, with a hint to rerun with ``--debug`` (which shows the traceback). ``--force``
+accepts input data outside the plausible ranges (frame rates, units). SIGINT / SIGTERM stop ``train-*`` at
+the next iteration boundary with a checkpoint and ``summary.json`` (exit status 130 / 143); other commands
+stop at once, leaving no half-written file.
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ import sys
 from pathlib import Path
 
 import vqloco  # noqa: F401  (XLA flags before JAX starts)
+from vqloco import interrupt
+from vqloco.validate import outputs
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -39,8 +48,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
   return 0
 
 
-def _load_clips_arg(paths: list[str]):
-  """Clips from files/folders, or the built-in library for the word ``builtin``."""
+def _load_clips_arg(paths: list[str], force: bool = False):
+  """Clips from files/folders, or the built-in library for the word ``builtin`` (``force``: accept
+  implausible clips, vqloco.validate.motion)."""
   from vqloco import motion  # noqa: PLC0415
 
   clips = []
@@ -48,7 +58,7 @@ def _load_clips_arg(paths: list[str]):
     if path == "builtin":
       clips += motion.builtin_library().clips()
     else:
-      clips += motion.load_clips([path])
+      clips += motion.load_clips([path], force=force)
   return clips
 
 
@@ -77,7 +87,9 @@ def format_motion_table(clips) -> str:
 
 
 def _cmd_motions_info(args: argparse.Namespace) -> int:
-  clips = _load_clips_arg(args.paths)
+  if args.plot:
+    outputs.check_output_file(args.plot, "--plot", outputs.PLOT_SUFFIXES, inputs=args.paths)
+  clips = _load_clips_arg(args.paths, args.force)
   print(format_motion_table(clips))
   if args.plot:
     from vqloco.motion import plot  # noqa: PLC0415
@@ -90,6 +102,7 @@ def _cmd_motions_info(args: argparse.Namespace) -> int:
 def _cmd_motions_plot(args: argparse.Namespace) -> int:
   from vqloco.motion import plot  # noqa: PLC0415
 
+  outputs.check_output_file(args.out, "--out", outputs.PLOT_SUFFIXES, inputs=[args.library])
   source = _load_clips_arg([args.library]) if args.library == "builtin" else args.library
   plot.plot_clip(source, args.clip, args.out)
   print(f"wrote {args.out}")
@@ -99,7 +112,11 @@ def _cmd_motions_plot(args: argparse.Namespace) -> int:
 def _cmd_retarget(args: argparse.Namespace) -> int:
   from vqloco.motion import clip as clip_lib, retarget  # noqa: PLC0415
 
-  clips, report = retarget.retarget_files(args.inputs, format=args.format)
+  outputs.check_output_file(args.out, "--out", (".npz",), inputs=args.inputs)
+  if args.report:
+    outputs.check_output_file(args.report, "--report", (".json",), inputs=args.inputs)
+  outputs.check_distinct({"--out": args.out, "--report": args.report})
+  clips, report = retarget.retarget_files(args.inputs, format=args.format, force=args.force)
   clip_lib.save_clips(args.out, clips)
   print(f"retargeted {len(clips)} clips -> {args.out}")
   for name, row in report.items():
@@ -116,8 +133,10 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
   from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import imitation, policy_io  # noqa: PLC0415
+  from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = Path(args.out)
+  out = run_dirs.check_resumable(args.out) if args.resume else Path(args.out)
+  run_dirs.check_training_run_dir(out, args.resume)
   saved = out / "config.json"
   if args.resume and saved.is_file() and args.config is None and not args.set:
     run = policy_io.load_run_config(out)  # continue with the run's own config
@@ -130,10 +149,13 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     clips = list(policy_io.load_run_config(out).clip_sources)
   else:
     clips = "builtin"
-  summary = imitation.train_imitation(
-      config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
-      resume=args.resume, env_config=env_config, eval_every=args.eval_every,
-  )
+  with interrupt.stop_on_signals() as stop:
+    summary = imitation.train_imitation(
+        config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+        resume=args.resume, env_config=env_config, eval_every=args.eval_every, force=args.force, stop=stop,
+    )
+  if stop:
+    return _report_stop(args, summary, stop)
   m = summary["metrics"]
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
@@ -153,7 +175,7 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
   settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
   result = evaluate.evaluate_imitation(
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
-      friction=args.friction,
+      friction=args.friction, force=args.force,
   )
   print(f"{'clip':28s} {'gait':>5s} {'return':>7s} {'success':>7s} {'joint rmse':>10s} {'root err m':>10s} "
         f"{'slip m/s':>8s}")
@@ -205,18 +227,24 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
   from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import gait, gait_config, policy_io  # noqa: PLC0415
+  from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = Path(args.out)
+  out = run_dirs.check_resumable(args.out) if args.resume else Path(args.out)
+  run_dirs.check_training_run_dir(out, args.resume)
+  run_dirs.check_trained_run(args.stage1, run_dirs.STAGE1, "--stage1")
   if args.resume and (out / "config.json").is_file() and args.config is None and not args.set:
     run = gait.load_gait_run_config(out)  # continue with the run's own config
     config, env_config = run.train, run.env
   else:
     stage1_env = policy_io.load_run_config(args.stage1).env
     config, env_config = gait_config.load_gait_configs(args.config, args.set, stage1_env)
-  summary = gait.train_gait_activation(
-      config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
-      resume=args.resume, env_config=env_config,
-  )
+  with interrupt.stop_on_signals() as stop:
+    summary = gait.train_gait_activation(
+        config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+        resume=args.resume, env_config=env_config, stop=stop,
+    )
+  if stop:
+    return _report_stop(args, summary, stop)
   m, nan = summary["metrics"], float("nan")
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
@@ -247,6 +275,7 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
 def _cmd_compare_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait_eval  # noqa: PLC0415
 
+  outputs.check_output_file(args.out, "--out", outputs.PLOT_SUFFIXES, inputs=args.eval_json)
   labels = args.labels or [Path(p).parent.name or str(p) for p in args.eval_json]
   if len(labels) != len(args.eval_json):
     raise ValueError(f"--labels: expected one label per JSON ({len(args.eval_json)}), got {len(labels)}")
@@ -265,10 +294,22 @@ def _cmd_compare_gait(args: argparse.Namespace) -> int:
 def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
-  info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed)
+  info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed, force=args.force)
   print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, mean speed error "
         f"{info['mean_speed_error']} m/s -> {info['csv']}, {info['png']}")
   return 0
+
+
+def _report_stop(args: argparse.Namespace, summary: dict, stop: interrupt.StopRequest) -> int:
+  """The one line of a training run stopped by a signal; returns the shell's status for it (130 / 143)."""
+  print(f"vqloco {args.command}: stopped by {stop.name} after iteration {summary['iterations']}: saved checkpoint "
+        f"{summary['checkpoint_step']} and summary.json in {summary['run_dir']}; continue with --resume",
+        file=sys.stderr)
+  return interrupt.exit_code(stop.signum)
+
+
+def _add_force(parser: argparse.ArgumentParser, what: str) -> None:
+  parser.add_argument("--force", action="store_true", help=f"accept {what} (see vqloco.validate)")
 
 
 def _add_gait_commands(sub) -> None:
@@ -314,11 +355,21 @@ def _add_gait_commands(sub) -> None:
   stick.add_argument("--path", required=True, help="square | stop_sit | run | jump | marker file (.csv/.npy/.npz)")
   stick.add_argument("--out", required=True, help="folder for stick_rollout.csv / .png")
   stick.add_argument("--seed", type=int, default=0)
+  _add_force(stick, "a marker file whose time stamps, speeds or heights look like other units")
   stick.set_defaults(func=_cmd_stick)
 
 
+class _Parser(argparse.ArgumentParser):
+  """argparse with a one-line usage error (``vqloco COMMAND: error: ... (see --help)``, exit status 2)."""
+
+  def error(self, message: str):
+    self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-  parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
+  parser = _Parser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
+  parser.add_argument("--debug", action="store_true",
+                      help="show the Python traceback of an unexpected error instead of one line")
   parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
                       help="split training over N forced XLA-CPU devices (2 keeps both cores of a 2-core "
                            "machine busy; same as VQLOCO_CPU_DEVICES=N)")
@@ -338,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
   info = motions_sub.add_parser("info", help="per-clip duration, fps, speed/height ranges, gait minutes")
   info.add_argument("paths", nargs="+", help="clip files (.json/.txt Max format, .npz) or folders, or 'builtin'")
   info.add_argument("--plot", default=None, help="write a minutes-per-gait bar chart (paper Fig. 2)")
+  _add_force(info, "clips whose frame rate, joint angles or root motion look implausible")
   info.set_defaults(func=_cmd_motions_info)
   plot = motions_sub.add_parser("plot", help="source toes vs robot feet and joint curves of one clip")
   plot.add_argument("library", help="clip/library .npz, or 'builtin'")
@@ -350,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
   retarget.add_argument("--out", required=True, help="clip library .npz to write")
   retarget.add_argument("--report", default=None, help="quality report JSON to write")
   retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
+  _add_force(retarget, "keypoints whose frame rate or scale (leg length) look implausible")
   retarget.set_defaults(func=_cmd_retarget)
 
   train = sub.add_parser("train-imitation", help="train the stage-1 VQ imitation policy")
@@ -370,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue the run in --out from its latest checkpoint")
   train.add_argument("--eval-every", type=int, default=None,
                      help="iterations between evaluations (default checkpoint_every)")
+  _add_force(train, "clips whose frame rate, joint angles or root motion look implausible")
   train.set_defaults(func=_cmd_train_imitation)
 
   evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")
@@ -381,6 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
   evaluate.add_argument("--friction", type=float, default=None,
                         help="floor friction for every episode (default: randomized when on, the MJCF floor value "
                              "(1.0) when off; the default training range is U(0.9, 2.0))")
+  _add_force(evaluate, "--clips whose frame rate, joint angles or root motion look implausible")
   evaluate.set_defaults(func=_cmd_evaluate_imitation)
 
   rend = sub.add_parser("render", help="video of a stage-1 policy (dark) against its reference (ghost)")
@@ -403,17 +458,69 @@ def build_parser() -> argparse.ArgumentParser:
   return parser
 
 
+# Errors a command raises for bad input or a failing file system: their message is the whole story.
+EXPECTED_ERRORS = (OSError, ValueError, RuntimeError)
+_INPUT_ARGS = ("paths", "inputs", "library", "eval_json", "run_dir", "stage1_run", "stage1", "demos", "path",
+               "config", "clips", "out")
+_FLAG_INPUTS = ("stage1", "demos", "path", "config", "clips", "out")  # given as --NAME VALUE
+MAX_MESSAGE = 600  # characters of an error message shown on its one line
+
+
+def _one_line(text: str) -> str:
+  text = " ".join(str(text).split())
+  return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
+
+
+def _command_name(args: argparse.Namespace) -> str:
+  sub = getattr(args, "motions_command", None)
+  return f"{args.command} {sub}" if sub else args.command
+
+
+def _inputs(args: argparse.Namespace) -> str:
+  """The command's inputs and output, as a short text for the one-line error."""
+  parts = []
+  for name in _INPUT_ARGS:
+    value = getattr(args, name, None)
+    if value in (None, [], ""):
+      continue
+    text = " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+    parts.append(f"--{name.replace('_', '-')} {text}" if name in _FLAG_INPUTS else text)
+  return _one_line(", ".join(parts))[:200] or "none"
+
+
+def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
+  """The one line of a command stopped at once by a signal; returns 130 / 143."""
+  signum = getattr(err, "signum", interrupt.signal.SIGINT)
+  note = "temporary files were removed; files already written are complete"
+  if args.command in ("train-imitation", "train-gait"):
+    note = f"{args.out} continues from its last checkpoint with --resume"
+  print(f"vqloco {_command_name(args)}: stopped at once by {interrupt.signal_name(signum)}; {note}", file=sys.stderr)
+  return interrupt.exit_code(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
   args = build_parser().parse_args(argv)
+  name = _command_name(args)
   try:
-    if args.cpu_devices is not None:
-      from vqloco import _runtime  # noqa: PLC0415
+    with interrupt.signals_raise():
+      if args.cpu_devices is not None:
+        from vqloco import _runtime  # noqa: PLC0415
 
-      _runtime.set_cpu_devices(args.cpu_devices)
-    return int(args.func(args) or 0)
-  except (FileNotFoundError, ValueError, RuntimeError) as err:
-    print(f"vqloco: error: {err}", file=sys.stderr)
+        _runtime.set_cpu_devices(args.cpu_devices)
+      return int(args.func(args) or 0)
+  except KeyboardInterrupt as err:
+    return _interrupted(args, err)
+  except EXPECTED_ERRORS as err:
+    if args.debug:
+      raise
+    print(f"vqloco {name}: error: {_one_line(err) or type(err).__name__}", file=sys.stderr)
     return 2
+  except Exception as err:  # noqa: BLE001  (any other exception is a bug: one line, the traceback on --debug)
+    if args.debug:
+      raise
+    print(f"vqloco {name}: unexpected {type(err).__name__}: {_one_line(err)} (input: {_inputs(args)}); rerun "
+          "with --debug for the traceback", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":

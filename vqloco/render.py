@@ -33,6 +33,7 @@ from vqloco.envs.obstacles import Obstacles
 from vqloco.motion.sampling import sample_reference
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+MIN_SIZE, MAX_SIZE = 16, 4096  # frame width and height, pixels
 GHOST_LAYOUTS = ("overlay", "beside")
 CAMERA_TARGETS = ("robot", "reference", "both")
 _GL_HELP = ("install a headless OpenGL backend (apt-get install libegl1 libgl1-mesa-dri, or libosmesa6) and "
@@ -479,11 +480,21 @@ def render_imitation(
   """
   from vqloco.training import evaluate, policy_io  # noqa: PLC0415
 
-  out = Path(out)
-  if out.suffix.lower() not in VIDEO_SUFFIXES:
-    raise ValueError(f"{out}: video files must end in one of {VIDEO_SUFFIXES}")
-  if not seconds > 0:
-    raise ValueError(f"seconds must be > 0, got {seconds}")
+  from vqloco.training import imitation  # noqa: PLC0415
+  from vqloco.validate import outputs, run_dirs  # noqa: PLC0415
+
+  out = outputs.check_output_file(out, "video", VIDEO_SUFFIXES)
+  if gif and out.suffix.lower() != ".gif":
+    outputs.check_output_file(out.with_suffix(".gif"), "GIF", (".gif",))
+  if not (np.isfinite(seconds) and seconds > 0):
+    raise ValueError(f"seconds must be > 0 (and finite), got {seconds}")
+  for name, size in (("width", width), ("height", height)):
+    if isinstance(size, bool) or not isinstance(size, int) or not MIN_SIZE <= size <= MAX_SIZE:
+      raise ValueError(f"{name} must be an int in [{MIN_SIZE}, {MAX_SIZE}] pixels, got {size!r}")
+  run_dirs.check_trained_run(run_dir, run_dirs.STAGE1)
+  names = [c.name for c in imitation.read_run_clips(run_dir)]
+  if clip not in names:
+    raise ValueError(f"run {run_dir} has no clip {clip!r}; its clips are {names}")
   policy = policy_io.load_policy(run_dir, step)
   env = make_render_env(policy, run_dir, early_termination)
   clip_id = env.library.clip_index(clip)

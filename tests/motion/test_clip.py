@@ -91,7 +91,7 @@ def test_npz_round_trip(tmp_path):
 
 
 def test_npz_errors(tmp_path):
-  with pytest.raises(FileNotFoundError, match="missing.npz: motion clips file not found"):
+  with pytest.raises(FileNotFoundError, match="motion clips file not found: .*missing.npz"):
     clip_lib.read_clips_file(tmp_path / "missing.npz")
   bad = tmp_path / "bad.npz"
   bad.write_text("not a zip")

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from vqloco.envs.gait_activation import HEIGHT_CLASS_NAMES, TARGET_HEIGHTS
+from vqloco.validate import npz as npz_lib
+from vqloco.validate import stick as stick_checks
 
 MARKER_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z")
 WALK_Z, SIT_Z, JUMP_Z = 0.3, 0.1, 0.5  # stick heights of the scripted paths, m
@@ -127,7 +129,10 @@ class StickCommand:
 
 
 def _check_markers(markers: np.ndarray, source: str) -> np.ndarray:
-  markers = np.asarray(markers, dtype=np.float64)
+  try:
+    markers = np.asarray(markers, dtype=np.float64)
+  except (TypeError, ValueError) as err:
+    raise ValueError(f"{source}: a stick trajectory must hold numbers t, x, y, z ({err})") from err
   if markers.ndim != 2 or markers.shape[1] != 4 or len(markers) < 2:
     raise ValueError(f"{source}: a stick trajectory must be [N >= 2, 4] (t, x, y, z), got {markers.shape}")
   if not np.all(np.isfinite(markers)):
@@ -138,7 +143,11 @@ def _check_markers(markers: np.ndarray, source: str) -> np.ndarray:
 
 
 def _read_csv(path: Path) -> np.ndarray:
-  lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+  try:
+    text = path.read_text()
+  except UnicodeDecodeError as err:
+    raise ValueError(f"{path}: not a text CSV file ({err.reason} at byte {err.start})") from err
+  lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
   if not lines:
     raise ValueError(f"{path}: empty stick trajectory file")
   first = [c.strip().lower() for c in lines[0].split(",")]
@@ -163,32 +172,41 @@ def _is_number(text: str) -> bool:
   return True
 
 
-def load_marker_trajectory(path: str | Path) -> np.ndarray:
-  """Reads a stick marker trajectory [N, 4] (t s, x m, y m, z m) from CSV, .npy or .npz (module docstring).
+def load_marker_trajectory(path: str | Path, force: bool = False) -> np.ndarray:
+  """Reads a stick marker trajectory [N, 4] (t s, x m, y m, z m) from CSV, .npy or .npz (module docstring)
+  and checks its time stamps, speeds and heights (vqloco.validate.stick; ``force`` accepts implausible ones).
 
   Raises:
     FileNotFoundError: no such file.
-    ValueError: unknown suffix, missing columns or keys, wrong shape, non-finite values, t not increasing.
+    ValueError: unknown suffix, an unreadable file, missing columns or keys, wrong shape, non-finite values,
+      t not increasing, or implausible values.
   """
   path = Path(path)
+  if path.is_dir():
+    raise IsADirectoryError(f"stick trajectory {path} is a directory, expected a .csv, .npy or .npz file")
   if not path.is_file():
     raise FileNotFoundError(f"stick trajectory file not found: {path}")
   suffix = path.suffix.lower()
   if suffix == ".csv":
     markers = _read_csv(path)
   elif suffix == ".npy":
-    markers = np.load(path)
+    markers = npz_lib.read_npy(path, "stick trajectory")
   elif suffix == ".npz":
-    with np.load(path) as data:
-      if "markers" in data:
-        markers = data["markers"]
-      elif all(c in data for c in MARKER_COLUMNS):
-        markers = np.stack([np.ravel(data[c]) for c in MARKER_COLUMNS], axis=-1)
-      else:
-        raise ValueError(f"{path}: expected an array 'markers' [N, 4] or arrays t, x, y, z; has {data.files}")
+    data = npz_lib.read_npz(path, "stick trajectory")
+    if "markers" in data:
+      markers = data["markers"]
+    elif all(c in data for c in MARKER_COLUMNS):
+      columns = [np.ravel(data[c]) for c in MARKER_COLUMNS]
+      if len({len(c) for c in columns}) > 1:
+        raise ValueError(f"{path}: arrays t, x, y, z have different lengths {[len(c) for c in columns]}")
+      markers = np.stack(columns, axis=-1)
+    else:
+      raise ValueError(f"{path}: expected an array 'markers' [N, 4] or arrays t, x, y, z; has {sorted(data)}")
   else:
     raise ValueError(f"{path}: unknown stick trajectory format {suffix!r}; expected .csv, .npy or .npz")
-  return _check_markers(markers, str(path))
+  markers = _check_markers(markers, str(path))
+  stick_checks.check_markers(markers, str(path), force)
+  return markers
 
 
 def scripted_markers(
@@ -282,8 +300,11 @@ def stick_commands(markers: np.ndarray, config: StickConfig | None = None) -> St
   )
 
 
-def load_stick_commands(source: str | Path, config: StickConfig | None = None) -> StickCommand:
-  """Targets from a scripted path name (:data:`SCRIPTED_PATHS`) or a marker file path."""
+def load_stick_commands(
+    source: str | Path, config: StickConfig | None = None, force: bool = False
+) -> StickCommand:
+  """Targets from a scripted path name (:data:`SCRIPTED_PATHS`) or a marker file path (``force``: accept
+  an implausible one, :func:`load_marker_trajectory`)."""
   if str(source) in _SCRIPTS:
     return stick_commands(scripted_markers(str(source)), config)
-  return stick_commands(load_marker_trajectory(source), config)
+  return stick_commands(load_marker_trajectory(source, force), config)

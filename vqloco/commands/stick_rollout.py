@@ -23,16 +23,19 @@ from vqloco import fileio
 from vqloco.commands import stick as stick_lib
 from vqloco.training import gait as gait_lib
 from vqloco.training import gait_eval
+from vqloco.validate import outputs, run_dirs
 
 PATH_ALIASES = {"stop_sit": "stop_and_sit"}
 CSV_COLUMNS = ("time_s", "cmd_direction_rad", "cmd_speed", "cmd_height", "vx", "vy", "speed",
                "velocity_direction_rad", "height", "code_index", "alive")
 
 
-def resolve_command(source: str | Path, config: stick_lib.StickConfig | None = None) -> stick_lib.StickCommand:
+def resolve_command(
+    source: str | Path, config: stick_lib.StickConfig | None = None, force: bool = False
+) -> stick_lib.StickCommand:
   """A StickCommand from a scripted path name (``square``, ``stop_sit`` / ``stop_and_sit``, ``run``,
-  ``jump``) or a marker file (CSV ``t, x, y, z``, .npy or .npz)."""
-  return stick_lib.load_stick_commands(PATH_ALIASES.get(str(source), source), config)
+  ``jump``) or a marker file (CSV ``t, x, y, z``, .npy or .npz; ``force`` accepts an implausible one)."""
+  return stick_lib.load_stick_commands(PATH_ALIASES.get(str(source), source), config, force)
 
 
 def rollout_stick(
@@ -94,16 +97,21 @@ def plot_rollout(columns: dict[str, np.ndarray], path: str | Path, title: str = 
   return path
 
 
-def run_stick(run_dir: str | Path, source: str | Path, out_dir: str | Path, seed: int = 0) -> dict[str, Any]:
-  """Loads the stage-2 run, follows the stick ``source`` and writes CSV + PNG to ``out_dir``.
+def run_stick(
+    run_dir: str | Path, source: str | Path, out_dir: str | Path, seed: int = 0, force: bool = False
+) -> dict[str, Any]:
+  """Loads the stage-2 run, follows the stick ``source`` and writes CSV + PNG to ``out_dir``. The stick
+  command (``force``: accept an implausible marker file), the run and ``out_dir`` are checked first.
 
   Returns:
     ``{"csv", "png", "steps", "fell_at_s" (None if no fall), "mean_speed_error", "mean_height_error"}``
     (errors over the alive steps, m/s and m).
   """
+  out = outputs.check_output_folder(out_dir, "output folder")
+  command = resolve_command(source, force=force)
+  run_dirs.check_trained_run(run_dir, run_dirs.STAGE2)
   policy = gait_lib.load_gait_policy(run_dir)
-  columns = rollout_stick(policy, resolve_command(source), seed)
-  out = Path(out_dir)
+  columns = rollout_stick(policy, command, seed)
   out.mkdir(parents=True, exist_ok=True)
   write_csv(columns, out / "stick_rollout.csv")
   png = plot_rollout(columns, out / "stick_rollout.png", f"stick: {Path(str(source)).name}")

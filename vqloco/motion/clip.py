@@ -31,6 +31,7 @@ from flax import struct
 from vqloco import robot as robot_lib
 from vqloco.fileio import savez_atomic
 from vqloco.motion import kinematics as kin
+from vqloco.validate.npz import read_npz
 
 GAITS: tuple[str, ...] = ("stand", "walk", "run", "jump", "sit")
 FILE_FORMAT = "vqloco.motion_clips"
@@ -357,14 +358,8 @@ _ARRAYS = ("metadata", "num_frames", "root_pos", "root_quat", "joint_pos", "gait
 
 def read_clips_file(path: str | Path) -> tuple[list[MotionClip], np.ndarray | None]:
   """Reads a clips ``.npz``: (clips, weights [C] or None when the file stores none)."""
+  arrays = read_npz(path, "motion clips file")
   path = Path(path)
-  if not path.is_file():
-    raise FileNotFoundError(f"{path}: motion clips file not found")
-  try:
-    with np.load(path, allow_pickle=False) as npz:
-      arrays = {k: npz[k] for k in npz.files}
-  except (OSError, ValueError) as err:
-    raise ValueError(f"{path}: not a readable .npz clips file: {err}") from err
   missing = [k for k in _ARRAYS if k not in arrays]
   if missing:
     raise ValueError(f"{path}: clips file is missing arrays {missing} (expected {list(_ARRAYS)})")
@@ -375,8 +370,15 @@ def read_clips_file(path: str | Path) -> tuple[list[MotionClip], np.ndarray | No
   if not isinstance(metadata, dict) or metadata.get("format") != FILE_FORMAT:
     raise ValueError(f"{path}: metadata format must be {FILE_FORMAT!r}")
   entries, counts = metadata.get("clips"), arrays["num_frames"]
-  if not isinstance(entries, list) or len(entries) != len(counts):
-    raise ValueError(f"{path}: metadata lists {len(entries or [])} clips but num_frames has {len(counts)}")
+  if counts.ndim != 1 or not np.issubdtype(counts.dtype, np.integer) or np.any(counts < 0):
+    raise ValueError(f"{path}: num_frames must be a 1-D array of frame counts >= 0, got {counts.dtype} "
+                     f"{counts.shape}")
+  if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries) or len(entries) != len(counts):
+    got = f"{len(entries)} entries" if isinstance(entries, list) else type(entries).__name__
+    raise ValueError(f"{path}: metadata 'clips' must list one object per clip, got {got} for {len(counts)} clips")
+  for key in _ARRAYS[2:]:
+    if arrays[key].ndim < 1:
+      raise ValueError(f"{path}: {key} must be an array of frames, got a scalar")
   if int(counts.sum()) != len(arrays["root_pos"]):
     raise ValueError(
         f"{path}: num_frames sums to {int(counts.sum())} but root_pos has {len(arrays['root_pos'])} rows"
@@ -398,11 +400,15 @@ def read_clips_file(path: str | Path) -> tuple[list[MotionClip], np.ndarray | No
           )
       )
     except (KeyError, TypeError) as err:
-      raise ValueError(f"{path}: clip metadata entry {entry!r} lacks {err}") from err
+      raise ValueError(f"{path}: clip metadata entry {entry!r} is incomplete or malformed "
+                       f"({type(err).__name__}: {err})") from err
     except ValueError as err:
       raise ValueError(f"{path}: {err}") from err
   has_weights = all("weight" in e for e in entries)
-  weights = np.array([e["weight"] for e in entries], dtype=np.float64) if has_weights else None
+  try:
+    weights = np.array([e["weight"] for e in entries], dtype=np.float64) if has_weights else None
+  except (TypeError, ValueError) as err:
+    raise ValueError(f"{path}: clip weights must be numbers ({err})") from err
   return clips, weights
 
 

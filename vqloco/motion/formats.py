@@ -22,6 +22,7 @@ import numpy as np
 from vqloco import robot as robot_lib
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import MotionClip, read_clips_file
+from vqloco.validate import motion as motion_checks
 
 MAX_LEG_ORDER = ("FR", "FL", "HR", "HL")
 MAX_ROW_WIDTH = 19
@@ -128,6 +129,7 @@ def load_max_json(
     path: str | Path,
     label_config: labels_lib.GaitLabelConfig | None = None,
     repair_glitches: bool = True,
+    force: bool = False,
 ) -> MotionClip:
   """Reads a Max-robot retargeted JSON file as a clip in our conventions, with automatic gait labels.
 
@@ -135,15 +137,19 @@ def load_max_json(
     path: a lifelike ``*_ret.txt`` (JSON) file.
     label_config: gait-label thresholds (default :class:`vqloco.motion.labels.GaitLabelConfig`).
     repair_glitches: interpolate over joint-angle glitch frames (:func:`repair_joint_glitches`).
+    force: accept frame rates, joint angles and root motion outside the plausible ranges of
+      vqloco.validate.motion (not its hard frame-rate limits).
 
   Raises:
     FileNotFoundError: the file does not exist.
     ValueError: unreadable file, invalid JSON, missing key, wrong LegOrder, a row without 19 columns,
-      non-finite values, or a non-unit quaternion; the message names the file (and frame/column).
+      non-finite values, a non-unit quaternion, or implausible values (vqloco.validate.motion); the
+      message names the file (and frame/column).
   """
   path = Path(path)
   data = _read_json(path)
   duration = _frame_duration(path, data)
+  motion_checks.check_frame_rate(1.0 / duration, f"{path}: FrameDuration {duration:g} s", force)
   _check_leg_order(path, data)
   frames = _frames(path, data)
   quat = frames[:, [6, 3, 4, 5]]  # (x, y, z, w) -> (w, x, y, z)
@@ -164,6 +170,7 @@ def load_max_json(
     )
   except ValueError as err:
     raise ValueError(f"{path}: {err}") from err
+  motion_checks.check_clip(clip, force, where=str(path))
   return labels_lib.label_clip(clip, label_config)
 
 
@@ -186,15 +193,18 @@ def _expand(item: str | Path) -> list[Path]:
 def load_clips(
     paths_or_dirs: str | Path | Iterable[str | Path],
     label_config: labels_lib.GaitLabelConfig | None = None,
+    force: bool = False,
 ) -> list[MotionClip]:
   """Reads clips from files and directories, dispatching by extension.
 
   ``.npz``: vqloco clip/library files. ``.txt`` / ``.json``: Max-robot JSON. A directory contributes its
   ``.npz`` files and its ``.txt`` / ``.json`` files that start with ``{`` (sorted by name; not recursive).
+  Every clip is checked for plausibility (vqloco.validate.motion; ``force`` accepts implausible ones).
 
   Raises:
     FileNotFoundError: a path does not exist.
-    ValueError: an unsupported extension, a directory without motion files, or a bad file.
+    ValueError: an unsupported extension, a directory without motion files, a bad file or an implausible
+      clip.
   """
   items = [paths_or_dirs] if isinstance(paths_or_dirs, (str, Path)) else list(paths_or_dirs)
   clips = []
@@ -204,9 +214,11 @@ def load_clips(
       raise ValueError(f"{item}: directory holds no .npz or JSON .txt/.json motion files")
     for path in files:
       if path.suffix == ".npz":
-        clips += read_clips_file(path)[0]
+        for clip in read_clips_file(path)[0]:
+          motion_checks.check_clip(clip, force, where=f"{path}: clip {clip.name!r}")
+          clips.append(clip)
       elif path.suffix in MAX_JSON_SUFFIXES:
-        clips.append(load_max_json(path, label_config))
+        clips.append(load_max_json(path, label_config, force=force))
       else:
         raise ValueError(f"{path}: unsupported motion file type {path.suffix!r} (use .npz, .txt or .json)")
   return clips

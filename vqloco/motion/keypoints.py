@@ -36,6 +36,7 @@ import numpy as np
 
 from vqloco.fileio import savez_atomic
 from vqloco.motion.clip import GAITS
+from vqloco.validate.npz import read_npz
 
 LEGS: tuple[str, ...] = ("FR", "FL", "HR", "HL")
 LEG_ROOT_KEYPOINTS: tuple[str, ...] = tuple(f"{leg}_root" for leg in LEGS)
@@ -221,15 +222,19 @@ def load_keypoint_npz(path: str | os.PathLike) -> KeypointClip:
     ValueError: (naming the file) a missing key, a bad shape or up axis, a missing required keypoint,
       NaNs, or fewer than 2 frames.
   """
-  path = _check_file(path)
-  try:
-    data = dict(np.load(path, allow_pickle=False))
-  except (ValueError, OSError) as err:
-    raise ValueError(f"{path}: not a readable .npz file: {err}") from err
+  data = read_npz(path, "keypoint file")
+  path = Path(path)
   for key in ("positions", "keypoint_names", "fps"):
     if key not in data:
       raise ValueError(f"{path}: missing key {key!r}; a keypoint .npz needs positions, keypoint_names, fps")
-  positions = np.asarray(data["positions"], dtype=np.float64)
+  try:
+    positions = np.asarray(data["positions"], dtype=np.float64)
+    fps = float(np.asarray(data["fps"], dtype=np.float64).item())
+  except (TypeError, ValueError) as err:
+    raise ValueError(f"{path}: 'positions' must be numbers [T, K, 3] and 'fps' one number ({err})") from err
+  gait = data.get("gait")
+  if gait is not None and not np.issubdtype(gait.dtype, np.integer):
+    raise ValueError(f"{path}: 'gait' must hold integer gait indices, got dtype {gait.dtype}")
   up = str(data.get("up_axis", "z")).lower()
   if up not in ("y", "z"):
     raise ValueError(f"{path}: up_axis must be 'y' or 'z', got {up!r}")
@@ -238,10 +243,10 @@ def load_keypoint_npz(path: str | os.PathLike) -> KeypointClip:
   return KeypointClip(
       name=str(data["name"]) if "name" in data else path.stem,
       source=str(path),
-      fps=float(data["fps"]),
+      fps=fps,
       positions=positions,
       keypoint_names=tuple(np.atleast_1d(data["keypoint_names"]).tolist()),
-      gait=data.get("gait"),
+      gait=gait,
       loop=bool(data.get("loop", False)),
   )
 

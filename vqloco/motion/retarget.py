@@ -47,6 +47,7 @@ from vqloco.motion import keypoints as kp_lib
 from vqloco.motion import kinematics as kin
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.ik import IKConfig, IKWeights, RobotLegs  # noqa: F401  (re-exported: part of this API)
+from vqloco.validate import keypoints as keypoint_checks
 
 # ------------------------------------------------------------------------------------------- configs
 
@@ -481,8 +482,9 @@ def retarget_files(
     shared_scaling: bool = True,
     drop_lying: bool | None = None,
     lying: kp_lib.LyingConfig = kp_lib.LyingConfig(),
+    force: bool = False,
 ) -> tuple[list[clip_lib.MotionClip], dict]:
-  """Reads keypoint files and retargets them.
+  """Reads keypoint files, checks their frame rate and scale (vqloco.validate.keypoints) and retargets them.
 
   Args:
     inputs: keypoint files (see vqloco.motion.keypoints.read_keypoints).
@@ -496,17 +498,20 @@ def retarget_files(
       of a split clip are named ``<clip>_seg0``, ``<clip>_seg1``, ... and clips that are all lying are left
       out. None (default): on for dog_mocap files, off for keypoint .npz files.
     lying: the lying rule.
+    force: accept keypoints of implausible frame rate or scale.
 
   Returns:
     (clips, report): report maps each clip name to its :func:`compute_report` dict plus
     ``source_frames`` [start, stop), the clip's frames in its source file.
 
   Raises:
-    ValueError: no inputs, or nothing left after dropping lying frames.
+    ValueError: no inputs, a bad or implausible file, or nothing left after dropping lying frames.
   """
   if not inputs:
     raise ValueError("retarget_files: no input files given")
   sources = [kp_lib.read_keypoints(p, format) for p in inputs]
+  for source in sources:
+    keypoint_checks.check_keypoints(source, force)
   formats = [format or kp_lib.detect_format(p) for p in inputs]
   retargeter = make_retargeter(robot, config)
   pieces = _source_pieces(sources, formats, drop_lying, lying, retargeter.config.contact)

@@ -10,7 +10,8 @@ Run directory layout (self-describing)::
           state/                       the pytree (orbax StandardCheckpointHandler: OCDBT + array metadata)
           config/config.json           the full config at save time (incl. network-factory kwargs)
           extra/extra.json             optional caller JSON (walltime, env steps, ...)
-          layout/layout.json           shapes/dtypes of zero-size leaves (orbax cannot store those)
+          layout/layout.json           shapes/dtypes of zero-size leaves (orbax cannot store those) and
+                                       a CRC-32 of every stored leaf (restores are checked against it)
         000000000040.orbax-checkpoint-tmp-<ns>/   a write in progress or a crashed one: never listed
 
 Writes go through ``orbax.checkpoint.CheckpointManager``: every item of a step is written into a temporary
@@ -18,7 +19,10 @@ folder that is renamed to ``{step:012d}`` only once complete, so a crash mid-wri
 that :func:`latest_step` would pick. Listing is stricter still: a step counts only when its folder holds
 ``commit_success.txt``, ``state/`` and ``config/config.json`` (a folder without them, as a non-atomic
 file system could leave behind, is skipped). JAX PRNG keys, typed (``jax.random.key``) or raw uint32,
-round-trip. Reading never deletes or modifies anything. Paths are local file-system paths.
+round-trip. Reading never deletes or modifies anything; a restore whose leaves do not match their saved
+CRC-32, or whose files orbax cannot read, raises :class:`CorruptCheckpointError`. A resume
+(:func:`restore_newest_intact`) then falls back to the newest intact step and moves the damaged newer ones to
+``run_dir/corrupt_checkpoints/``, saying so. Paths are local file-system paths.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ import json
 import os
 import re
 import shutil
+import sys
+import zlib
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -39,6 +45,7 @@ import orbax.checkpoint as ocp
 from vqloco.fileio import write_text_atomic
 
 CHECKPOINTS_DIR = "checkpoints"
+CORRUPT_DIR = "corrupt_checkpoints"  # damaged step folders are moved here by a resume, never deleted
 RUN_CONFIG_FILE = "config.json"
 STATE_ITEM, CONFIG_ITEM, EXTRA_ITEM, LAYOUT_ITEM = "state", "config", "extra", "layout"
 CONFIG_FILE, EXTRA_FILE, LAYOUT_FILE = "config.json", "extra.json", "layout.json"
@@ -49,6 +56,10 @@ _STEP_NAME = re.compile(rf"^\d{{{STEP_DIGITS}}}$")
 _MAX_LISTED = 8  # differences named in one error message
 
 PathLike = str | os.PathLike
+
+
+class CorruptCheckpointError(ValueError):
+  """A complete-looking checkpoint step whose files cannot be read or whose data fail their checksums."""
 
 
 # --------------------------------------------------------------------------------------------- JSON config
@@ -178,13 +189,18 @@ def prepare_run_dir(
   their ``defaults``, :func:`config_differences`); a folder with a config but no complete checkpoint starts
   afresh.
 
+  The folder's state is checked first (vqloco.validate.run_dirs.check_training_run_dir): a fresh start needs
+  a folder without a run's files, a resume of a folder with them needs its config.
+
   Raises:
-    FileExistsError: the folder holds a run and ``resume`` is False.
-    ValueError: a resume whose config differs (naming the keys).
+    FileExistsError: the folder holds a run (or a run's files) and ``resume`` is False.
+    ValueError: a resume whose config differs (naming the keys), or of a folder with a run's files but no
+      config.json.
   """
+  from vqloco.validate import run_dirs  # noqa: PLC0415  (it reads this module's names)
+
+  run_dirs.check_training_run_dir(run_dir, resume)
   has_config = (run_dir / RUN_CONFIG_FILE).is_file()
-  if has_config and not resume:
-    raise FileExistsError(f"{run_dir} already holds a run: pass resume=True (--resume) or a fresh --out")
   if has_config:
     diff = config_differences(read_run_config(run_dir), config, defaults)
     if diff:
@@ -387,9 +403,38 @@ def _structure_mismatches(saved: Mapping[str, tuple], target: Any) -> list[str]:
   return out
 
 
-def _read_zero_size(folder: Path) -> dict[str, Any]:
+def _read_layout(folder: Path) -> dict[str, Any]:
+  """The step's layout JSON (``zero_size``, ``crc32``); empty for steps saved without one."""
   path = folder / LAYOUT_ITEM / LAYOUT_FILE
-  return _read_json(path, "checkpoint layout").get("zero_size", {}) if path.exists() else {}
+  if not path.exists():
+    return {}
+  try:
+    return _read_json(path, "checkpoint layout")
+  except ValueError as err:
+    raise CorruptCheckpointError(str(err)) from err
+
+
+def _leaf_checksums(tree: Any) -> dict[str, str]:
+  """CRC-32 (hex) of the dtype, shape and bytes of every array leaf, by dotted path (Python scalars skipped)."""
+  out = {}
+  for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+    if isinstance(leaf, jax.Array) and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+      leaf = jax.random.key_data(leaf)
+    if not isinstance(leaf, (jax.Array, np.ndarray, np.generic)):
+      continue
+    value = np.ascontiguousarray(jax.device_get(leaf))
+    header = f"{value.dtype.str}{value.shape}".encode()
+    out[_path_str(path)] = f"{zlib.crc32(value.tobytes(), zlib.crc32(header)):08x}"
+  return out
+
+
+def _verify_checksums(state_dir: Path, restored: Any, saved: Mapping[str, str]) -> None:
+  got = _leaf_checksums(restored)
+  bad = sorted(k for k, crc in saved.items() if got.get(k, crc) != crc)
+  if bad:
+    more = f" (and {len(bad) - _MAX_LISTED} more)" if len(bad) > _MAX_LISTED else ""
+    raise CorruptCheckpointError(f"checkpoint {state_dir} is corrupt: {len(bad)} array(s) differ from their saved "
+                                 f"checksums: {', '.join(bad[:_MAX_LISTED])}{more}")
 
 
 def _restore_abstract(saved_tree: Any, zero_size: Mapping[str, Any], target: Any | None) -> Any:
@@ -409,13 +454,14 @@ def _restore_abstract(saved_tree: Any, zero_size: Mapping[str, Any], target: Any
 
 def _restore_state(folder: Path, target: Any | None) -> Any:
   state_dir = Path(os.path.abspath(folder / STATE_ITEM))  # orbax's tensorstore paths must be absolute
-  zero_size = _read_zero_size(folder)
+  layout = _read_layout(folder)
+  zero_size = layout.get("zero_size", {})
   handler = ocp.StandardCheckpointHandler()  # the item's own handler: no step-level metadata needed
   try:
     try:
       saved_tree = handler.metadata(state_dir).tree
     except Exception as e:  # orbax raises assorted types for unreadable metadata
-      raise ValueError(f"checkpoint {state_dir} is corrupt (cannot read its metadata): {e}") from e
+      raise CorruptCheckpointError(f"checkpoint {state_dir} is corrupt (cannot read its metadata): {e}") from e
     if target is not None:
       problems = _structure_mismatches(_saved_specs(saved_tree, zero_size), target)
       if problems:
@@ -428,9 +474,12 @@ def _restore_state(folder: Path, target: Any | None) -> Any:
     try:
       restored = handler.restore(state_dir, args=ocp.args.StandardRestore(abstract))
     except Exception as e:
-      raise ValueError(f"checkpoint {state_dir} is corrupt or unreadable: {type(e).__name__}: {e}") from e
+      raise CorruptCheckpointError(
+          f"checkpoint {state_dir} is corrupt or unreadable: {type(e).__name__}: {e}") from e
   finally:
     handler.close()
+  if "crc32" in layout:
+    _verify_checksums(state_dir, restored, layout["crc32"])
   restored = _decode_zero_size(restored, zero_size, target)
   if target is not None and jax.tree.structure(restored) != jax.tree.structure(target):
     raise ValueError(f"checkpoint {state_dir}: restored tree structure differs from the target's")
@@ -466,7 +515,10 @@ def load_checkpoint(
       a config different from ``expected_config``; each message names the path and the problem.
   """
   folder = _resolve_step(run_dir, step)
-  config = _read_json(folder / CONFIG_ITEM / CONFIG_FILE, "checkpoint config")
+  try:
+    config = _read_json(folder / CONFIG_ITEM / CONFIG_FILE, "checkpoint config")
+  except ValueError as err:
+    raise CorruptCheckpointError(str(err)) from err
   if expected_config is not None:
     diff = config_differences(config, expected_config, config_defaults)
     if diff:
@@ -478,7 +530,78 @@ def load_extra_json(run_dir: PathLike, step: int | None = None) -> dict[str, Any
   """The ``extra_json`` saved with a step (default: the latest), or None when none was saved."""
   folder = _resolve_step(run_dir, step)
   path = folder / EXTRA_ITEM / EXTRA_FILE
-  return _read_json(path, "checkpoint extra JSON") if path.exists() else None
+  try:
+    return _read_json(path, "checkpoint extra JSON") if path.exists() else None
+  except ValueError as err:
+    raise CorruptCheckpointError(str(err)) from err
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+  text = " ".join(str(text).split())
+  return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _move_aside(run_dir: Path, folder: Path) -> Path:
+  """Moves a damaged step folder to ``run_dir/corrupt_checkpoints/`` (a numbered name if taken)."""
+  dest_dir = Path(run_dir) / CORRUPT_DIR
+  dest_dir.mkdir(exist_ok=True)
+  dest, n = dest_dir / folder.name, 1
+  while dest.exists():
+    dest, n = dest_dir / f"{folder.name}.{n}", n + 1
+  shutil.move(str(folder), str(dest))
+  return dest
+
+
+def _warn(line: str) -> None:
+  print(f"vqloco: warning: {line}", file=sys.stderr, flush=True)
+
+
+def restore_newest_intact(
+    run_dir: PathLike,
+    target: Any,
+    *,
+    expected_config: Mapping[str, Any] | None = None,
+    config_defaults: Mapping[str, Any] | None = None,
+    report: Callable[[str], None] = _warn,
+) -> tuple[Any, int, dict[str, Any] | None]:
+  """For a resume: restores the newest step whose files read back intact, as :func:`load_checkpoint`.
+
+  Newer step folders that are incomplete or corrupt (:class:`CorruptCheckpointError`) are moved to
+  ``run_dir/corrupt_checkpoints/`` (never deleted) and each is reported as one line through ``report``
+  (default: a warning on stderr), so the run continues from the intact step and later saves do not collide.
+
+  Returns:
+    ``(state, step, extra JSON or None)``.
+
+  Raises:
+    FileNotFoundError: no step folder at all.
+    CorruptCheckpointError: no step is intact (nothing is moved then).
+    ValueError: an intact step saved with another config, or of another structure than ``target``.
+  """
+  run_dir = _existing_run_dir(run_dir)
+  folders = _step_folders(run_dir)
+  if not folders:
+    raise FileNotFoundError(f"no checkpoint in {checkpoints_dir(run_dir)}")
+  damaged: list[tuple[int, str]] = []
+  for step in sorted(folders, reverse=True):
+    reason = _incomplete_reason(folders[step])
+    if reason is None:
+      try:
+        state, _ = load_checkpoint(run_dir, step, target, expected_config=expected_config,
+                                   config_defaults=config_defaults)
+        extra = load_extra_json(run_dir, step)
+        break
+      except CorruptCheckpointError as err:
+        reason = str(err)
+    damaged.append((step, _one_line(reason)))
+  else:
+    listed = "; ".join(f"step {s}: {r}" for s, r in damaged[:_MAX_LISTED])
+    raise CorruptCheckpointError(f"no intact checkpoint in {checkpoints_dir(run_dir)} to resume from ({listed})")
+  for bad, reason in damaged:
+    dest = _move_aside(run_dir, folders[bad])
+    report(f"checkpoint step {bad} of {run_dir} is damaged ({reason}); moved it to {dest} and resumed from the "
+           f"newest intact step {step}")
+  return state, step, extra
 
 
 # --------------------------------------------------------------------------------------------- saving
@@ -545,7 +668,7 @@ class Checkpointer:
     items = {
         STATE_ITEM: ocp.args.StandardSave(state),
         CONFIG_ITEM: ocp.args.JsonSave(to_json_dict(config)),
-        LAYOUT_ITEM: ocp.args.JsonSave({"zero_size": zero_size}),
+        LAYOUT_ITEM: ocp.args.JsonSave({"zero_size": zero_size, "crc32": _leaf_checksums(state)}),
     }
     if extra_json is not None:
       items[EXTRA_ITEM] = ocp.args.JsonSave(to_json_dict(extra_json, name="extra_json"))

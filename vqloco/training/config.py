@@ -282,6 +282,22 @@ def validate_devices(ppo: PPOConfig, num_devices: int) -> None:
            "unroll_length)", ppo.num_minibatches)
 
 
+def check_local_devices(ppo: PPOConfig) -> int:
+  """The device count a run of ``ppo`` shards over (``num_devices``, 0: all local devices), checked to exist
+  and to split the batch evenly (:func:`validate_devices`), so a bad config fails before a run writes.
+
+  Raises:
+    ValueError: more devices asked for than exist, or a batch that does not split.
+  """
+  import jax  # noqa: PLC0415  (configs are read without JAX elsewhere)
+
+  count = ppo.num_devices or jax.device_count()
+  if count > jax.device_count():
+    raise ValueError(f"config ppo.num_devices={count} but only {jax.device_count()} devices exist")
+  validate_devices(ppo, count)
+  return count
+
+
 def _require(ok: bool, key: str, expected: str, got: Any) -> None:
   if not ok:
     raise ValueError(f"config {key}: expected {expected}, got {got!r}")

@@ -51,9 +51,12 @@ from vqloco.motion.labels import GaitLabelConfig
 from vqloco.motion.sampling import sample_reference, sample_root_height
 from vqloco.networks import policy as policy_lib
 from vqloco.training import evaluate, policy_io
+from vqloco.validate import npz as npz_lib
+from vqloco.validate import outputs, run_dirs
 
 DEMO_KEYS: tuple[str, ...] = ("proprio", "action", "gait", "clip_id", "clip_names", "gait_names", "meta")
 OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
+MAX_RECORDED_STEPS = 2_000_000  # env steps one recording rolls out (the whole rollout is held in memory)
 TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
 # The target height class (m, gait_env.TARGET_HEIGHTS) that asks for each gait of vqloco.motion.clip.GAITS.
 GAIT_TARGET_HEIGHT: dict[str, float] = {"stand": 0.3, "walk": 0.3, "run": 0.3, "jump": 0.5, "sit": 0.1}
@@ -198,13 +201,20 @@ def record_demos(
   """
   from vqloco.training import imitation  # noqa: PLC0415  (imitation imports evaluate, as we do)
 
-  if not seconds_per_clip > 0 or episodes_per_clip < 1 or starts_per_clip < 1:
+  if not (np.isfinite(seconds_per_clip) and seconds_per_clip > 0) or episodes_per_clip < 1 or starts_per_clip < 1:
     raise ValueError(f"record_demos needs seconds_per_clip > 0, episodes_per_clip >= 1 and starts_per_clip >= 1, "
                      f"got {seconds_per_clip}, {episodes_per_clip} and {starts_per_clip}")
-  policy = policy_io.load_policy(stage1_run)
+  outputs.check_output_file(out_path, "demos file")
+  run_dirs.check_trained_run(stage1_run, run_dirs.STAGE1, "stage-1 run")
   clips = imitation.read_run_clips(stage1_run)
-  config = policy.run.env
+  config = policy_io.load_run_config(stage1_run).env
   num_steps = max(1, int(math.ceil(seconds_per_clip / config.pd.control_dt - 1e-6)))
+  pairs = num_steps * len(clips) * starts_per_clip * episodes_per_clip
+  if pairs > MAX_RECORDED_STEPS:
+    raise ValueError(f"record_demos would roll out {pairs:,} steps ({len(clips)} clips x {starts_per_clip} starts x "
+                     f"{episodes_per_clip} episodes x {num_steps} steps), more than the {MAX_RECORDED_STEPS:,} it "
+                     "holds in memory; lower --seconds-per-clip, --starts-per-clip or --episodes-per-clip")
+  policy = policy_io.load_policy(stage1_run)
   env = evaluate.make_eval_env(imitation.make_library(clips, imitation.make_physics(config).robot), config,
                                randomization)
   env = imitation_env.ImitationEnv(env.library, dataclasses.replace(env.config, max_episode_steps=num_steps),
@@ -256,14 +266,9 @@ def load_demos(path: str | Path, proprio_size: int | None = None, action_size: i
       or sizes other than ``proprio_size`` / ``action_size``; the message names the file and the field.
   """
   path = Path(path)
-  if not path.is_file():
-    raise FileNotFoundError(f"demos file not found: {path}")
-  try:
-    with np.load(path, allow_pickle=False) as data:
-      files = list(data.files)
-      arrays = {k: data[k] for k in DEMO_KEYS + OPTIONAL_DEMO_KEYS if k in files}
-  except Exception as err:  # noqa: BLE001  (zipfile.BadZipFile, a plain .npy, pickled objects, ...)
-    raise ValueError(f"demos file {path}: not a readable .npz of arrays ({type(err).__name__}: {err})") from err
+  arrays = npz_lib.read_npz(path, "demos file")
+  files = sorted(arrays)
+  arrays = {k: v for k, v in arrays.items() if k in DEMO_KEYS + OPTIONAL_DEMO_KEYS}
   missing = [k for k in DEMO_KEYS if k not in files]
   if missing:
     _fail(path, f"missing array(s) {missing}; it has {files} (write it with record_demos)")

@@ -31,13 +31,15 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from vqloco import networks
+from vqloco import fileio, networks
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations, randomize
 from vqloco.motion.clip import GAITS, MotionLibrary
 from vqloco.motion.sampling import sample_reference
+from vqloco.validate import outputs, run_dirs
 
 DEFAULT_EPISODES = 4
+MAX_EPISODES = 1000  # randomized episodes per clip (the batch holds clips x episodes envs)
 MAX_LOOP_SECONDS = 20.0  # a looping clip is evaluated for this long
 REASONS = imitation_env.TERMINATION_REASONS
 
@@ -312,8 +314,10 @@ def evaluate_imitation(
     seed: int = 0,
     json_path: str | Path | None = None,
     friction: float | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
-  """Evaluates a run's policy on every clip with domain randomization on and/or off.
+  """Evaluates a run's policy on every clip with domain randomization on and/or off. The run, the clips and
+  the output path are checked before any rollout.
 
   Args:
     run_dir: a stage-1 run directory (vqloco.training.imitation.train_imitation).
@@ -325,6 +329,7 @@ def evaluate_imitation(
     json_path: also write the result here.
     friction: evaluate at this floor friction (both settings; :func:`make_eval_env`); default: the run's
       randomized range when on, the MJCF floor's value when off.
+    force: accept ``clips`` that fail the plausibility checks (vqloco.validate.motion).
 
   Returns:
     ``{clip name: {"gait", "normalized_return", "success_rate", "joint_rmse_rad", "root_pos_error_m",
@@ -342,8 +347,13 @@ def evaluate_imitation(
   settings = tuple(dict.fromkeys(bool(r) for r in randomization))
   if not settings:
     raise ValueError("randomization must name at least one setting (True and/or False)")
+  if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= MAX_EPISODES:
+    raise ValueError(f"episodes must be an int in [1, {MAX_EPISODES}], got {episodes!r}")
+  if json_path is not None:
+    outputs.check_output_file(json_path, "evaluation JSON", (".json",))
+  run_dirs.check_trained_run(run_dir, run_dirs.STAGE1)
+  clip_list = imitation.read_run_clips(run_dir) if clips is None else imitation.resolve_clips(clips, force)[0]
   policy = policy_io.load_policy(run_dir, step)
-  clip_list = imitation.read_run_clips(run_dir) if clips is None else imitation.resolve_clips(clips)[0]
   physics = imitation.make_physics(policy.run.env)
   library = imitation.make_library(clip_list, physics.robot)
   per_setting = {}
@@ -368,6 +378,5 @@ def evaluate_imitation(
       "headline": f"randomization_{headline}", "clips": list(library.names), "friction": friction,
   }
   if json_path is not None:
-    Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-    Path(json_path).write_text(json.dumps(out, indent=2) + "\n")
+    fileio.write_text_atomic(json_path, json.dumps(out, indent=2) + "\n")
   return out

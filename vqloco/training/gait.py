@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import fileio
+from vqloco import fileio, interrupt
 from vqloco.envs import gait_activation as gait_env
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
@@ -41,6 +41,7 @@ from vqloco.training import logging as logging_lib
 from vqloco.training.gait_config import GaitTrainConfig, check_env_matches_stage1, gait_env_config_from_dict
 from vqloco.training.gait_config import gait_env_config_from_stage1
 from vqloco.training.gait_loop import DemoPairs, demo_sampling_cdf, make_gait_train
+from vqloco.validate import run_dirs
 
 RUN_KIND = "gait_activation"
 PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
@@ -142,7 +143,7 @@ class _GaitLoop:
     self.checkpointer = checkpoint.Checkpointer(run_dir)
     self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS, unit=unit,
                                        disable=None if progress else True)
-    self.saved_step: int | None = None
+    self.saved_step: int | None = start if start else None  # a resumed session starts at a saved step
 
   def env_steps(self, iteration: int) -> int:
     return iteration * self.steps_per_iteration
@@ -161,14 +162,15 @@ class _GaitLoop:
 
 
 def _initial_state(trainer, run: GaitRunConfig, run_dir: Path, start_step: int | None):
-  """(state, start iteration, extra JSON): fresh from the seed, or restored from ``start_step``."""
+  """(state, start iteration, extra JSON): fresh from the seed, or restored from the newest intact step
+  (``start_step`` or older, vqloco.training.checkpoint.restore_newest_intact)."""
   key = jax.random.PRNGKey(run.train.seed)
   if start_step is None:
     return trainer.init(key), 0, None
   target = jax.eval_shape(trainer.init, key)
-  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
-                                       config_defaults=RUN_CONFIG_DEFAULTS)
-  return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+  state, _, extra = checkpoint.restore_newest_intact(run_dir, target, expected_config=run.to_dict(),
+                                                     config_defaults=RUN_CONFIG_DEFAULTS)
+  return state, int(jax.device_get(state.iteration)), extra
 
 
 def demo_height_classes(context: np.ndarray) -> np.ndarray:
@@ -217,8 +219,10 @@ def train_gait_activation(
     resume: bool = False,
     progress: bool = True,
     env_config: gait_env.GaitActivationEnvConfig | None = None,
+    stop: interrupt.StopRequest | None = None,
 ) -> dict[str, Any]:
-  """Trains the stage-2 context encoder (module docstring) and returns a run summary.
+  """Trains the stage-2 context encoder (module docstring) and returns a run summary. The run directory,
+  the stage-1 run, the demos and the device split are checked before anything is written.
 
   Args:
     config: training config (``ppo.num_iterations`` is the default budget).
@@ -229,10 +233,11 @@ def train_gait_activation(
     resume: continue from the latest checkpoint (same config, stage-1 run and demos required).
     progress: show the progress bar.
     env_config: gait env settings (default: the paper's with the stage-1 run's actuation and randomization).
+    stop: when set (vqloco.interrupt), training ends at the next iteration boundary and saves.
 
   Returns:
-    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics"}``,
-    also written to ``run_dir/summary.json``.
+    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics",
+    "stopped_by"}``, also written to ``run_dir/summary.json``.
 
   Raises:
     FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
@@ -241,6 +246,8 @@ def train_gait_activation(
   """
   iterations, seconds = imitation._budget(config, iterations, minutes)  # noqa: SLF001
   run_dir = Path(run_dir)
+  run_dirs.check_training_run_dir(run_dir, resume)
+  run_dirs.check_trained_run(stage1_run, run_dirs.STAGE1, "stage-1 run")
   stage1 = _Stage1(Path(stage1_run), policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
   check_env_matches_stage1(env_cfg, stage1.policy.run.env)
@@ -248,23 +255,24 @@ def train_gait_activation(
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
-  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS)
   nets, disc_nets = make_networks(run)
-  trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
+  trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))  # checks devices
   pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
+  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS)
   state, start, extra = _initial_state(trainer, run, run_dir, start_step)
   total = int(seconds) if seconds is not None else iterations
   loop = _GaitLoop(run_dir, run, lambda s: trainer.step(s, pairs), start, extra, progress, total,
                    "s" if seconds else "it")
   try:
     state, iteration, metrics = imitation._run_iterations(  # noqa: SLF001
-        loop, state, start, iterations, seconds, 0, config.checkpoint_every)
+        loop, state, start, iterations, seconds, 0, config.checkpoint_every, stop)
     loop.save(state, iteration, metrics)
   finally:
     loop.close()
   summary = {"run_dir": str(run_dir), "iterations": iteration, "start_iteration": start,
              "env_steps": loop.env_steps(iteration), "walltime_s": loop.meter.walltime_s,
-             "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics}
+             "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics,
+             "stopped_by": None if stop is None else stop.name}
   fileio.write_text_atomic(run_dir / imitation.SUMMARY_FILE,
                            json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n")
   return summary

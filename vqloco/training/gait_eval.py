@@ -38,6 +38,7 @@ from vqloco import fileio
 from vqloco.envs import gait_activation as gait_env
 from vqloco.networks import context as context_lib
 from vqloco.training import gait as gait_lib
+from vqloco.validate import outputs, run_dirs
 
 GRID_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 GRID_DIRECTIONS_DEG: tuple[float, ...] = tuple(22.5 * i for i in range(16))
@@ -320,8 +321,17 @@ def evaluate_gait(
   Returns:
     ``{"grid": [{"speed", "direction_deg", "reward"}], "mean_velocity_tracking_reward", "mean_context_reward",
     "fall_fraction", "height": {target m: mean root height m}, "switch": {...}, "switch_times", "meta"}``.
+
+  Raises:
+    FileNotFoundError / ValueError: not a stage-2 run with a checkpoint, or an output path that cannot be
+      written (both checked before any rollout).
   """
   config = config or GaitEvalConfig()
+  if json_path is not None:
+    outputs.check_output_file(json_path, "evaluation JSON", (".json",))
+  if out_dir is not None:
+    outputs.check_output_folder(out_dir, "output folder")
+  run_dirs.check_trained_run(run_dir, run_dirs.STAGE2)
   policy = gait_lib.load_gait_policy(run_dir, step)
   commands, headings, columns = build_commands(config, policy.run.env.pd.control_dt)
   env = make_eval_env(policy, commands.shape[0])

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import jax
 import numpy as np
 
-from vqloco import fileio
+from vqloco import fileio, interrupt
 from vqloco import robot as robot_lib
 from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
@@ -38,8 +38,9 @@ from vqloco.motion import clip as clip_lib
 from vqloco.motion import formats
 from vqloco.training import checkpoint, evaluate, policy_io
 from vqloco.training import logging as logging_lib
-from vqloco.training.config import TrainConfig, read_config_file
+from vqloco.training.config import TrainConfig, check_local_devices, read_config_file
 from vqloco.training.ppo_loop import Trainer, make_train
+from vqloco.validate import run_dirs
 
 ClipsArg = str | Path | clip_lib.MotionClip | Sequence[str | Path | clip_lib.MotionClip]
 PROGRESS_KEYS = ("train/episode_return", "episode/normalized_return", "eval/normalized_return",
@@ -73,13 +74,16 @@ def _builtin_subset(spec: str) -> list[clip_lib.MotionClip]:
   return [c for c in clips if c.name in chosen]
 
 
-def resolve_clips(clips: ClipsArg) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
+def resolve_clips(
+    clips: ClipsArg, force: bool = False
+) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
   """(clips, sources) from ``"builtin"``, ``"builtin:walk_*,trot_*"``, clip files / folders, MotionClips,
-  or a list mixing them.
+  or a list mixing them. Clips read from files are checked for plausibility (vqloco.validate.motion;
+  ``force`` accepts implausible ones).
 
   Raises:
     FileNotFoundError: a missing file or folder.
-    ValueError: an empty selection, a pattern matching nothing, duplicate names, or a bad file.
+    ValueError: an empty selection, a pattern matching nothing, duplicate names, or a bad or implausible file.
   """
   items = [clips] if isinstance(clips, (str, Path, clip_lib.MotionClip)) else list(clips)
   if not items:
@@ -91,7 +95,7 @@ def resolve_clips(clips: ClipsArg) -> tuple[list[clip_lib.MotionClip], tuple[str
     elif str(item) == "builtin" or str(item).startswith("builtin:"):
       out += _builtin_subset(str(item))
     else:
-      out += formats.load_clips([item])
+      out += formats.load_clips([item], force=force)
   names = [c.name for c in out]
   repeated = sorted({n for n in names if names.count(n) > 1})
   if repeated:
@@ -111,7 +115,7 @@ def clip_sources(clips: ClipsArg) -> tuple[str, ...]:
 
 
 def _run_clips(
-    run_dir: Path, clips: ClipsArg, resume: bool
+    run_dir: Path, clips: ClipsArg, resume: bool, force: bool = False
 ) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
   """A resumed run's own clips (``clips.npz``; ``clips`` must name the same sources), else ``clips``."""
   if resume and (run_dir / checkpoint.RUN_CONFIG_FILE).is_file():
@@ -120,7 +124,7 @@ def _run_clips(
       raise ValueError(f"cannot resume {run_dir}: it trained on clips {list(saved.clip_sources)}, "
                        f"got {list(clip_sources(clips))}")
     return read_run_clips(run_dir), saved.clip_sources
-  return resolve_clips(clips)
+  return resolve_clips(clips, force)
 
 
 def read_run_clips(run_dir: str | Path) -> list[clip_lib.MotionClip]:
@@ -233,7 +237,7 @@ class _Loop:
     self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS,
                                        unit=unit, disable=None if progress else True)
     self.last_eval: dict[str, Any] | None = None
-    self.saved_step: int | None = None
+    self.saved_step: int | None = start if start else None  # a resumed session starts at a saved step
 
   def env_steps(self, iteration: int) -> int:
     return iteration * self.steps_per_iteration
@@ -260,12 +264,14 @@ class _Loop:
 
 
 def _run_iterations(loop: _Loop, state: Any, start: int, iterations: int | None, seconds: float | None,
-                    eval_every: int, checkpoint_every: int) -> tuple[Any, int, dict[str, float]]:
-  """The host loop proper; returns (state, last iteration, last metrics)."""
+                    eval_every: int, checkpoint_every: int,
+                    stop: interrupt.StopRequest | None = None) -> tuple[Any, int, dict[str, float]]:
+  """The host loop proper; returns (state, last iteration, last metrics). A set ``stop`` ends it at the next
+  iteration boundary (vqloco.interrupt)."""
   t0, iteration, metrics = time.perf_counter(), start, {}
   loop.meter.mark(loop.env_steps(start))
   first = True
-  while (iterations is None or iteration < iterations) and (
+  while not stop and (iterations is None or iteration < iterations) and (
       seconds is None or time.perf_counter() - t0 < seconds):
     state, raw = loop.trainer.step(state)
     metrics = _scalars(raw)
@@ -296,8 +302,11 @@ def train_imitation(
     progress: bool = True,
     env_config: imitation_env.ImitationEnvConfig | None = None,
     eval_every: int | None = None,
+    force: bool = False,
+    stop: interrupt.StopRequest | None = None,
 ) -> dict[str, Any]:
-  """Trains the stage-1 policy (see module docstring) and returns a run summary.
+  """Trains the stage-1 policy (see module docstring) and returns a run summary. The run directory, the
+  device split and the clips are checked before anything is written.
 
   Args:
     config: training config (``ppo.num_iterations`` is the default budget and the linear-schedule length).
@@ -305,28 +314,36 @@ def train_imitation(
     run_dir: the run directory (created; must not hold a run unless ``resume``).
     iterations: stop after this many iterations in total (counting those before a resume).
     minutes: stop after this much wall time in this call (the iteration running then completes).
-    resume: continue from the latest checkpoint of ``run_dir`` (same config required); starts afresh
-      when the directory holds no checkpoint.
+    resume: continue from the newest intact checkpoint of ``run_dir`` (same config required; damaged newer
+      steps are reported and moved aside, vqloco.training.checkpoint.restore_newest_intact); starts afresh
+      when the folder holds no checkpoint yet (or no run: the CLI's ``--resume`` refuses that).
     progress: show the progress bar (when stderr is a terminal).
     env_config: env settings (default: the paper's); its action space is replaced by ``config``'s.
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
+    force: accept clips that fail the plausibility checks (vqloco.validate.motion).
+    stop: when set (vqloco.interrupt.stop_on_signals: SIGINT / SIGTERM), training ends at the next
+      iteration boundary; the state is saved as usual and the summary names the signal.
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
-    "metrics": last iteration's metrics, "eval": last evaluation's eval/* metrics or None}``, also written
-    to ``run_dir/summary.json``.
+    "metrics": last iteration's metrics, "eval": last evaluation's eval/* metrics or None, "stopped_by":
+    the stop signal's name or None}``, also written to ``run_dir/summary.json``.
 
   Raises:
     FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
-    ValueError: bad budget, clips or config; a resume with a different config.
+    FileNotFoundError: missing clip files.
+    ValueError: bad budget, clips, config or device split; a resume with a different config or of a folder
+      with a run's files but no config.json.
   """
   iterations, seconds = _budget(config, iterations, minutes)
   eval_every = config.checkpoint_every if eval_every is None else eval_every
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
   run_dir = Path(run_dir)
+  run_dirs.check_training_run_dir(run_dir, resume)
+  check_local_devices(config.ppo)
   env_cfg = env_config_for(config, env_config)
-  clip_list, sources = _run_clips(run_dir, clips, resume)
+  clip_list, sources = _run_clips(run_dir, clips, resume, force)
   nets = policy_io.make_networks(config, policy_io.observation_size(env_cfg), robot_lib.NUM_JOINTS)
   run = policy_io.RunConfig(train=config, env=env_cfg, network_kwargs=nets.kwargs,
                             clip_names=tuple(c.name for c in clip_list), clip_sources=sources)
@@ -342,9 +359,9 @@ def train_imitation(
     state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
   else:
     target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
-    state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run.to_dict(),
-                                          config_defaults=RUN_CONFIG_DEFAULTS)
-    start, extra = int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+    state, _, extra = checkpoint.restore_newest_intact(run_dir, target, expected_config=run.to_dict(),
+                                                       config_defaults=RUN_CONFIG_DEFAULTS)
+    start = int(jax.device_get(state.iteration))
   evaluator = None
   if eval_every:
     evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
@@ -353,7 +370,7 @@ def train_imitation(
   loop = _Loop(run_dir, run, trainer, start, extra, evaluator, progress, total, "s" if seconds else "it")
   try:
     state, iteration, metrics = _run_iterations(loop, state, start, iterations, seconds, eval_every,
-                                                config.checkpoint_every)
+                                                config.checkpoint_every, stop)
     loop.save(state, iteration, metrics)  # the final state is always saved
   finally:
     loop.close()
@@ -362,6 +379,7 @@ def train_imitation(
       "env_steps": loop.env_steps(iteration), "walltime_s": loop.meter.walltime_s,
       "checkpoint_step": checkpoint.latest_step(run_dir), "metrics": metrics,
       "eval": None if loop.last_eval is None else loop.last_eval["metrics"],
+      "stopped_by": None if stop is None else stop.name,
   }
   text = json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n"
   fileio.write_text_atomic(run_dir / SUMMARY_FILE, text)
