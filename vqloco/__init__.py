@@ -8,11 +8,19 @@ It also imports ``mujoco.mjx`` once with its harmless "Failed to import warp" me
 
 from vqloco import _runtime
 
-_runtime.configure_xla_flags()
-_runtime.configure_compilation_cache()
-_runtime.configure_mujoco_gl()  # before mujoco is first imported: headless rendering without a display
-# brax imports mujoco.mjx, which prints "Failed to import warp" on machines without warp; import it quietly first.
-_runtime.import_mjx()
+try:
+  _runtime.configure_xla_flags()
+  _runtime.configure_compilation_cache()
+  _runtime.configure_mujoco_gl()  # before mujoco is first imported: headless rendering without a display
+  # brax imports mujoco.mjx, which prints "Failed to import warp" without warp; import it quietly first.
+  _runtime.import_mjx()
+except KeyboardInterrupt:
+  if not _runtime.started_as_cli():
+    raise
+  import sys
+
+  print(_runtime.INTERRUPTED_WHILE_STARTING, file=sys.stderr)
+  sys.exit(130)
 
 __version__ = "0.1.0"
 

@@ -11,6 +11,9 @@
 * Persistent compilation cache: compile time dominates CPU runs, so compiled programs are cached on disk
   (``$VQLOCO_JAX_CACHE`` or ``~/.cache/vqloco/jax``; set ``VQLOCO_JAX_CACHE=off`` to disable).
 * ``import mujoco.mjx`` prints a harmless "Failed to import warp" twice; :func:`import_mjx` hides it.
+* Ctrl-C while the ``vqloco`` command imports JAX and MuJoCo (the first seconds of every command) ends it
+  with one line and status 130 instead of a KeyboardInterrupt traceback through those imports
+  (:func:`started_as_cli`); in any other program the KeyboardInterrupt is left alone.
 * ``MUJOCO_GL``: MuJoCo picks its OpenGL backend when ``mujoco`` is first imported, and its Linux default
   (GLFW) needs a display. On a Linux machine with no display and no ``MUJOCO_GL`` set, we choose headless
   software rendering: ``egl`` when libEGL loads, else ``osmesa`` when libOSMesa loads (see README
@@ -28,6 +31,13 @@ import sys
 from pathlib import Path
 
 SAFE_XLA_FLAGS = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+INTERRUPTED_WHILE_STARTING = "vqloco: stopped by SIGINT while starting; nothing was written"
+
+
+def started_as_cli() -> bool:
+  """Whether this process is the ``vqloco`` command (the console script or ``python -m vqloco.cli``)."""
+  argv = getattr(sys, "orig_argv", sys.argv)
+  return any(Path(a).name == "vqloco" or a == "vqloco.cli" for a in argv[:4])
 CPU_DEVICES_ENV_VAR = "VQLOCO_CPU_DEVICES"
 FORCE_DEVICES_FLAG = "--xla_force_host_platform_device_count"
 

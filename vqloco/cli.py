@@ -27,6 +27,7 @@ stop at once, leaving no half-written file.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -199,7 +200,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         camera=render.CameraConfig(target=args.follow),
     )
   except render.RenderingUnavailableError as err:
-    print(f"vqloco: error: {err}", file=sys.stderr)
+    print(f"vqloco render: error: {_one_line(err)}", file=sys.stderr)
     return 2
   print(f"rendered {result['frames']} frames ({result['seconds']:.2f} s, ended: {result['ended']}) of "
         f"{result['clip']} at checkpoint {result['checkpoint_step']}: joint RMSE "
@@ -461,8 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
 # Errors a command raises for bad input or a failing file system: their message is the whole story.
 EXPECTED_ERRORS = (OSError, ValueError, RuntimeError)
 _INPUT_ARGS = ("paths", "inputs", "library", "eval_json", "run_dir", "stage1_run", "stage1", "demos", "path",
-               "config", "clips", "out")
-_FLAG_INPUTS = ("stage1", "demos", "path", "config", "clips", "out")  # given as --NAME VALUE
+               "config", "clips", "out", "json", "report", "plot")
+_FLAG_INPUTS = ("stage1", "demos", "path", "config", "clips", "out", "json", "report", "plot")  # --NAME VALUE
 MAX_MESSAGE = 600  # characters of an error message shown on its one line
 
 
@@ -490,7 +491,7 @@ def _inputs(args: argparse.Namespace) -> str:
 
 def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
   """The one line of a command stopped at once by a signal; returns 130 / 143."""
-  signum = getattr(err, "signum", interrupt.signal.SIGINT)
+  signum = getattr(err, "signum", signal.SIGINT)
   note = "temporary files were removed; files already written are complete"
   if args.command in ("train-imitation", "train-gait"):
     note = f"{args.out} continues from its last checkpoint with --resume"
@@ -499,7 +500,13 @@ def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-  args = build_parser().parse_args(argv)
+  try:
+    args = build_parser().parse_args(argv)
+  except KeyboardInterrupt:
+    from vqloco import _runtime  # noqa: PLC0415
+
+    print(_runtime.INTERRUPTED_WHILE_STARTING, file=sys.stderr)
+    return interrupt.exit_code(signal.SIGINT)
   name = _command_name(args)
   try:
     with interrupt.signals_raise():
@@ -518,8 +525,9 @@ def main(argv: list[str] | None = None) -> int:
   except Exception as err:  # noqa: BLE001  (any other exception is a bug: one line, the traceback on --debug)
     if args.debug:
       raise
-    print(f"vqloco {name}: unexpected {type(err).__name__}: {_one_line(err)} (input: {_inputs(args)}); rerun "
-          "with --debug for the traceback", file=sys.stderr)
+    text = _one_line(err)
+    print(f"vqloco {name}: unexpected {type(err).__name__}{': ' + text if text else ''} (input: {_inputs(args)}); "
+          "rerun with --debug for the traceback", file=sys.stderr)
     return 1
 
 

@@ -16,6 +16,10 @@ import numpy as np
 from vqloco import envs
 
 
+MAX_ENVS = 4096  # envs of the stance check (memory grows with the batch)
+MAX_SECONDS = 60.0  # simulated seconds of the stance check
+
+
 @dataclasses.dataclass(frozen=True)
 class DemoConfig:
   """Attributes: num_envs (batch), seconds (simulated), joint_noise (rad, initial perturbation), seed."""
@@ -24,6 +28,14 @@ class DemoConfig:
   seconds: float = 2.0
   joint_noise: float = 0.1
   seed: int = 0
+
+  def __post_init__(self):
+    if isinstance(self.num_envs, bool) or not isinstance(self.num_envs, int) or not 1 <= self.num_envs <= MAX_ENVS:
+      raise ValueError(f"DemoConfig.num_envs (--num-envs) must be an int in [1, {MAX_ENVS}], got {self.num_envs!r}")
+    if not 0 < self.seconds <= MAX_SECONDS:
+      raise ValueError(f"DemoConfig.seconds (--seconds) must be in (0, {MAX_SECONDS:g}] s, got {self.seconds!r}")
+    if not 0 <= self.joint_noise < 1:
+      raise ValueError(f"DemoConfig.joint_noise must be in [0, 1) rad, got {self.joint_noise!r}")
 
 
 def run_stand_demo(config: DemoConfig, print_fn=print) -> dict:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from vqloco import fileio
+from vqloco.validate import outputs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,14 +157,34 @@ def _markdown(summary: dict[str, Any]) -> str:
   return "\n".join(lines)
 
 
+DEMO_MARKER = ".vqloco_demo"  # written first into a demo's folder: only such a folder is replaced
+
+
+def check_demo_folder(out_dir: str | Path) -> Path:
+  """``out_dir`` if the demo may write there: a new or empty folder, or an earlier demo's (it holds
+  :data:`DEMO_MARKER` or a demo's ``summary.md``). The demo replaces its ``stage1/`` and ``stage2/`` runs, so
+  any other folder is refused rather than have a user's runs of those names deleted.
+
+  Raises:
+    NotADirectoryError / PermissionError: not a folder, or not writable. FileExistsError: a folder holding
+      other files.
+  """
+  out = outputs.check_output_folder(out_dir, "--out")
+  if out.is_dir() and any(out.iterdir()) and not ((out / DEMO_MARKER).exists() or (out / "summary.md").exists()):
+    raise FileExistsError(f"--out {out} holds files that are not an earlier demo's; the demo replaces stage1/ and "
+                          "stage2/ there, so give it a new or empty folder")
+  return out
+
+
 def run_story(config: StoryConfig, print_fn: Callable[[str], None] = print) -> dict[str, Any]:
   """Runs the whole demo (module docstring) into ``config.out_dir``; returns the summary dict."""
   from vqloco.commands import stick_rollout  # noqa: PLC0415
   from vqloco.motion import builtin  # noqa: PLC0415
 
   start = time.perf_counter()
-  out = Path(config.out_dir)
+  out = check_demo_folder(config.out_dir)
   out.mkdir(parents=True, exist_ok=True)
+  (out / DEMO_MARKER).touch()
   for name in ("stage1", "stage2"):  # a fresh story: runs from an earlier demo are replaced
     if (out / name).exists():
       import shutil  # noqa: PLC0415

@@ -307,4 +307,7 @@ def load_stick_commands(
   an implausible one, :func:`load_marker_trajectory`)."""
   if str(source) in _SCRIPTS:
     return stick_commands(scripted_markers(str(source)), config)
+  if not Path(source).exists():
+    raise FileNotFoundError(f"stick path {str(source)!r} is neither a scripted path {list(SCRIPTED_PATHS)} nor an "
+                            "existing marker file")
   return stick_commands(load_marker_trajectory(source, force), config)

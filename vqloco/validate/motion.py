@@ -23,6 +23,7 @@ FPS_HARD_RANGE = (1.0, 10_000.0)  # fps beyond which the per-frame computations 
 JOINT_LIMIT_MARGIN = 1.0  # rad beyond the MJCF joint range still accepted (real clips: 0.86)
 MAX_ROOT_SPEED = 10.0  # m/s, root speed no clip should have (real clips: <= 4.5; a greyhound ~18)
 ROOT_HEIGHT_RANGE = (0.05, 1.5)  # m, plausible median root height (the Max stands at 0.32)
+HARD_MAX_COORDINATE = 1e5  # m, root coordinates beyond which float32 physics and the statistics overflow
 
 
 def check_frame_rate(fps: float, where: str, force: bool = False) -> None:
@@ -64,8 +65,13 @@ def check_joint_angles(joint_pos: np.ndarray, where: str, force: bool = False) -
 
 
 def check_root_motion(root_pos: np.ndarray, fps: float, where: str, force: bool = False) -> None:
-  """Checks [T, 3] root positions (m) at ``fps``: speed below :data:`MAX_ROOT_SPEED`, median height in
-  :data:`ROOT_HEIGHT_RANGE`."""
+  """Checks [T, 3] root positions (m) at ``fps``: coordinates within :data:`HARD_MAX_COORDINATE` (not
+  forcible), speed below :data:`MAX_ROOT_SPEED`, median height in :data:`ROOT_HEIGHT_RANGE`."""
+  far = np.abs(root_pos).max(axis=1)
+  if far.max() > HARD_MAX_COORDINATE:
+    frame = int(np.argmax(far))
+    raise ValueError(f"{where}: root coordinate {far[frame]:.4g} m at frame {frame} is beyond "
+                     f"{HARD_MAX_COORDINATE:g} m, where vqloco's float32 physics works")
   speed = np.linalg.norm(np.diff(root_pos, axis=0), axis=1) * fps
   if len(speed) and speed.max() > MAX_ROOT_SPEED:
     frame = int(np.argmax(speed))
