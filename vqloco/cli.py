@@ -136,8 +136,9 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
   from vqloco.training import imitation, policy_io  # noqa: PLC0415
   from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = run_dirs.check_resumable(args.out) if args.resume else Path(args.out)
-  run_dirs.check_training_run_dir(out, args.resume)
+  out = run_dirs.check_training_run_dir(args.out, args.resume, run_dirs.STAGE1)
+  if args.resume:
+    run_dirs.check_resumable(out)
   saved = out / "config.json"
   if args.resume and saved.is_file() and args.config is None and not args.set:
     run = policy_io.load_run_config(out)  # continue with the run's own config
@@ -230,8 +231,9 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait, gait_config, policy_io  # noqa: PLC0415
   from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = run_dirs.check_resumable(args.out) if args.resume else Path(args.out)
-  run_dirs.check_training_run_dir(out, args.resume)
+  out = run_dirs.check_training_run_dir(args.out, args.resume, run_dirs.STAGE2)
+  if args.resume:
+    run_dirs.check_resumable(out)
   run_dirs.check_trained_run(args.stage1, run_dirs.STAGE1, "--stage1")
   if args.resume and (out / "config.json").is_file() and args.config is None and not args.set:
     run = gait.load_gait_run_config(out)  # continue with the run's own config

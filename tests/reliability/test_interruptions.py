@@ -53,6 +53,7 @@ def assert_same_run(a, b) -> None:
     np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
   metrics_a, metrics_b = logging_lib.read_metrics(a), logging_lib.read_metrics(b)
   np.testing.assert_array_equal(metrics_a["step"], metrics_b["step"])
+  assert set(metrics_a) - set(TIMING) == set(metrics_b) - set(TIMING)
   for key in set(metrics_a) - set(TIMING):
     np.testing.assert_array_equal(metrics_a[key], metrics_b[key], err_msg=key)
 
@@ -93,7 +94,7 @@ def test_sigint_saves_a_checkpoint_and_summary_and_exits_130(stage1_stopped):
 
 def test_the_resumed_run_equals_the_uninterrupted_one(stage1_stopped, stage1_run, capsys):
   run, _, _, _ = stage1_stopped
-  got = run_cli(["train-imitation", "--out", run, "--resume", "--iterations", "2"], capsys)
+  got = run_cli(["train-imitation", "--out", run, "--resume", "--iterations", "2", "--eval-every", "0"], capsys)
   assert got.rc == 0 and not got.err_lines, got.err_lines
   assert checkpoint.all_steps(run) == [1, 2]
   assert_same_run(run, stage1_run)
@@ -108,7 +109,7 @@ def test_a_damaged_latest_checkpoint_is_reported_and_the_resume_still_equal(stag
   damaged = tmp_path / "damaged"
   shutil.copytree(run, damaged)
   _flip_bytes(checkpoint.step_dir(damaged, 2))
-  got = run_cli(["train-imitation", "--out", damaged, "--resume", "--iterations", "2"], capsys)
+  got = run_cli(["train-imitation", "--out", damaged, "--resume", "--iterations", "2", "--eval-every", "0"], capsys)
   assert got.rc == 0, got.err_lines
   assert len(got.err_lines) == 1, got.err_lines
   assert got.err_lines[0].startswith("vqloco: warning: checkpoint step 2 of "), got.err_lines
@@ -166,10 +167,19 @@ def test_sigterm_in_any_other_command_is_one_line_and_leaves_no_partial_file(tmp
                unchanged=tmp_path)
 
 
-def test_a_second_signal_in_training_stops_at_once(stage1_run, tmp_path, monkeypatch, capsys):
-  """Ctrl-C twice: the run stops without the final save; --resume continues from the last checkpoint."""
+def test_a_second_signal_in_training_stops_at_once(tmp_path, monkeypatch, capsys):
+  """Ctrl-C twice (here while the run folder is being set up): the command stops at once with one line, and
+  what it wrote is a run folder --resume continues."""
+  prepare = checkpoint.prepare_run_dir
+
+  def prepare_then_signal_twice(*args, **kwargs):
+    step = prepare(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGINT)
+    os.kill(os.getpid(), signal.SIGINT)
+    return step
+
+  monkeypatch.setattr(checkpoint, "prepare_run_dir", prepare_then_signal_twice)
   run = tmp_path / "run"
-  _signal_after(monkeypatch, 1, signal.SIGINT, times=2)
   expect_error(["train-imitation", "--out", run, "--iterations", "2"] + STAGE1_ARGS, capsys, CATEGORY,
                rf"vqloco train-imitation: stopped at once by SIGINT; {run} continues from its last checkpoint "
                "with --resume", rc=130)

@@ -74,11 +74,14 @@ def test_train_imitation_resume_refuses_a_mismatch(stage1_run, stage2_run, tmp_p
   expect_error(["train-imitation", "--out", run, "--resume", "--clips", "builtin:stand"], capsys, RUNS,
                r"trained on clips", unchanged=run)
   gait = _copy(stage2_run, tmp_path, "gait")
-  expect_error(["train-imitation", "--out", gait, "--resume"], capsys, RUNS, r"missing field\(s\) \['clips'\]",
+  expect_error(["train-imitation", "--out", gait, "--resume"], capsys, RUNS,
+               r"cannot resume .*gait: it holds a stage-2 \(train-gait\) run, and train-imitation continues "
+               r"stage-1 runs",
                unchanged=gait)
   broken = _copy(stage1_run, tmp_path, "broken")
   (broken / "config.json").write_text("{\"format\": 1,")
-  expect_error(["train-imitation", "--out", broken, "--resume"], capsys, RUNS, r"is not valid JSON", unchanged=broken)
+  expect_error(["train-imitation", "--out", broken, "--resume"], capsys, RUNS, r"config.json is not readable JSON",
+               unchanged=broken)
 
 
 def test_train_imitation_refuses_unusable_out_paths(tmp_path, capsys):
@@ -213,12 +216,12 @@ def test_train_gait_refuses_bad_run_folders(stage1_run, stage2_run, demos_file, 
   expect_error(_train2(stage1_run, demos_file, gait), capsys, RUNS, r"already holds a run", unchanged=gait)
   stage1 = _copy(stage1_run, tmp_path, "stage1_as_out")
   expect_error(_train2(stage1_run, demos_file, stage1, "--resume"), capsys, RUNS,
-               r"kind None, expected 'gait_activation' \(not a train-gait run\)", unchanged=stage1)
+               r"it holds a stage-1 \(train-imitation\) run, and train-gait continues stage-2 runs", unchanged=stage1)
   too_many = jax.device_count() + 1
   expect_error(_train2(stage1_run, demos_file, tmp_path / "new", "--set", f"ppo.num_devices={too_many}"), capsys,
                ARGS, rf"only {jax.device_count()} devices exist", absent=tmp_path / "new")
   expect_error(_train2(stage1_run, demos_file, tmp_path / "new", "--set", "amp.bogus=1"), capsys, ARGS,
-               r"unknown config key", absent=tmp_path / "new")
+               r"unknown gait config key 'amp.bogus'", absent=tmp_path / "new")
 
 
 # --------------------------------------------------------------------- evaluate, render, record-demos

@@ -33,16 +33,21 @@ def _scale(columns, factor):
   return mutate
 
 
+def _still(seconds: float, rows: int) -> np.ndarray:
+  """A stick held still at walking height for ``seconds``."""
+  t = np.linspace(0.0, seconds, rows)
+  return np.c_[t, np.zeros((rows, 2)), np.full(rows, 0.3)]
+
+
 CSV_CASES = [
     ("time_in_ms", _scale([0], 1000.0), r"samples are 8\.33\d s apart .* milliseconds"),
-    ("time_in_minutes", _scale([0], 1 / 60.0), r"samples are 0\.000138\d* s apart"),
+    ("time_in_minutes", _scale([0], 1 / 60.0), r"samples are 0\.000139 s apart \(7194 Hz\)"),
     ("positions_in_mm", _scale([1, 2], 1000.0), r"the stick moves at 8\d\d(\.\d+)? m/s .* mm or cm"),
     ("positions_in_cm", _scale([1, 2], 100.0), r"the stick moves at 8\d(\.\d+)? m/s"),
     ("height_in_mm", _scale([3], 1000.0), r"stick heights span 29\d.* outside -0.5-3 m"),
     ("one_hertz", lambda m: m[::120], r"samples are 1 s apart \(1 Hz\)"),
-    ("two_hours", lambda m: np.c_[m[:, 0] * 600.0, m[:, 1:]], r"the recording lasts 7200 s, longer than the 3600 s"),
-    ("twenty_minutes", lambda m: np.c_[np.linspace(0, 1200, len(m) * 8), np.repeat(m[:, 1:], 8, 0) * 0 + 0.3],
-     r"the recording lasts 1200 s \(more than 600 s\)"),
+    ("two_hours", lambda m: _still(7200.0, 75601), r"the recording lasts 7200 s, longer than the 3600 s"),
+    ("twenty_minutes", lambda m: _still(1200.0, 24001), r"the recording lasts 1200 s \(more than 600 s\)"),
     ("time_backwards", lambda m: m[::-1], r"column t must be strictly increasing"),
     ("time_repeated", lambda m: np.r_[m[:10], m[9:]], r"column t must be strictly increasing"),
     ("nan_position", lambda m: np.where(np.arange(m.size).reshape(m.shape) == 41, np.nan, m), r"non-finite values"),

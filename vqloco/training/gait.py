@@ -246,7 +246,7 @@ def train_gait_activation(
   """
   iterations, seconds = imitation._budget(config, iterations, minutes)  # noqa: SLF001
   run_dir = Path(run_dir)
-  run_dirs.check_training_run_dir(run_dir, resume)
+  run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE2)
   run_dirs.check_trained_run(stage1_run, run_dirs.STAGE1, "stage-1 run")
   stage1 = _Stage1(Path(stage1_run), policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)

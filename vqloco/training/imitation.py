@@ -340,7 +340,7 @@ def train_imitation(
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
   run_dir = Path(run_dir)
-  run_dirs.check_training_run_dir(run_dir, resume)
+  run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE1)
   check_local_devices(config.ppo)
   env_cfg = env_config_for(config, env_config)
   clip_list, sources = _run_clips(run_dir, clips, resume, force)

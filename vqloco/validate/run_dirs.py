@@ -37,8 +37,9 @@ def run_outputs_present(run_dir: Path) -> list[str]:
   return [name for name in _names()[1] if (run_dir / name).exists()]
 
 
-def check_training_run_dir(run_dir: str | os.PathLike, resume: bool) -> Path:
-  """Checks that a training run may write ``run_dir`` (module docstring); returns it.
+def check_training_run_dir(run_dir: str | os.PathLike, resume: bool, kind: str | None = None) -> Path:
+  """Checks that a training run (of ``kind``, :data:`STAGE1` / :data:`STAGE2`, when given) may write
+  ``run_dir`` (module docstring); returns it.
 
   ``resume=True`` continues the run in the folder, or starts one when the folder holds none (the library's
   "resume if there is something to resume"); the CLI's ``--resume`` adds :func:`check_resumable`.
@@ -46,7 +47,7 @@ def check_training_run_dir(run_dir: str | os.PathLike, resume: bool) -> Path:
   Raises:
     NotADirectoryError / PermissionError: not a folder, or not writable.
     FileExistsError: a fresh run into a folder holding a run (or the files of one).
-    ValueError: a resume of a folder with run files but no ``config.json``.
+    ValueError: a resume of a folder with run files but no ``config.json``, or of a run of the other kind.
   """
   run_dir = Path(run_dir)
   outputs.check_output_folder(run_dir, "run directory")
@@ -61,7 +62,23 @@ def check_training_run_dir(run_dir: str | os.PathLike, resume: bool) -> Path:
   if not resume and present:
     raise FileExistsError(f"{run_dir} holds {present} of an earlier run but no {config_name}; choose a fresh "
                           "--out (nothing there was changed)")
+  if resume and has_config and kind is not None:
+    found = run_kind(_read_config(run_dir, "run directory"))
+    if found != kind:
+      raise ValueError(f"cannot resume {run_dir}: it holds a {found} ({_COMMAND[found]}) run, and "
+                       f"{_COMMAND[kind]} continues {kind} runs")
   return run_dir
+
+
+def _read_config(run_dir: Path, what: str) -> dict:
+  config_path = run_dir / _names()[0]
+  try:
+    config = json.loads(config_path.read_text())
+  except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+    raise ValueError(f"{what} {run_dir}: {config_path.name} is not readable JSON ({err})") from err
+  if not isinstance(config, dict):
+    raise ValueError(f"{what} {run_dir}: {config_path.name} is not a JSON object")
+  return config
 
 
 def check_resumable(run_dir: str | os.PathLike) -> Path:
@@ -103,17 +120,10 @@ def check_trained_run(run_dir: str | os.PathLike, kind: str, what: str = "run di
     raise NotADirectoryError(f"{what} {run_dir} is a file; expected a {_COMMAND[kind]} run folder")
   if not run_dir.is_dir():
     raise FileNotFoundError(f"{what} {run_dir} does not exist")
-  config_path = run_dir / checkpoint.RUN_CONFIG_FILE
-  if not config_path.is_file():
+  if not (run_dir / checkpoint.RUN_CONFIG_FILE).is_file():
     raise FileNotFoundError(f"{what} {run_dir} has no {checkpoint.RUN_CONFIG_FILE}: not a {_COMMAND[kind]} run "
                             "folder")
-  try:
-    config = json.loads(config_path.read_text())
-  except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-    raise ValueError(f"{what} {run_dir}: {checkpoint.RUN_CONFIG_FILE} is not readable JSON ({err})") from err
-  if not isinstance(config, dict):
-    raise ValueError(f"{what} {run_dir}: {checkpoint.RUN_CONFIG_FILE} is not a JSON object")
-  found = run_kind(config)
+  found = run_kind(_read_config(run_dir, what))
   if found != kind:
     raise ValueError(f"{what} {run_dir} is a {found} ({_COMMAND[found]}) run; expected a {kind} "
                      f"({_COMMAND[kind]}) run")
