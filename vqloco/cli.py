@@ -531,6 +531,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"vqloco {name}: unexpected {type(err).__name__}{': ' + text if text else ''} (input: {_inputs(args)}); "
           "rerun with --debug for the traceback", file=sys.stderr)
     return 1
+  finally:
+    from vqloco import _runtime  # noqa: PLC0415
+
+    if _runtime.started_as_cli():  # the command is over: a signal while the process exits keeps its status
+      interrupt.ignore_stop_signals()
 
 
 if __name__ == "__main__":

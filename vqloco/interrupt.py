@@ -93,6 +93,13 @@ def stop_on_signals(signals=STOP_SIGNALS) -> Iterator[StopRequest]:
     yield request
 
 
+def ignore_stop_signals(signals=STOP_SIGNALS) -> None:
+  """Ignores ``signals`` from now on (main thread only): for a process whose work is done and saved."""
+  if _in_main_thread():
+    for s in signals:
+      signal.signal(s, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def signals_raise(signals=STOP_SIGNALS) -> Iterator[None]:
   """Within the block each of ``signals`` raises :class:`StopNow` (SIGINT as a KeyboardInterrupt subclass)."""

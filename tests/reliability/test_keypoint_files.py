@@ -109,6 +109,8 @@ NPZ_CASES = [
      r"gait must be \[T=33\] ints in \[0, 5\)"),
     ("gait_wrong_length", _with(gait=np.zeros(5, np.int8)), r"gait must be \[T=33\]"),
     ("gait_float", _with(gait=lambda a: np.zeros(len(a["positions"]))), r"'gait' must hold integer gait indices"),
+    ("y_up_read_as_z_up", _with(positions=lambda a: a["positions"][..., [0, 2, 1]] * np.array([1, 1, -1])),
+     r"the toes are not below the leg roots .* is the up axis Y"),
 ]
 
 

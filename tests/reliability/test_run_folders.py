@@ -103,12 +103,13 @@ CONFIG_CASES = [
     ("bad_toml", lambda t: ["--config", _write(t / "c.toml", "seed = = 1")], r"not valid TOML"),
     ("bad_json", lambda t: ["--config", _write(t / "c.json", "{\"seed\": }")], r"not valid JSON"),
     ("json_list", lambda t: ["--config", _write(t / "c.json", "[1, 2]")], r"expected an object of config sections"),
-    ("config_is_a_folder", lambda t: ["--config", t], r"config"),
+    ("config_is_a_folder", lambda t: ["--config", t], r"config file .* is a directory; expected a .toml or .json"),
+    ("config_binary", lambda t: ["--config", _write_bytes(t / "c.toml", bytes(range(256)))], r"not valid TOML"),
     ("unknown_key", lambda t: ["--set", "bogus=1"], r"unknown config key 'bogus'"),
     ("wrong_type", lambda t: ["--set", "num_envs=many"], r"ppo.num_envs: expected an integer"),
     ("negative_envs", lambda t: ["--set", "num_envs=-4"], r"ppo.num_envs: expected an integer >= 1"),
     ("minibatches_split", lambda t: ["--set", "num_minibatches=3"], r"ppo.num_minibatches"),
-    ("set_without_value", lambda t: ["--set", "seed"], r"seed"),
+    ("set_without_value", lambda t: ["--set", "seed"], r"override 'seed': expected the form key=value"),
     ("unknown_env_key", lambda t: ["--set", "env.no_such=1"], r"unknown config key env.no_such"),
     ("iterations_zero", lambda t: ["--iterations", "0"], r"iterations must be an int >= 1"),
     ("minutes_zero", lambda t: ["--minutes", "0"], r"minutes must be > 0"),
@@ -117,7 +118,9 @@ CONFIG_CASES = [
     ("clips_no_match", lambda t: ["--clips", "builtin:nothing_*"], r"matches no built-in clip"),
     ("clips_twice", lambda t: ["--clips", "builtin:stand", "builtin:stand"], r"names must be unique"),
     ("clips_missing_file", lambda t: ["--clips", t / "none.npz"], r"no such motion file"),
-    ("unknown_bundled_config", lambda t: ["--config", "stage9_gpu"], r"config file not found|stage9_gpu"),
+    ("unknown_bundled_config", lambda t: ["--config", "stage9_gpu"],
+     r"config file not found: stage9_gpu \(bundled configs: stage1_cpu, stage2_cpu\)"),
+    ("cpu_devices_zero", lambda t: ["--cpu-devices", "0"], r"cpu devices: expected an integer >= 1"),
 ]
 
 
@@ -126,11 +129,18 @@ def _write(path, text):
   return path
 
 
+def _write_bytes(path, data):
+  path.write_bytes(data)
+  return path
+
+
 @pytest.mark.parametrize("name, args, message", CONFIG_CASES, ids=[c[0] for c in CONFIG_CASES])
 def test_train_imitation_refuses_a_bad_config_before_writing(tmp_path, capsys, name, args, message):
   run = tmp_path / "run"
   extra = args(tmp_path)
-  argv = ["train-imitation", "--out", run, *STAGE1_SETS, *extra]
+  global_args = extra[:2] if extra[:1] == ["--cpu-devices"] else []
+  extra = extra[len(global_args):]
+  argv = [*global_args, "train-imitation", "--out", run, *STAGE1_SETS, *extra]
   if "--iterations" not in extra and "--minutes" not in extra:
     argv += ["--iterations", "1"]
   expect_error(argv, capsys, ARGS, message, absent=run)
@@ -347,3 +357,27 @@ def test_demo_and_motions_refuse_bad_outputs(stage1_run, tmp_path, capsys):
   ]
   for argv, category, message in cases:
     expect_error(argv, capsys, category, message, unchanged=occupied)
+
+
+def test_a_batch_two_cpu_devices_cannot_split_writes_nothing(tmp_path):
+  """`vqloco --cpu-devices 2 train-imitation` with 3 envs (a fresh process: the device count is fixed at JAX's
+  start) fails before the run folder exists, so the corrected rerun is not refused as "already holds a run"."""
+  import os
+  import subprocess
+  import sys
+  from pathlib import Path
+
+  from tests.reliability.conftest import tally
+
+  repo = Path(__file__).resolve().parents[2]
+  run = tmp_path / "run"
+  env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")]))}
+  argv = [sys.executable, "-m", "vqloco.cli", "--cpu-devices", "2", "train-imitation", "--out", str(run),
+          "--iterations", "1", "--set", "num_envs=3", "--set", "unroll_length=4", "--set", "num_minibatches=1"]
+  done = subprocess.run(argv, cwd=repo, env=env, capture_output=True, text=True, timeout=120)  # imports: ~15 s
+  lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+  assert done.returncode == 2 and len(lines) == 1, done.stderr
+  assert lines[0].startswith("vqloco train-imitation: error: config ppo.num_envs: expected a multiple of the number "
+                             "of devices (2), got 3"), lines[0]
+  assert not run.exists()
+  tally(ARGS, "clear error")

@@ -18,10 +18,13 @@ def resolve_config(name_or_path: str | Path) -> Path:
 
   Raises:
     FileNotFoundError: neither a file nor a bundled config name (the message lists the bundled names).
+    IsADirectoryError: a folder.
   """
   path = Path(name_or_path)
   if path.is_file():
     return path
+  if path.is_dir():
+    raise IsADirectoryError(f"config file {path} is a directory; expected a .toml or .json file")
   bundled = CONFIG_DIR / f"{name_or_path}.toml"
   if path.suffix == "" and bundled.is_file():
     return bundled

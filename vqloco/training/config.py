@@ -261,7 +261,7 @@ def read_config_file(config_file: str | Path) -> dict[str, Any]:
       values = tomllib.loads(path.read_text())
     else:
       values = json.loads(path.read_text())
-  except ValueError as e:  # json.JSONDecodeError and tomllib.TOMLDecodeError are ValueErrors
+  except ValueError as e:  # json.JSONDecodeError, tomllib.TOMLDecodeError and UnicodeDecodeError are ValueErrors
     raise ValueError(f"config file {path}: not valid {kind}: {e}") from e
   if not isinstance(values, dict):
     raise ValueError(f"config file {path}: expected an object of config sections, got {type(values).__name__}")
