@@ -27,9 +27,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from vqloco import fileio, interrupt
+from vqloco import fileio, interrupt, paths
 from vqloco import robot as robot_lib
 from vqloco.envs import base
 from vqloco.envs import imitation as imitation_env
@@ -128,8 +129,8 @@ def _run_clips(
 
 
 def read_run_clips(run_dir: str | Path) -> list[clip_lib.MotionClip]:
-  """The clips a run trained on (``run_dir/clips.npz``)."""
-  path = Path(run_dir) / policy_io.CLIPS_FILE
+  """The clips a run trained on (``run_dir/clips.npz``; ``run_dir`` may be ``pretrained:NAME``)."""
+  path = paths.resolve_run_dir(run_dir) / policy_io.CLIPS_FILE
   if not path.is_file():
     raise FileNotFoundError(f"run clips not found: {path}")
   return clip_lib.read_clips_file(path)[0]
@@ -209,13 +210,16 @@ def _scalars(metrics: dict[str, Any]) -> dict[str, float]:
   return {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items()}
 
 
-def _eval_metrics(rows: list[dict[str, Any]], library) -> dict[str, float]:
-  """``eval/*``: means over clips, plus the normalized return per gait of the clips."""
-  out = {f"eval/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
-  by_gait: dict[str, list[float]] = {}
-  for c, row in enumerate(rows):
-    by_gait.setdefault(evaluate.clip_gait(library, c), []).append(row["normalized_return"])
-  out.update({f"eval/normalized_return_{g}": float(np.mean(v)) for g, v in by_gait.items()})
+def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: str) -> dict[str, float]:
+  """``<prefix>/*``: means over clips, the normalized return and success rate per gait class
+  (vqloco.training.evaluate.protocol_block) and the jump apex error."""
+  out = {f"{prefix}/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
+  block = evaluate.protocol_block(rows, classes)
+  for gait, row in block["by_gait"].items():
+    out[f"{prefix}/normalized_return_{gait}"] = row["normalized_return"]
+    out[f"{prefix}/success_rate_{gait}"] = row["success_rate"]
+  if "jump_apex_error_m" in block:
+    out[f"{prefix}/jump_apex_error_m"] = block["jump_apex_error_m"]
   return out
 
 
@@ -228,7 +232,10 @@ class _Loop:
     ppo = run.train.ppo
     self.steps_per_iteration = ppo.num_envs * ppo.unroll_length
     extra = extra or {}
-    self.meter = logging_lib.ThroughputMeter(env_steps=start * self.steps_per_iteration,
+    # a warm start (warm_start) continues another run's count of env steps at another batch size
+    self.env_step_offset = int(extra.get("env_steps", start * self.steps_per_iteration)) \
+        - start * self.steps_per_iteration
+    self.meter = logging_lib.ThroughputMeter(env_steps=self.env_steps(start),
                                              walltime_s=float(extra.get("walltime_s", 0.0)))
     self.logger = logging_lib.MetricsLogger(
         run_dir, resume_from_step=start if start else None, overwrite=not start
@@ -237,10 +244,10 @@ class _Loop:
     self.bar = logging_lib.ProgressBar(total, initial=0 if unit == "s" else start, keys=PROGRESS_KEYS,
                                        unit=unit, disable=None if progress else True)
     self.last_eval: dict[str, Any] | None = None
-    self.saved_step: int | None = start if start else None  # a resumed session starts at a saved step
+    self.saved_step: int | None = None  # the step saved last in this run directory (train_imitation sets it)
 
   def env_steps(self, iteration: int) -> int:
-    return iteration * self.steps_per_iteration
+    return iteration * self.steps_per_iteration + self.env_step_offset
 
   def save(self, state: Any, iteration: int, metrics: dict[str, float]) -> None:
     if self.saved_step == iteration:
@@ -251,10 +258,13 @@ class _Loop:
     self.saved_step = iteration
 
   def evaluate(self, state: Any) -> dict[str, float]:
-    learner = state.learner
-    rows = self.evaluator(learner.params, learner.normalizer)
-    metrics = _eval_metrics(rows, self.evaluator.env.library)
-    self.last_eval = {"metrics": metrics, "clips": dict(zip(self.evaluator.env.library.names, rows))}
+    """Runs every evaluator (``{log prefix: Evaluator}``) on the state's policy; the metrics of all."""
+    learner, metrics, clips = state.learner, {}, {}
+    for prefix, evaluator in self.evaluator.items():
+      rows = evaluator(learner.params, learner.normalizer)
+      metrics.update(_eval_metrics(rows, evaluator.gait_classes(), prefix))
+      clips[prefix] = dict(zip(evaluator.env.library.names, rows))
+    self.last_eval = {"metrics": metrics, "clips": clips["eval"] if len(clips) == 1 else clips}
     return metrics
 
   def close(self) -> None:
@@ -291,6 +301,33 @@ def _run_iterations(loop: _Loop, state: Any, start: int, iterations: int | None,
   return state, iteration, metrics
 
 
+def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, Any]]:
+  """``fresh`` (a new run's initial ``TrainState``) with the learner (parameters, optimizer, normaliser, EMA
+  statistics, key), the prioritized sampler's per-clip scores and the iteration of ``source_run``'s latest
+  checkpoint; the envs stay ``fresh``'s (any batch size). Returns (state, iteration, the source's extra
+  JSON with its wall time and env steps).
+
+  Raises:
+    FileNotFoundError: no such run or checkpoint.
+    ValueError: the source's networks, optimizer or clips differ from the new run's (shapes named).
+  """
+  source_run = Path(source_run)
+  saved, _ = checkpoint.load_checkpoint(source_run)
+  step = checkpoint.latest_step(source_run)
+  learner = policy_io.fill_like(fresh.learner, saved["learner"], f"{source_run} learner")
+  sampler = fresh.env_state.sampler
+  saved_sampler = jax.tree.map(lambda x: np.asarray(x)[0], saved["env_state"]["sampler"])  # same in every env
+  single = jax.tree.map(lambda x: x[0], sampler)
+  restored = policy_io.fill_like(single, saved_sampler, f"{source_run} sampler (same clips?)")
+  sampler = jax.tree.map(lambda new, old: jnp.broadcast_to(old, new.shape).astype(new.dtype), sampler, restored)
+  iteration = int(np.asarray(saved["iteration"]))
+  state = fresh.replace(learner=learner, env_state=fresh.env_state.replace(sampler=sampler),
+                        iteration=jnp.asarray(iteration, fresh.iteration.dtype))
+  extra = checkpoint.load_extra_json(source_run, step) or {}
+  return state, iteration, {"walltime_s": float(extra.get("walltime_s", 0.0)),
+                            "env_steps": int(extra.get("env_steps", 0)), "warm_start": str(source_run)}
+
+
 def train_imitation(
     config: TrainConfig,
     *,
@@ -302,6 +339,8 @@ def train_imitation(
     progress: bool = True,
     env_config: imitation_env.ImitationEnvConfig | None = None,
     eval_every: int | None = None,
+    eval_randomized_episodes: int = 0,
+    init_from: str | Path | None = None,
     force: bool = False,
     stop: interrupt.StopRequest | None = None,
 ) -> dict[str, Any]:
@@ -320,6 +359,12 @@ def train_imitation(
     progress: show the progress bar (when stderr is a terminal).
     env_config: env settings (default: the paper's); its action space is replaced by ``config``'s.
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
+    eval_randomized_episodes: with ``eval_every``, also evaluate under the evaluation protocol's
+      randomization (vqloco.training.evaluate.PROTOCOL_RANDOMIZATION) with this many episodes per clip,
+      logged as ``eval_randomized/*`` (0: only the nominal ``eval/*``).
+    init_from: a new run starts from this run directory's latest checkpoint (:func:`warm_start`: its
+      learner, sampler scores, iteration and wall time; fresh envs), e.g. to continue on another batch size
+      or device, or to branch an A/B from a trained run. Ignored when resuming ``run_dir`` itself.
     force: accept clips that fail the plausibility checks (vqloco.validate.motion).
     stop: when set (vqloco.interrupt.stop_on_signals: SIGINT / SIGTERM), training ends at the next
       iteration boundary; the state is saved as usual and the summary names the signal.
@@ -339,8 +384,12 @@ def train_imitation(
   eval_every = config.checkpoint_every if eval_every is None else eval_every
   if eval_every < 0:
     raise ValueError(f"eval_every must be >= 0, got {eval_every}")
+  if eval_randomized_episodes < 0:
+    raise ValueError(f"eval_randomized_episodes must be >= 0, got {eval_randomized_episodes}")
   run_dir = Path(run_dir)
   run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE1)
+  if init_from is not None:
+    run_dirs.check_trained_run(init_from, run_dirs.STAGE1, "--init-from")
   check_local_devices(config.ppo)
   env_cfg = env_config_for(config, env_config)
   clip_list, sources = _run_clips(run_dir, clips, resume, force)
@@ -355,19 +404,27 @@ def train_imitation(
   env = make_env(read_run_clips(run_dir), env_cfg)
   trainer = make_train(config, env, nets)
   extra = None
-  if start_step is None:
+  if start_step is None and init_from is not None:
+    state, start, extra = warm_start(trainer.init(jax.random.PRNGKey(config.seed)), init_from)
+  elif start_step is None:
     state, start = trainer.init(jax.random.PRNGKey(config.seed)), 0
   else:
     target = jax.eval_shape(trainer.init, jax.random.PRNGKey(config.seed))
     state, _, extra = checkpoint.restore_newest_intact(run_dir, target, expected_config=run.to_dict(),
                                                        config_defaults=RUN_CONFIG_DEFAULTS)
     start = int(jax.device_get(state.iteration))
-  evaluator = None
+  evaluator = {}
   if eval_every:
-    evaluator = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
-                                        physics=env.physics)
+    evaluator["eval"] = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
+                                                physics=env.physics)
+    if eval_randomized_episodes:
+      evaluator["eval_randomized"] = evaluate.make_evaluator(
+          env.library, env_cfg, nets, randomization=True, episodes=eval_randomized_episodes,
+          physics=env.physics)
   total = int(seconds) if seconds is not None else iterations
   loop = _Loop(run_dir, run, trainer, start, extra, evaluator, progress, total, "s" if seconds else "it")
+  if start_step is not None:
+    loop.saved_step = start  # resumed from that step: a stop before the next iteration has nothing new to save
   try:
     state, iteration, metrics = _run_iterations(loop, state, start, iterations, seconds, eval_every,
                                                 config.checkpoint_every, stop)

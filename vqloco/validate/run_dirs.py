@@ -106,16 +106,19 @@ def run_kind(config: dict) -> str:
 
 
 def check_trained_run(run_dir: str | os.PathLike, kind: str, what: str = "run directory") -> Path:
-  """Checks that ``run_dir`` is a ``kind`` run (:data:`STAGE1` / :data:`STAGE2`) with a complete checkpoint.
+  """Checks that ``run_dir`` (a path, or ``pretrained:NAME``: vqloco.paths.resolve_run_dir) is a ``kind`` run
+  (:data:`STAGE1` / :data:`STAGE2`) with a complete checkpoint, or a policy-only run directory (the shipped
+  skills' ``policy.npz``); returns its folder.
 
   Raises:
-    FileNotFoundError: no such folder, no ``config.json`` or no complete checkpoint.
+    FileNotFoundError: no such folder or pretrained name, no ``config.json``, or no complete checkpoint.
     NotADirectoryError: ``run_dir`` is a file.
     ValueError: an unreadable ``config.json`` or a run of the other kind.
   """
-  from vqloco.training import checkpoint  # noqa: PLC0415
+  from vqloco import paths  # noqa: PLC0415
+  from vqloco.training import checkpoint, policy_io  # noqa: PLC0415
 
-  run_dir = Path(run_dir)
+  run_dir = paths.resolve_run_dir(run_dir, "stage1" if kind == STAGE1 else "stage2")
   if run_dir.exists() and not run_dir.is_dir():
     raise NotADirectoryError(f"{what} {run_dir} is a file; expected a {_COMMAND[kind]} run folder")
   if not run_dir.is_dir():
@@ -127,6 +130,6 @@ def check_trained_run(run_dir: str | os.PathLike, kind: str, what: str = "run di
   if found != kind:
     raise ValueError(f"{what} {run_dir} is a {found} ({_COMMAND[found]}) run; expected a {kind} "
                      f"({_COMMAND[kind]}) run")
-  if checkpoint.latest_step(run_dir) is None:
+  if checkpoint.latest_step(run_dir) is None and not (run_dir / policy_io.POLICY_FILE).is_file():
     raise FileNotFoundError(f"{what} {run_dir} has no complete checkpoint yet (train it first, or resume it)")
   return run_dir
