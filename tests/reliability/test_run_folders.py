@@ -381,3 +381,21 @@ def test_a_batch_two_cpu_devices_cannot_split_writes_nothing(tmp_path):
                              "of devices (2), got 3"), lines[0]
   assert not run.exists()
   tally(ARGS, "clear error")
+
+
+def test_pretrained_names_are_checked_before_working(tmp_path, capsys):
+  """``pretrained:NAME`` wherever a run is read: an unknown name, a missing stage or a bad output is one line."""
+  cases = [
+      (["evaluate-imitation", "pretrained:nope", "--json", tmp_path / "e.json"], RUNS,
+       r"pretrained:nope: no such pretrained skill set; shipped: \['max'\]"),
+      (["evaluate-imitation", "pretrained:max", "--json", tmp_path], OUTPUTS, r"evaluation JSON .* is a directory"),
+      (["render", "pretrained:max", "--clip", "moonwalk", "--out", tmp_path / "v.mp4"], ARGS,
+       r"has no clip 'moonwalk'; its clips are \["),
+      (["record-demos", "pretrained:max", "--out", tmp_path], OUTPUTS, r"demos file .* is a directory"),
+      (["stick", "pretrained:max", "--path", "square", "--out", tmp_path / "o"], RUNS,
+       r"pretrained:max: the shipped skill set 'max' has no stage2 policy"),
+      (["train-gait", "--stage1", "pretrained:nope", "--demos", tmp_path / "d.npz", "--out", tmp_path / "g"], RUNS,
+       r"pretrained:nope: no such pretrained skill set"),
+  ]
+  for argv, category, message in cases:
+    expect_error(argv, capsys, category, message, absent=tmp_path / "e.json")
