@@ -378,7 +378,7 @@ def test_policy_only_run_directory_loads_the_same_policy(runs, tmp_path):
   with pytest.raises(ValueError, match="policy-only run directory"):
     policy_io.load_policy(shipped, step=2)
   (shipped / "policy.npz").write_bytes(b"not a zip")
-  with pytest.raises(ValueError, match="not a readable policy file"):
+  with pytest.raises(ValueError, match=r"policy file .*policy.npz: not a readable .npz archive \(no zip signature"):
     policy_io.load_policy(shipped)
 
 

@@ -26,9 +26,10 @@ _STAGE2_KIND = "gait_activation"  # vqloco.training.gait.RUN_KIND, the "kind" of
 
 
 def _names():
-  from vqloco.training import checkpoint, logging  # noqa: PLC0415  (checkpoint imports this module)
+  """(config file name, names of what a run writes after it), from the modules that write them."""
+  from vqloco.training import checkpoint, imitation, logging  # noqa: PLC0415  (they import this module)
 
-  return checkpoint.RUN_CONFIG_FILE, (checkpoint.CHECKPOINTS_DIR, logging.METRICS_CSV, "summary.json",
+  return checkpoint.RUN_CONFIG_FILE, (checkpoint.CHECKPOINTS_DIR, logging.METRICS_CSV, imitation.SUMMARY_FILE,
                                       logging.TB_DIR)
 
 
