@@ -3,7 +3,9 @@
 Importing vqloco sets a safe XLA-CPU default (unless ``XLA_FLAGS`` is set) and enables JAX's persistent
 compilation cache; both must happen before JAX initialises its backend, so import vqloco first.
 Without a display (and without ``MUJOCO_GL``) it picks headless EGL/OSMesa rendering for MuJoCo.
-It also imports ``mujoco.mjx`` once with its harmless "Failed to import warp" message silenced.
+The first import of ``mujoco.mjx`` (by vqloco or brax) prints without its harmless "Failed to import warp"
+message. Importing vqloco itself imports neither JAX nor MuJoCo, so the exported-policy runtime
+(vqloco.deploy) runs where JAX is not installed.
 """
 
 from vqloco import _runtime
@@ -11,8 +13,8 @@ from vqloco import _runtime
 _runtime.configure_xla_flags()
 _runtime.configure_compilation_cache()
 _runtime.configure_mujoco_gl()  # before mujoco is first imported: headless rendering without a display
-# brax imports mujoco.mjx, which prints "Failed to import warp" on machines without warp; import it quietly first.
-_runtime.import_mjx()
+# brax imports mujoco.mjx, which prints "Failed to import warp" on machines without warp; silence that import.
+_runtime.quiet_mjx_on_import()
 
 __version__ = "0.1.0"
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib.abc
+import importlib.util
 import io
 import os
 import platform
@@ -96,8 +98,19 @@ def set_cpu_devices(count: int) -> None:
   configure_xla_flags()
 
 
+CACHE_SETTINGS = {  # JAX config option -> value (besides the directory)
+    "jax_persistent_cache_min_compile_time_secs": 0.5,
+    "jax_persistent_cache_min_entry_size_bytes": 0,
+}
+
+
 def configure_compilation_cache() -> None:
-  """Enables JAX's persistent compilation cache in a per-user directory."""
+  """Enables JAX's persistent compilation cache in a per-user directory.
+
+  Before JAX is imported this only sets JAX's own environment variables (``JAX_COMPILATION_CACHE_DIR``, ...,
+  unless the user set them), so ``import vqloco`` does not import JAX: the exported-policy runtime
+  (vqloco.deploy) runs without it. Once JAX is imported the options are set through ``jax.config``.
+  """
   setting = os.environ.get("VQLOCO_JAX_CACHE", "")
   if setting.lower() in ("off", "0", "none"):
     return
@@ -106,11 +119,15 @@ def configure_compilation_cache() -> None:
     cache_dir.mkdir(parents=True, exist_ok=True)
   except OSError:
     return
+  options = {"jax_compilation_cache_dir": str(cache_dir), **CACHE_SETTINGS}
+  if "jax" not in sys.modules:
+    for name, value in options.items():
+      os.environ.setdefault(name.upper(), str(value))
+    return
   import jax  # noqa: PLC0415
 
-  jax.config.update("jax_compilation_cache_dir", str(cache_dir))
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+  for name, value in options.items():
+    jax.config.update(name, value)
 
 
 # Headless OpenGL backends in order of preference: (MUJOCO_GL value, library groups it needs: one library of
@@ -153,6 +170,12 @@ def configure_mujoco_gl() -> None:
     os.environ["MUJOCO_GL"] = backend
 
 
+def _print_without_warp_noise(text: str) -> None:
+  for line in text.splitlines():
+    if "warp" not in line:
+      print(line)
+
+
 def import_mjx():
   """Imports ``mujoco.mjx`` without its "Failed to import warp" noise and returns the module."""
   if "mujoco.mjx" in sys.modules:
@@ -160,7 +183,33 @@ def import_mjx():
   buffer = io.StringIO()
   with contextlib.redirect_stdout(buffer):
     import mujoco.mjx as mjx  # noqa: PLC0415
-  for line in buffer.getvalue().splitlines():
-    if "warp" not in line:
-      print(line)
+  _print_without_warp_noise(buffer.getvalue())
   return mjx
+
+
+class _QuietMjxFinder(importlib.abc.MetaPathFinder):
+  """Makes the first ``import mujoco.mjx`` anywhere (brax imports it too) print without the warp noise."""
+
+  def find_spec(self, name, path, target=None):
+    if name != "mujoco.mjx":
+      return None
+    sys.meta_path.remove(self)  # one-shot: later imports find the module in sys.modules
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.loader is None:
+      return spec
+    original = spec.loader.exec_module
+
+    def exec_module(module):
+      buffer = io.StringIO()
+      with contextlib.redirect_stdout(buffer):
+        original(module)
+      _print_without_warp_noise(buffer.getvalue())
+
+    spec.loader.exec_module = exec_module
+    return spec
+
+
+def quiet_mjx_on_import() -> None:
+  """Installs the hook that silences mujoco.mjx's warp noise on its first import (imports nothing now)."""
+  if "mujoco.mjx" not in sys.modules and not any(isinstance(f, _QuietMjxFinder) for f in sys.meta_path):
+    sys.meta_path.insert(0, _QuietMjxFinder())
