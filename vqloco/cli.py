@@ -15,6 +15,8 @@
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
   vqloco compare-gait A/eval.json B/eval.json --labels "Δq̇" "Δq" --out fig9_side_by_side.png
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
+  vqloco export RUN_DIR|pretrained:max --out DIR
+  vqloco sim2sim DIR [--clip NAME ... | --stick PATH] --json OUT [--latency-ms L] [--obs-noise S] [--randomization]
 """
 
 from __future__ import annotations
@@ -317,6 +319,89 @@ def _add_gait_commands(sub) -> None:
   stick.set_defaults(func=_cmd_stick)
 
 
+# ------------------------------------------------------------------------------ deployment (export, sim2sim)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+  from vqloco import export  # noqa: PLC0415
+
+  info = export.export_policy(args.target, args.out, stage=args.stage)
+  check = info["check"]
+  print(f"exported the stage-{info['stage']} policy of {info['run_dir']} (checkpoint {info['step']}) -> "
+        f"{info['out_dir']}: {', '.join(info['files'])}")
+  print(f"  agreement with JAX on {check['samples']} observations: NumPy max |Δaction| "
+        f"{check['numpy_max_abs_action_error']:.1e} (codes {check['numpy_code_agreement']:.3f}), ONNX Runtime "
+        f"{check['onnxruntime_max_abs_action_error']:.1e} (codes {check['onnxruntime_code_agreement']:.3f})")
+  return 0
+
+
+def _print_sim2sim(result: dict) -> None:
+  if "clips" in result:
+    print(f"{'clip':28s} {'gait':>5s} {'return native/mjx':>18s} {'success native/mjx':>19s} {'joint rmse':>12s}")
+    for name, row in result["clips"].items():
+      n, m = row["native"], row.get("mjx", {})
+      fmt = lambda key, x: f"{x.get(key, float('nan')):.3f}"  # noqa: E731
+      print(f"{name[:28]:28s} {row['gait']:>5s} {fmt('normalized_return', n):>8s} / {fmt('normalized_return', m):5s}"
+            f" {fmt('success_rate', n):>9s} / {fmt('success_rate', m):5s} {fmt('joint_rmse_rad', n):>6s} / "
+            f"{fmt('joint_rmse_rad', m)}")
+    for gait, entry in result["per_gait"].items():
+      print(f"  {gait:6s} normalized return native {entry['native_normalized_return']:.3f}"
+            + (f", MJX {entry['mjx_normalized_return']:.3f}, gap {entry['gap_normalized_return']:+.3f}"
+               if "mjx_normalized_return" in entry else ""))
+    return
+  for side in ("native", "mjx"):
+    if side in result:
+      shown = {k: v for k, v in result[side].items() if isinstance(v, (int, float)) or v is None}
+      print(f"{side}: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()))
+
+
+def _cmd_sim2sim(args: argparse.Namespace) -> int:
+  from vqloco.sim2sim import compare, native  # noqa: PLC0415
+
+  config = native.NativeConfig(
+      physics=args.physics, latency_s=args.latency_ms / 1000.0, obs_noise=args.obs_noise,
+      torque_speed_limit=args.torque_speed_limit, randomization=args.randomization, friction=args.friction,
+      threads=args.threads, seed=args.seed)
+  result = compare.run_sim2sim(args.export_dir, clips=args.clip, stick=args.stick, config=config,
+                               episodes=args.episodes, backend=args.backend, with_mjx=not args.no_mjx,
+                               run_dir=args.run, json_path=args.json)
+  _print_sim2sim(result)
+  print(f"wrote {args.json}")
+  return 0
+
+
+def _add_deploy_commands(sub) -> None:
+  exp = sub.add_parser("export", help="a trained policy as policy.onnx + policy.npz + policy.json (no JAX needed)")
+  exp.add_argument("target", help="run directory (stage 1 or 2) or pretrained:NAME")
+  exp.add_argument("--out", required=True, help="folder to write (new, empty or a previous export)")
+  exp.add_argument("--stage", type=int, choices=[1, 2], default=1,
+                   help="with pretrained:NAME, which shipped policy (1: the tracker, 2: the gait policy)")
+  exp.set_defaults(func=_cmd_export)
+
+  s2s = sub.add_parser("sim2sim", help="an exported policy in native MuJoCo next to its MJX numbers")
+  s2s.add_argument("export_dir", help="folder written by vqloco export")
+  task = s2s.add_mutually_exclusive_group()
+  task.add_argument("--clip", nargs="+", default=None, help="stage 1: clip names (default: every clip)")
+  task.add_argument("--stick", default=None, help="stage 2: square|stop_sit|run|jump|marker file (default: "
+                    "the Fig. 9 grid of evaluate-gait)")
+  s2s.add_argument("--json", required=True, help="JSON file to write")
+  s2s.add_argument("--latency-ms", type=float, default=0.0, help="action latency, ms (0-100)")
+  s2s.add_argument("--obs-noise", type=float, default=0.0, help="observation noise scale (1: legged_gym's)")
+  s2s.add_argument("--torque-speed-limit", action="store_true", help="motor torque-speed curve on")
+  s2s.add_argument("--randomization", action="store_true",
+                   help="the paper's friction, torque-limit and push randomization (both sides)")
+  s2s.add_argument("--friction", type=float, default=None, help="fixed floor friction (both sides)")
+  s2s.add_argument("--episodes", type=int, default=4, help="episodes per clip with --randomization")
+  s2s.add_argument("--physics", choices=["native", "training"], default="native",
+                   help="native: all collisions, default solver, 1 ms; training: the MJCF's MJX settings")
+  s2s.add_argument("--backend", choices=["numpy", "onnx"], default="numpy", help="policy runtime")
+  s2s.add_argument("--no-mjx", action="store_true", help="skip the MJX side")
+  s2s.add_argument("--run", default=None, help="the source run (default: policy.json's source.run_dir)")
+  s2s.add_argument("--threads", type=int, default=2, help="mujoco.batch threads")
+  s2s.add_argument("--seed", type=int, default=0)
+  s2s.set_defaults(func=_cmd_sim2sim)
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
@@ -400,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
   rend.add_argument("--no-shadows", action="store_true", help="faster software rendering")
   rend.set_defaults(func=_cmd_render)
   _add_gait_commands(sub)
+  _add_deploy_commands(sub)
   return parser
 
 

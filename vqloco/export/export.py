@@ -33,19 +33,21 @@ CHECK_SAMPLES = 256
 PRETRAINED_PREFIX = "pretrained:"
 
 
-def resolve_target(target: str | Path) -> Path:
-  """The run directory of ``target``: a path, or ``pretrained:NAME`` (a policy shipped with vqloco).
+def resolve_target(target: str | Path, stage: int = 1) -> Path:
+  """The run directory of ``target``: a path, or ``pretrained:NAME`` (the ``stage`` policy of a skill set
+  shipped with vqloco, vqloco.paths.resolve_run_dir).
 
   Raises:
-    FileNotFoundError: no such run directory, or no shipped policy of that name.
+    FileNotFoundError: no such run directory, or no shipped policy of that name and stage.
   """
   text = str(target)
   if text.startswith(PRETRAINED_PREFIX):
-    try:
-      from vqloco import pretrained  # noqa: PLC0415
-    except ImportError as err:
-      raise FileNotFoundError(f"{text}: this vqloco ships no pretrained policies (no vqloco.pretrained)") from err
-    return Path(pretrained.resolve(text))
+    from vqloco import paths  # noqa: PLC0415
+
+    resolver = getattr(paths, "resolve_run_dir", None)
+    if resolver is None:
+      raise FileNotFoundError(f"{text}: this vqloco ships no pretrained policies")
+    return Path(resolver(text, stage=f"stage{stage}"))
   path = Path(text)
   if not path.is_dir():
     raise FileNotFoundError(f"run directory not found: {path}")
@@ -211,8 +213,10 @@ def _prepare_out_dir(out_dir: Path) -> None:
   out_dir.mkdir(parents=True, exist_ok=True)
 
 
-def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = CHECK_SAMPLES) -> dict[str, Any]:
-  """Exports ``target`` (a run directory or ``pretrained:NAME``) into ``out_dir`` (module docstring).
+def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = CHECK_SAMPLES,
+                  stage: int = 1) -> dict[str, Any]:
+  """Exports ``target`` (a run directory, or ``pretrained:NAME`` whose ``stage`` policy is taken) into
+  ``out_dir`` (module docstring).
 
   Returns:
     ``{"out_dir", "stage", "files", "check": {...}}``.
@@ -221,7 +225,7 @@ def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = 
     FileNotFoundError: unknown run or missing run files; FileExistsError: ``out_dir`` holds other files;
     ValueError: a run the exporter cannot express (its message names what).
   """
-  run_dir, out_dir = resolve_target(target), Path(out_dir)
+  run_dir, out_dir = resolve_target(target, stage), Path(out_dir)
   kind, policy = load_run_policy(run_dir)
   arrays, selection, activation = policy_arrays(kind, policy, str(run_dir))
   spec = make_spec(kind, policy, run_dir, arrays, selection, activation)
