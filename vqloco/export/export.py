@@ -205,11 +205,11 @@ def check_agreement(reference_fn: Callable, candidates: dict[str, Callable], obs
 
 def _prepare_out_dir(out_dir: Path) -> None:
   if out_dir.exists() and not out_dir.is_dir():
-    raise FileExistsError(f"--out {out_dir} is a file, expected a folder")
+    raise ValueError(f"--out {out_dir} is a file, expected a folder")
   if out_dir.is_dir():
     others = sorted(p.name for p in out_dir.iterdir() if p.name not in EXPORT_FILES)
     if others:
-      raise FileExistsError(f"--out {out_dir} holds other files {others[:5]}; give a new or empty folder")
+      raise ValueError(f"--out {out_dir} holds other files {others[:5]}; give a new or empty folder")
   out_dir.mkdir(parents=True, exist_ok=True)
 
 
@@ -222,8 +222,8 @@ def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = 
     ``{"out_dir", "stage", "files", "check": {...}}``.
 
   Raises:
-    FileNotFoundError: unknown run or missing run files; FileExistsError: ``out_dir`` holds other files;
-    ValueError: a run the exporter cannot express (its message names what).
+    FileNotFoundError: unknown run or missing run files; ValueError: ``out_dir`` holds other files, or
+    a run the exporter cannot express (its message names what).
   """
   run_dir, out_dir = resolve_target(target, stage), Path(out_dir)
   kind, policy = load_run_policy(run_dir)

@@ -173,7 +173,7 @@ class NativeSim:
     self.friction = friction
     self.push_force = np.zeros((b, 3))
     self.failed[:] = False
-    self.step_count, self.physics_step = 0, 0
+    self.step_count = 0
     self.targets = (self.qpos[:, self.robot.joint_qpos_adr].copy(), np.zeros((b, robot_lib.NUM_JOINTS)))
     self.pending: list[tuple[int, tuple[np.ndarray, np.ndarray]]] = []
 
