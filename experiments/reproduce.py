@@ -5,7 +5,8 @@ with the paper's claim, decided by the numeric rules below (``holds`` / ``does n
     python experiments/reproduce.py --budget small --out out/
 
 Studies go to ``OUT/<study>/``; training runs to ``OUT/runs`` and are shared between studies (the main
-run, all built-in clips with PS + ET and Δq̇, serves all four). A rule first checks that the policy learned
+run, all built-in clips with PS + ET and Δq̇, serves all of them; the sim-to-sim study exports the
+action-space study's two policies and runs them in native MuJoCo). A rule first checks that the policy learned
 enough for the comparison to mean anything (its *precondition*); if not, the verdict is
 ``not enough budget`` whatever the comparison says.
 """
@@ -21,6 +22,7 @@ if __package__ in (None, ""):
   sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from experiments import action_space, common, joint_curves, jump_ablation, per_gait_curves  # noqa: E402
+from experiments import sim2sim_action_space  # noqa: E402
 
 HOLDS, FAILS, NO_BUDGET = "holds", "does not hold", "not enough budget"
 MIN_LEARNED_RETURN = 0.5  # Fig. 3: some gait must reach this normalized return
@@ -34,6 +36,7 @@ SIMILAR_SUCCESS, SIMILAR_RMSE = 0.2, 0.25  # Fig. 8: |Δ success| and relative |
 STUDIES: dict[str, Callable[[Sequence[str]], dict]] = {
     "per_gait_curves": per_gait_curves.main, "joint_curves": joint_curves.main,
     "jump_ablation": jump_ablation.main, "action_space": action_space.main,
+    "sim2sim_action_space": sim2sim_action_space.main,
 }
 
 
@@ -127,11 +130,33 @@ def judge_sim_success(results: Mapping[str, Any]) -> dict[str, str]:
                  f"rate >= {MIN_SUCCESS} over the whole clip", shown, enough, holds)
 
 
+def judge_sim2sim(results: Mapping[str, Any]) -> dict[str, str]:
+  """Fig. 8 (sim-to-sim; the paper's real robot): in native MuJoCo with latency and noise Δq̇ is smoother and
+  succeeds at least as often: Δq's knee >5 Hz power >= 1.2 x Δq̇'s and success Δq̇ >= Δq. Precondition: both
+  lived through a turn window, the episodes covered the whole clip and the better success rate >= 0.6."""
+  spaces = results.get("action_spaces", {})
+  dq, dv = spaces.get("delta_q", {}).get("native", {}), spaces.get("delta_qdot", {}).get("native", {})
+  hf_q, hf_v = dq.get("knee_hf_power_sim", float("nan")), dv.get("knee_hf_power_sim", float("nan"))
+  s_q, s_v = dq.get("success_rate", float("nan")), dv.get("success_rate", float("nan"))
+  lived = dq.get("turn_windows_counted", 0) > 0 and dv.get("turn_windows_counted", 0) > 0
+  whole = results.get("recorded_s", 0.0) >= results.get("clip_duration_s", math.inf) - 0.05
+  enough = _finite(hf_q, hf_v, s_q, s_v) and lived and whole and max(s_q, s_v) >= MIN_SUCCESS
+  holds = enough and hf_q >= HF_MARGIN * hf_v and s_v >= s_q
+  shown = (f"native: knee HF Δq {hf_q:.2e}, Δq̇ {hf_v:.2e} rad²; success Δq {s_q:.2f}, Δq̇ {s_v:.2f}"
+           if _finite(hf_q, hf_v, s_q, s_v) else "n/a")
+  native = results.get("native", {})
+  return verdict("on the robot Δq̇ tracks the sprint smoothly, Δq oscillates", "Fig. 8 (sim-to-sim)",
+                 f"native MuJoCo, {native.get('latency_s', 0) * 1000:.0f} ms latency, noise "
+                 f"{native.get('obs_noise', 0):g}: knee power > 5 Hz Δq >= {HF_MARGIN} x Δq̇ and success Δq̇ >= Δq; "
+                 f"needs a lived-through turn for both and a success rate >= {MIN_SUCCESS} over the whole clip",
+                 shown, enough, holds)
+
+
 def claim_table(results: Mapping[str, Mapping[str, Any]]) -> list[dict[str, str]]:
   """The claim rows for the studies' results (``{study: results.json}``); missing studies are skipped."""
   judges = [("per_gait_curves", judge_per_gait), ("joint_curves", judge_joint_curves),
             ("jump_ablation", judge_jump), ("action_space", judge_oscillation),
-            ("action_space", judge_sim_success)]
+            ("action_space", judge_sim_success), ("sim2sim_action_space", judge_sim2sim)]
   return [judge(results[study]) for study, judge in judges if study in results]
 
 

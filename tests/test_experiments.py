@@ -33,6 +33,8 @@ EXPECTED = {
     "jump_ablation": ["jump_ablation.png", "jump_ablation.csv", "jump_apex_errors.csv", "results.json"],
     "action_space": ["action_space_joints.png", "action_space_success.png", "action_space.csv",
                      "action_space_metrics.csv", "results.json"],
+    "sim2sim_action_space": ["sim2sim_action_space.png", "sim2sim_knee.png", "sim2sim_action_space_metrics.csv",
+                             "results.json"],
 }
 
 
@@ -52,11 +54,11 @@ def test_every_study_writes_its_files(report):
 def test_report_has_the_claim_table_and_figures(report):
   out, result = report
   text = (out / "report.md").read_text()
-  assert text.count("| Fig.") == 5
+  assert text.count("| Fig.") == 6
   for study, names in EXPECTED.items():
     assert f"]({study}/{names[0]})" in text
   claims = json.loads((out / "claims.json").read_text())["claims"]
-  assert [c["verdict"] for c in claims] == [reproduce.NO_BUDGET] * 5  # 2 iterations learn nothing
+  assert [c["verdict"] for c in claims] == [reproduce.NO_BUDGET] * 6  # 2 iterations learn nothing
   assert claims == result["claims"]
 
 
@@ -214,6 +216,22 @@ def test_fig7_and_fig8_rules():
   assert reproduce.judge_sim_success(_spaces(0, 0, 0.2, 0.4))["verdict"] == reproduce.NO_BUDGET
   short = _spaces(0, 0, 0.8, 1.0, 0.10, 0.11, recorded_s=8.0)  # success over part of the clip only
   assert reproduce.judge_sim_success(short)["verdict"] == reproduce.NO_BUDGET
+
+
+def test_fig8_sim2sim_rule():
+  def res(hf_q, hf_v, s_q, s_v, windows=2, recorded_s=19.6):
+    native = lambda hf, s: {"native": {"knee_hf_power_sim": hf, "success_rate": s,  # noqa: E731
+                                       "turn_windows_counted": windows}}
+    return {"recorded_s": recorded_s, "clip_duration_s": 19.55, "native": {"latency_s": 0.02, "obs_noise": 1.0},
+            "action_spaces": {"delta_q": native(hf_q, s_q), "delta_qdot": native(hf_v, s_v)}}
+
+  assert reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.4, 0.8))["verdict"] == reproduce.HOLDS
+  assert "20 ms latency" in reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.4, 0.8))["rule"]
+  assert reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.8, 0.6))["verdict"] == reproduce.FAILS  # Δq succeeds more
+  assert reproduce.judge_sim2sim(res(1e-3, 1e-3, 0.4, 0.8))["verdict"] == reproduce.FAILS  # no oscillation
+  assert reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.2, 0.4))["verdict"] == reproduce.NO_BUDGET
+  assert reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.4, 0.8, windows=0))["verdict"] == reproduce.NO_BUDGET
+  assert reproduce.judge_sim2sim(res(3e-3, 1e-3, 0.4, 0.8, recorded_s=0.3))["verdict"] == reproduce.NO_BUDGET
 
 
 def test_report_rendering():

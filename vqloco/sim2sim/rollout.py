@@ -99,14 +99,15 @@ def home_start(sim: NativeSim, headings: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def run_clips(exported: ExportedPolicy, config: NativeConfig, clip_names: Sequence[str],
-              record_obs: bool = False) -> tuple[NativeRecord, list[ClipReference]]:
-  """Robot b tracks clip ``clip_names[b]`` from its first frame for the longest clip's episode."""
+              record_obs: bool = False, max_steps: int | None = None) -> tuple[NativeRecord, list[ClipReference]]:
+  """Robot b tracks clip ``clip_names[b]`` from its first frame for the longest clip's episode (at most
+  ``max_steps`` control steps)."""
   if exported.reference is None:
     raise ValueError(f"{exported.directory} holds a stage-{exported.spec.stage} policy; clips need stage 1")
   clips = [exported.reference[name] for name in clip_names]
   sim = NativeSim(len(clips), config, exported.spec.pd, exported.spec.control_dt)
   qpos, qvel = reference_start(sim, clips)
-  steps = max(c.steps for c in clips)
+  steps = max(c.steps for c in clips) if max_steps is None else min(max(c.steps for c in clips), max_steps)
   record = run_native(exported, sim, qpos, qvel, steps, lambda k, m: clip_task(clips, k, m), record_obs)
   return record, clips
 
