@@ -17,6 +17,7 @@
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
   vqloco export RUN_DIR|pretrained:max --out DIR
   vqloco sim2sim DIR [--clip NAME ... | --stick PATH] --json OUT [--latency-ms L] [--obs-noise S] [--randomization]
+  vqloco play [RUN_DIR|EXPORT_DIR|pretrained:max] [--port P] [--stage1 [--clip NAME]]
 """
 
 from __future__ import annotations
@@ -370,6 +371,15 @@ def _cmd_sim2sim(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cmd_play(args: argparse.Namespace) -> int:
+  from vqloco import play  # noqa: PLC0415
+
+  info = play.run_play(args.target, port=args.port, host=args.host, stage=1 if args.stage1 else 2, clip=args.clip,
+                       seconds=args.seconds, record_dir=args.record_dir, friction=args.friction)
+  print(f"played {info['steps']} control steps ({info['control_hz']:.1f} Hz at the end)")
+  return 0
+
+
 def _add_deploy_commands(sub) -> None:
   exp = sub.add_parser("export", help="a trained policy as policy.onnx + policy.npz + policy.json (no JAX needed)")
   exp.add_argument("target", help="run directory (stage 1 or 2) or pretrained:NAME")
@@ -400,6 +410,18 @@ def _add_deploy_commands(sub) -> None:
   s2s.add_argument("--threads", type=int, default=2, help="mujoco.batch threads")
   s2s.add_argument("--seed", type=int, default=0)
   s2s.set_defaults(func=_cmd_sim2sim)
+
+  play = sub.add_parser("play", help="steer the robot live in a browser (stick marker, keys, buttons)")
+  play.add_argument("target", nargs="?", default="pretrained:max",
+                    help="stage-2 run, export folder or pretrained:NAME (default pretrained:max)")
+  play.add_argument("--port", type=int, default=8080)
+  play.add_argument("--host", default="127.0.0.1", help="address to serve on (0.0.0.0: every interface)")
+  play.add_argument("--stage1", action="store_true", help="play the stage-1 tracker on its clips (ghost, clip picker)")
+  play.add_argument("--clip", default=None, help="with --stage1: the first clip")
+  play.add_argument("--friction", type=float, default=1.0, help="initial floor friction")
+  play.add_argument("--record-dir", default="vqloco_play", help="where Record writes its CSV (and video)")
+  play.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: Ctrl+C)")
+  play.set_defaults(func=_cmd_play)
 
 
 def build_parser() -> argparse.ArgumentParser:

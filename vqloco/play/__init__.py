@@ -1,0 +1,73 @@
+"""``vqloco play``: steer a trained robot live in a browser (vqloco.play.app), simulated in native MuJoCo by
+its exported policy (vqloco.play.session)."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+from vqloco.deploy import spec as spec_lib
+
+DEFAULT_TARGET = "pretrained:max"
+CACHE_DIR = Path.home() / ".cache" / "vqloco" / "play"
+
+
+def resolve_export(target: str, stage: int, cache_dir: Path = CACHE_DIR) -> Path:
+  """The export directory to play: ``target`` itself when it holds a policy.json, else the export of the run
+  (or ``pretrained:NAME``'s stage-``stage`` run), made once and cached under ``cache_dir``.
+
+  Raises:
+    FileNotFoundError: no such run or export; ValueError: a run or export of the other stage.
+  """
+  path = Path(target)
+  if (path / spec_lib.SPEC_FILE).is_file():
+    export_dir = path
+  else:
+    from vqloco.export import export as export_lib  # noqa: PLC0415  (JAX: only to export a run once)
+
+    run_dir = export_lib.resolve_target(target, stage)
+    kind = export_lib.run_kind(run_dir)
+    wanted = export_lib.KIND_STAGE2 if stage == 2 else export_lib.KIND_STAGE1
+    if kind != wanted:
+      hint = " (pass --stage1 to play the tracker on its clips)" if stage == 2 else ""
+      raise ValueError(f"{target} is a {'stage-2' if kind == export_lib.KIND_STAGE2 else 'stage-1'} run; "
+                       f"play needs a stage-{stage} run here{hint}")
+    from vqloco.training import checkpoint  # noqa: PLC0415
+
+    config = (run_dir / "config.json").read_bytes()
+    step = checkpoint.latest_step(run_dir) if (run_dir / "checkpoints").is_dir() else None
+    key = hashlib.sha1(str(run_dir.resolve()).encode() + config + str(step).encode()).hexdigest()[:16]
+    export_dir = cache_dir / key
+    if not (export_dir / spec_lib.SPEC_FILE).is_file():
+      export_lib.export_policy(run_dir, export_dir)
+  spec = spec_lib.read_spec(export_dir)
+  if spec.stage != stage:
+    hint = " (pass --stage1 to play the tracker on its clips)" if stage == 2 else ""
+    raise ValueError(f"{target} holds a stage-{spec.stage} policy; play needs stage {stage} here{hint}")
+  return export_dir
+
+
+def run_play(target: str = DEFAULT_TARGET, *, port: int = 8080, host: str = "127.0.0.1", stage: int = 2,
+             clip: str | None = None, seconds: float | None = None, record_dir: str | Path = "vqloco_play",
+             friction: float = 1.0, log=print) -> dict:
+  """Serves the play page until Ctrl+C (or ``seconds``); returns ``{"url", "steps", "control_hz"}``."""
+  from vqloco.deploy import load_exported  # noqa: PLC0415
+  from vqloco.play.app import PlayApp  # noqa: PLC0415
+  from vqloco.play.session import PlaySession  # noqa: PLC0415
+
+  start = time.perf_counter()
+  exported = load_exported(resolve_export(target, stage), backend="numpy")
+  if clip is not None and stage == 2:
+    raise ValueError("--clip picks a clip of the stage-1 tracker; pass --stage1 with it")
+  session = PlaySession(exported, clip=clip, friction=friction)
+  app = PlayApp(session, host=host, port=port, record_dir=record_dir)
+  log(f"vqloco play: {app.url} — stage-{exported.spec.stage} policy of "
+      f"{exported.spec.sections['source']['run_dir']} (ready in {time.perf_counter() - start:.1f} s; Ctrl+C stops)")
+  try:
+    app.run(seconds)
+  except KeyboardInterrupt:
+    pass
+  finally:
+    app.stop()
+  return {"url": app.url, "steps": app.steps_done, "control_hz": app.rate.hz}
