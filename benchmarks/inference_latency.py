@@ -84,7 +84,7 @@ def bench_export(directory: Path, warmup: int, repeats: int) -> dict:
   network = spec.sections["network"]
   return {"export_dir": str(directory), "stage": spec.stage, "inputs": spec.observation_size,
           "num_codes": network["num_codes"], "latent_size": network["latent_size"],
-          "hidden": [int(weights[f"encoder.{i}.bias"].shape[0]) for i in range(10) if f"encoder.{i}.bias" in weights],
+          "layer_widths": [int(weights[f"encoder.{i}.bias"].shape[0]) for i in range(10) if f"encoder.{i}.bias" in weights],
           "latency": rows}
 
 
@@ -100,7 +100,7 @@ def main(argv=None) -> dict:
     os.sched_setaffinity(0, {args.core})
   results = [bench_export(d, args.warmup, args.repeats) for d in args.export_dirs]
   for r in results:
-    print(f"{r['export_dir']} (stage {r['stage']}, {r['inputs']} inputs, K={r['num_codes']}, hidden {r['hidden']}):")
+    print(f"{r['export_dir']} (stage {r['stage']}, {r['inputs']} inputs, K={r['num_codes']}, layers {r['layer_widths']}):")
     for name, t in r["latency"].items():
       print(f"  {name:12s} median {t['median_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms")
   payload = {"meta": {"cpu": platform.processor() or platform.machine(), "cores_used": 1,

@@ -376,7 +376,8 @@ def _cmd_play(args: argparse.Namespace) -> int:
 
   info = play.run_play(args.target, port=args.port, host=args.host, stage=1 if args.stage1 else 2, clip=args.clip,
                        seconds=args.seconds, record_dir=args.record_dir, friction=args.friction)
-  print(f"played {info['steps']} control steps ({info['control_hz']:.1f} Hz at the end)")
+  print(f"played {info['steps']} control steps ({info['control_hz']:.1f} Hz at the end, "
+        f"{info['cpu_ms_per_step']:.1f} ms CPU per step)")
   return 0
 
 

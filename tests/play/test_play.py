@@ -129,7 +129,7 @@ def test_play_page_in_chromium_renders_the_robot_and_the_keys_steer_it(tmp_path)
   app.start()
   try:
     with sync_playwright() as p:
-      browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS + [f"--user-data-dir={tmp_path / 'profile'}"])
+      browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)  # a fresh profile each launch
       page = browser.new_page(viewport={"width": 960, "height": 640})
       page.goto(app.url)
       page.wait_for_selector("canvas", timeout=60_000)
@@ -138,7 +138,7 @@ def test_play_page_in_chromium_renders_the_robot_and_the_keys_steer_it(tmp_path)
       page.screenshot(path=str(shot))
       pixels = _png_pixels(shot)
       assert pixels.std() > 10 and len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 50
-      start_marker, start_rate = session.marker.copy(), app.rate.hz
+      start_marker, start_steps, start_time = session.marker.copy(), app.steps_done, time.perf_counter()
       page.mouse.click(480, 320)  # focus the page for its hotkeys
       for _ in range(4):
         page.keyboard.press("ArrowUp")  # +0.25 m/s each, along +x
@@ -147,7 +147,9 @@ def test_play_page_in_chromium_renders_the_robot_and_the_keys_steer_it(tmp_path)
       assert session.marker_speed == pytest.approx(1.0)
       assert session.marker[0] - start_marker[0] > 1.0 and abs(session.marker[1] - start_marker[1]) < 1e-6
       assert session.command[1] == pytest.approx(1.0, abs=0.05) and abs(session.command[0]) < 0.05
-      assert app.rate.hz >= 28.0 and start_rate >= 28.0  # real time with the page connected
+      rate = (app.steps_done - start_steps) / (time.perf_counter() - start_time)
+      # real time with the page connected: one control step costs well under its 33 ms on one core
+      assert app.cpu_ms_per_step < 1000 / 30 / 2 and rate > 25.0, (app.cpu_ms_per_step, rate)
       page.keyboard.press("Z")
       page.wait_for_timeout(800)
       assert session.command[2] == pytest.approx(0.1)

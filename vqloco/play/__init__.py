@@ -51,7 +51,8 @@ def resolve_export(target: str, stage: int, cache_dir: Path = CACHE_DIR) -> Path
 def run_play(target: str = DEFAULT_TARGET, *, port: int = 8080, host: str = "127.0.0.1", stage: int = 2,
              clip: str | None = None, seconds: float | None = None, record_dir: str | Path = "vqloco_play",
              friction: float = 1.0, log=print) -> dict:
-  """Serves the play page until Ctrl+C (or ``seconds``); returns ``{"url", "steps", "control_hz"}``."""
+  """Serves the play page until Ctrl+C (or ``seconds``); returns ``{"url", "steps", "control_hz",
+  "cpu_ms_per_step"}``."""
   from vqloco.deploy import load_exported  # noqa: PLC0415
   from vqloco.play.app import PlayApp  # noqa: PLC0415
   from vqloco.play.session import PlaySession  # noqa: PLC0415
@@ -70,4 +71,4 @@ def run_play(target: str = DEFAULT_TARGET, *, port: int = 8080, host: str = "127
     pass
   finally:
     app.stop()
-  return {"url": app.url, "steps": app.steps_done, "control_hz": app.rate.hz}
+  return {"url": app.url, "steps": app.steps_done, "control_hz": app.rate.hz, "cpu_ms_per_step": app.cpu_ms_per_step}

@@ -29,6 +29,8 @@ from vqloco.play.session import PlaySession
 KEYS = {"arrowup": "forward", "W": "forward", "arrowdown": "back", "S": "back", "arrowleft": "left", "A": "left",
         "arrowright": "right", "D": "right", "space": "stop", "Z": "sit", "X": "walk", "C": "jump"}
 ROBOT_RGB, GHOST_RGB, MARKER_RGB = (60, 60, 70), (230, 180, 120), (220, 40, 40)
+CAMERA_OFFSET = np.array([-0.7, -0.9, 0.45])  # initial camera position from the robot's root, m
+FOLLOW_EVERY = 3  # control steps between camera moves that keep the robot in view
 
 
 def check_port_free(host: str, port: int) -> None:
@@ -42,36 +44,53 @@ def check_port_free(host: str, port: int) -> None:
 
 def _robot_geoms(model: mujoco.MjModel) -> list[int]:
   """The robot's drawable geoms: boxes, spheres and cylinders on bodies other than the world."""
-  kinds = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER)
-  return [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and model.geom_type[g] in kinds]
+  kinds = {int(k) for k in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER)}
+  return [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and int(model.geom_type[g]) in kinds]
 
 
 def _add_geom(scene: Any, name: str, model: mujoco.MjModel, g: int, color, opacity: float | None):
-  size, kind = model.geom_size[g], model.geom_type[g]
-  if kind == mujoco.mjtGeom.mjGEOM_BOX:
-    return scene.add_box(name, color=color, dimensions=tuple(2 * size), opacity=opacity)
-  if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-    return scene.add_icosphere(name, radius=float(size[0]), color=color, opacity=opacity)
-  return scene.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=color, opacity=opacity)
+  """A viser primitive for geom ``g`` at its pose in its body's frame (the parent scene node)."""
+  size, kind = model.geom_size[g], int(model.geom_type[g])
+  pose = {"position": tuple(model.geom_pos[g]), "wxyz": tuple(model.geom_quat[g])}
+  if kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+    return scene.add_box(name, color=color, dimensions=tuple(2 * size), opacity=opacity, **pose)
+  if kind == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+    return scene.add_icosphere(name, radius=float(size[0]), color=color, opacity=opacity, **pose)
+  return scene.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=color, opacity=opacity,
+                            **pose)
+
+
+def add_robot(scene: Any, prefix: str, model: mujoco.MjModel, color, opacity: float | None = None) -> dict:
+  """The robot as one scene frame per body with its geoms inside: {body id: frame handle} (posing the
+  bodies moves the geoms, so a control step sends one pose per body)."""
+  geoms = _robot_geoms(model)
+  bodies = sorted({int(model.geom_bodyid[g]) for g in geoms})
+  frames = {b: scene.add_frame(f"{prefix}/b{b}", show_axes=False) for b in bodies}
+  for g in geoms:
+    _add_geom(scene, f"{prefix}/b{int(model.geom_bodyid[g])}/g{g}", model, g, color, opacity)
+  return frames
 
 
 class RateMeter:
   """Control steps per wall-clock second over the last ``window_s``."""
 
   def __init__(self, window_s: float = 1.0):
-    self.window_s, self.times = window_s, collections.deque()
+    self.window_s, self.times, self.first = window_s, collections.deque(), None
 
   def tick(self) -> None:
     now = time.perf_counter()
+    self.first = now if self.first is None else self.first
     self.times.append(now)
     while self.times and now - self.times[0] > self.window_s:
       self.times.popleft()
 
   @property
   def hz(self) -> float:
-    if len(self.times) < 2:
+    """Ticks in the last ``window_s``, per second (0 until one window has passed since the first tick)."""
+    now = time.perf_counter()
+    if self.first is None or now - self.first < self.window_s:
       return 0.0
-    return (len(self.times) - 1) / max(self.times[-1] - self.times[0], 1e-9)
+    return sum(1 for t in self.times if now - t <= self.window_s) / self.window_s
 
 
 class PlayApp:
@@ -89,7 +108,7 @@ class PlayApp:
       raise RuntimeError(f"port {port} on {host} is in use; pass another --port")
     self.lock = threading.Lock()
     self.paused, self.slow, self.rate = False, False, RateMeter()
-    self.steps_done = 0
+    self.steps_done, self.cpu_ms = 0, collections.deque(maxlen=30)
     self.last_files: dict[str, str] = {}
     self._stop = threading.Event()
     self._thread: threading.Thread | None = None
@@ -108,12 +127,15 @@ class PlayApp:
   def _build_scene(self) -> None:
     scene, model = self.server.scene, self.session.sim.model
     scene.set_up_direction("+z")
+    root = self._root_xyz()
+    self.server.initial_camera.position = tuple(root + CAMERA_OFFSET)
+    self.server.initial_camera.look_at = tuple(root * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.25]))
+    self._camera_anchor = root.copy()
     scene.add_grid("/floor", width=40.0, height=40.0, cell_size=0.5, section_size=1.0, plane="xy")
-    self.geoms = _robot_geoms(model)
-    self.robot = [_add_geom(scene, f"/robot/g{g}", model, g, ROBOT_RGB, None) for g in self.geoms]
-    self.ghost = []
+    self.robot = add_robot(scene, "/robot", model, ROBOT_RGB)
+    self.ghost = {}
     if self.session.stage == 1:
-      self.ghost = [_add_geom(scene, f"/ghost/g{g}", model, g, GHOST_RGB, 0.35) for g in self.geoms]
+      self.ghost = add_robot(scene, "/ghost", model, GHOST_RGB, 0.35)
       self.marker = None
     else:
       self.marker = scene.add_transform_controls("/stick", scale=0.3, disable_rotations=True,
@@ -135,6 +157,7 @@ class PlayApp:
       self.buttons[label] = gui.add_button(label)
       self.buttons[label].on_click(lambda _event, fn=fn: fn())
     self.video = gui.add_checkbox("Also render a video", initial_value=False)
+    self.follow = gui.add_checkbox("Camera follows the robot", initial_value=True)
     self.friction = gui.add_slider("Floor friction", min=0.3, max=2.0, step=0.05, initial_value=session.friction)
 
     @self.friction.on_update
@@ -204,16 +227,31 @@ class PlayApp:
 
   # ------------------------------------------------------------------------------------ loop
 
-  def _pose(self, handles: list, data: mujoco.MjData, qpos: np.ndarray) -> None:
+  def _pose(self, frames: dict, data: mujoco.MjData, qpos: np.ndarray) -> None:
     data.qpos[:] = qpos
     mujoco.mj_kinematics(self.session.sim.model, data)
-    quat = np.empty(4)
-    for handle, g in zip(handles, self.geoms):
-      mujoco.mju_mat2Quat(quat, data.geom_xmat[g])
-      handle.position, handle.wxyz = tuple(data.geom_xpos[g]), tuple(quat)
+    for body, handle in frames.items():
+      handle.position, handle.wxyz = tuple(data.xpos[body]), tuple(data.xquat[body])
+
+  def _root_xyz(self) -> np.ndarray:
+    r = self.session.sim.robot.root_qpos_adr
+    return self.session.sim.qpos[0, r : r + 3].copy()
+
+  def _follow(self) -> None:
+    """Shifts every client's camera by the robot's horizontal displacement (the user's view angle stays)."""
+    root = self._root_xyz()
+    shift = (root - self._camera_anchor) * np.array([1.0, 1.0, 0.0])
+    self._camera_anchor = root
+    if not self.follow.value or not np.any(shift):
+      return
+    for client in self.server.get_clients().values():
+      client.camera.position = tuple(np.asarray(client.camera.position) + shift)
+      client.camera.look_at = tuple(np.asarray(client.camera.look_at) + shift)
 
   def _draw(self, readout: dict[str, Any] | None = None) -> None:
     session = self.session
+    if readout is not None and self.steps_done % FOLLOW_EVERY == 0:
+      self._follow()
     with self.server.atomic():
       self._pose(self.robot, self._data, session.sim.qpos[0])
       ghost = session.ghost_qpos()
@@ -226,7 +264,8 @@ class PlayApp:
 
   def format_readout(self, r: dict[str, Any]) -> str:
     mode = "slow motion" if self.slow else "real time"
-    lines = [f"**{'paused' if self.paused else mode}**, control {self.rate.hz:.1f} Hz, t = {r['time_s']:.1f} s"
+    lines = [f"**{'paused' if self.paused else mode}**, control {self.rate.hz:.1f} Hz "
+             f"({self.cpu_ms_per_step:.1f} ms CPU per step), t = {r['time_s']:.1f} s"
              + (" — **fell** (Reset)" if r["fell"] else "")]
     if self.session.stage == 2:
       lines.append(f"speed: commanded {r['cmd_speed']:.2f}, achieved {r['speed']:.2f} m/s")
@@ -243,13 +282,20 @@ class PlayApp:
     return "  \n".join(lines)
 
   def step_once(self) -> dict[str, Any]:
-    """One control step and a scene update (the loop's body)."""
+    """One control step and a scene update (the loop's body); its CPU time goes into ``cpu_ms``."""
+    cpu = time.thread_time()
     with self.lock:
       readout = self.session.step()
     self.steps_done += 1
     self.rate.tick()
     self._draw(readout)
+    self.cpu_ms.append(1e3 * (time.thread_time() - cpu))
     return readout
+
+  @property
+  def cpu_ms_per_step(self) -> float:
+    """Mean CPU time of the last 30 control steps (simulation, policy, scene update), ms on one core."""
+    return float(np.mean(self.cpu_ms)) if self.cpu_ms else 0.0
 
   def run(self, seconds: float | None = None) -> None:
     """Runs the real-time loop in this thread until :meth:`stop` (or for ``seconds`` of wall time)."""
