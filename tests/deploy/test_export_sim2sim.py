@@ -101,6 +101,12 @@ def test_native_model_has_every_collision_and_default_solver():
   assert np.all(model.geom_contype[boxes] == 1) and np.all(model.geom_conaffinity[boxes] == 1)
   training, _ = native.make_native_model(native.NativeConfig(physics="training"))
   assert training.opt.iterations == 1 and np.all(training.geom_contype[boxes] == 0)
+  for m, contacts in ((model, 4), (training, 0)):  # upside down on the floor: the trunk box touches it
+    data = mujoco.MjData(m)
+    data.qpos[:] = robot.home_qpos
+    data.qpos[robot.root_qpos_adr + 2], data.qpos[robot.root_qpos_adr + 3 : robot.root_qpos_adr + 7] = 0.03, [0, 1, 0, 0]
+    mujoco.mj_forward(m, data)
+    assert data.ncon == contacts and (contacts == 0 or robot.trunk_geom_id in data.contact.geom)
   ticks = native.control_ticks(30, 1 / 30, 0.001)
   assert ticks[-1] == 1000 and set(np.diff(ticks)) == {33, 34}
 

@@ -36,6 +36,7 @@ FOLLOW_EVERY = 3  # control steps between camera moves that keep the robot in vi
 def check_port_free(host: str, port: int) -> None:
   """Raises RuntimeError naming the port when it cannot be bound (viser itself would move to the next one)."""
   with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds: a closing port is free
     try:
       s.bind((host if host not in ("", "0.0.0.0") else "0.0.0.0", port))
     except OSError as err:

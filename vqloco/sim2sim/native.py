@@ -29,6 +29,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from vqloco import paths
 from vqloco import robot as robot_lib
 from vqloco.deploy import frames
 from vqloco.deploy.controller import Measurement
@@ -98,20 +99,25 @@ class NativeConfig:
 
 def make_native_model(config: NativeConfig) -> tuple[mujoco.MjModel, robot_lib.RobotModel]:
   """The scene with MuJoCo's default solver options, ``config.timestep`` and (optionally) every robot box
-  colliding with the floor and the other legs (parent–child pairs stay excluded, MuJoCo's default)."""
-  model = robot_lib.load_model()
+  colliding with the floor and the other legs (parent–child pairs stay excluded, MuJoCo's default).
+
+  The collision flags are set in the spec before compiling: flags changed on a compiled model are not in
+  its bounding-volume hierarchy, and such a box falls through the floor.
+  """
   if config.physics == "training":
+    model = robot_lib.load_model()
     return model, robot_lib.make_robot(model)
+  spec = mujoco.MjSpec.from_file(str(paths.scene_xml()))
+  if config.all_collisions:
+    for name in (robot_lib.TRUNK_GEOM, *robot_lib.THIGH_GEOMS, *robot_lib.CALF_GEOMS):
+      geom = spec.geom(name)
+      geom.contype, geom.conaffinity = 1, 1
+  model = spec.compile()
   defaults = mujoco.MjModel.from_xml_string("<mujoco/>").opt
   for name in OPTION_FIELDS:
     setattr(model.opt, name, getattr(defaults, name))
   model.opt.timestep = config.timestep
-  robot = robot_lib.make_robot(model)
-  if config.all_collisions:
-    boxes = [robot.trunk_geom_id, *robot.thigh_geom_ids, *robot.calf_geom_ids]
-    model.geom_contype[boxes] = 1
-    model.geom_conaffinity[boxes] = 1
-  return model, robot
+  return model, robot_lib.make_robot(model)
 
 
 def control_ticks(num_steps: int, control_dt: float, timestep: float) -> np.ndarray:
