@@ -43,7 +43,7 @@ def source_run(exported: Any, run_dir: str | Path | None) -> Path:
 
 
 def per_gait(rows: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
-  """Means of the native and MJX scalars and their gap over the clips of each gait."""
+  """Per gait class (evaluate.clip_gait_class): the native and MJX means of the scalars, and their gaps."""
   out: dict[str, dict[str, float]] = {}
   for gait in sorted({r["gait"] for r in rows.values()}):
     group = [r for r in rows.values() if r["gait"] == gait]
@@ -75,8 +75,10 @@ def compare_clips(exported: Any, run_dir: Path, names: Sequence[str], config: Na
   record, refs = rollout.run_clips(exported, config, [names[i] for i in clip_ids])
   env = evaluate.make_eval_env(library, policy.run.env, randomization=False, friction=config.friction)
   steps = np.array([r.steps for r in refs])
+  classes = [evaluate.clip_gait_class(library, i, env.dt) for i in range(len(names))]
+  apexes = [evaluate.clip_jump_apex_steps(library, i, env.dt) for i in range(len(names))]
   native = evaluate.summarize(metrics.score_clips(env, record, clip_ids, steps, policy.nets.num_codes),
-                              clip_ids, len(names), env.dt)
+                              clip_ids, len(names), env.dt, apexes)
   mjx_rows = None
   if with_mjx:
     evaluator = evaluate.make_evaluator(library, policy.run.env, policy.nets, randomization=config.randomization,
@@ -84,12 +86,15 @@ def compare_clips(exported: Any, run_dir: Path, names: Sequence[str], config: Na
     mjx_rows = evaluator(policy.params, policy.normalizer)
   rows = {}
   for i, name in enumerate(names):
-    row: dict[str, Any] = {"gait": evaluate.clip_gait(library, i), "native": native[i]}
+    row: dict[str, Any] = {"gait": classes[i], "native": native[i]}
     if mjx_rows is not None:
       row["mjx"] = mjx_rows[i]
       row["gap"] = {k: native[i][k] - mjx_rows[i][k] for k in SCALARS}
     rows[name] = row
-  return {"clips": rows, "per_gait": per_gait(rows), "mjx_step": policy.step}
+  blocks = {"native": evaluate.protocol_block(native, classes)}
+  if mjx_rows is not None:
+    blocks["mjx"] = evaluate.protocol_block(mjx_rows, classes)
+  return {"clips": rows, "per_gait": per_gait(rows), "protocol": blocks, "mjx_step": policy.step}
 
 
 def _stick_summary(rec: gait_eval.StepRecord, command: np.ndarray, dt: float) -> dict[str, Any]:

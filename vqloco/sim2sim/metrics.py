@@ -38,7 +38,8 @@ def _kinematics(env: Any):
 
 def make_imitation_scorer(env: imitation_env.ImitationEnv):
   """Jitted ``(qpos [T+1, B, nq], qvel, clip_ids [B]) -> per step [T, B]: reward, flags [R], slip, and per
-  state [T, B]: joint squared error, root error, reference gait`` (the env's scoring of each transition)."""
+  state [T, B]: joint squared error, root error, reference gait, reference root height`` (the env's scoring of
+  each transition)."""
   kinematics, robot, dt = _kinematics(env), env.physics.robot, env.dt
   r = robot.root_qpos_adr
 
@@ -50,7 +51,7 @@ def make_imitation_scorer(env: imitation_env.ImitationEnv):
     joint_sq = jnp.mean((qpos0[robot.joint_qpos_adr] - ref.joint_pos) ** 2)
     root_err = jnp.linalg.norm(qpos0[r : r + 3] - ref.root_pos)
     reasons = jnp.stack([flags[x] for x in imitation_env.TERMINATION_REASONS])
-    return sum(scaled.values()), reasons, slip, joint_sq, root_err, ref.gait
+    return sum(scaled.values()), reasons, slip, joint_sq, root_err, ref.gait, ref.root_pos[2]
 
   per_env = jax.vmap(transition, in_axes=(0, 0, 0, 0, 0, None))
 
@@ -79,7 +80,7 @@ def score_clips(env: imitation_env.ImitationEnv, record: NativeRecord, clip_ids:
   ``clip_ids[b]``, ``steps[b]`` control steps)."""
   scorer = make_imitation_scorer(env)
   out = jax.device_get(scorer(record.qpos, record.qvel, jnp.asarray(clip_ids, jnp.int32)))
-  reward, reasons, slip, joint_sq, root_err, gait = (np.asarray(x) for x in out)
+  reward, reasons, slip, joint_sq, root_err, gait, ref_height = (np.asarray(x) for x in out)
   reasons = reasons.copy()
   reasons[..., imitation_env.TERMINATION_REASONS.index("non_finite")] |= record.failed
   length, fell = episode_ends(reasons.any(axis=-1), steps)
@@ -94,7 +95,9 @@ def score_clips(env: imitation_env.ImitationEnv, record: NativeRecord, clip_ids:
       normalized_return=np.sum(alive * reward, axis=0) / max_reward / steps, success=~fell,
       length=length.astype(np.float32), joint_sq_error=np.sum(alive * joint_sq, axis=0),
       root_pos_error=np.sum(alive * root_err, axis=0), stance_slip=np.sum(alive * slip, axis=0),
-      reasons=end_reasons, code_counts=counts)
+      reasons=end_reasons, code_counts=counts,
+      root_height=record.qpos[:-1, :, env.physics.robot.root_qpos_adr + 2].T, ref_root_height=ref_height.T,
+      alive=alive.T)
 
 
 def sit_allowed(heights: np.ndarray, config: gait_env.GaitActivationEnvConfig, dt: float) -> np.ndarray:
