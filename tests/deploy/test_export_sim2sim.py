@@ -226,9 +226,20 @@ def test_sim2sim_cli_writes_native_and_mjx_numbers(tmp_path, capsys):
       row["native"]["normalized_return"] - row["mjx"]["normalized_return"])
   assert result["per_gait"]["stand"]["clips"] == 1 and result["meta"]["native"]["latency_s"] == 0.02
   assert "stand" in capsys.readouterr().out
-  assert cli.main(["sim2sim", str(out2), "--stick", "square", "--json", str(path), "--backend", "onnx"]) == 0
+  assert cli.main(["sim2sim", str(out2), "--stick", "square", "--json", str(path), "--backend", "onnx",
+                   "--no-mjx"]) == 0
   result = json.loads(path.read_text())
-  assert result["native"]["steps"] == result["mjx"]["steps"] == 361
-  assert "mean_speed_error" in result["gap"]
+  assert result["native"]["steps"] == 361 and "mjx" not in result
+  assert 0.0 <= result["native"]["mean_context_reward"] <= 1.0
   assert cli.main(["sim2sim", str(out2), "--clip", "stand", "--json", str(path)]) == 2
   assert "--clip needs a stage-1 export" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # compiles the MJX stick rollout and its scorer: ~2 min on 2 cores
+def test_sim2sim_stage2_reports_the_mjx_side_and_the_gap(tmp_path):
+  path = tmp_path / "s2s.json"
+  assert cli.main(["sim2sim", str(exports()[1]), "--stick", "square", "--json", str(path)]) == 0
+  result = json.loads(path.read_text())
+  assert result["native"]["steps"] == result["mjx"]["steps"] == 361
+  assert result["gap"]["mean_speed_error"] == pytest.approx(
+      result["native"]["mean_speed_error"] - result["mjx"]["mean_speed_error"])
