@@ -38,7 +38,7 @@ def check_port_free(host: str, port: int) -> None:
   with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds: a closing port is free
     try:
-      s.bind((host if host not in ("", "0.0.0.0") else "0.0.0.0", port))
+      s.bind((host or "0.0.0.0", port))
     except OSError as err:
       raise RuntimeError(f"port {port} on {host} is in use ({err.strerror}); pass another --port") from err
 

@@ -24,9 +24,10 @@ from vqloco.commands import stick as stick_lib
 from vqloco.deploy import frames
 from vqloco.deploy.bundle import ExportedPolicy
 from vqloco.deploy.controller import Controller, clip_task, command_task
+from vqloco.motion.clip import GAITS
 from vqloco.sim2sim import native, rollout
 
-GAIT_NAMES = ("stand", "walk", "run", "jump", "sit")  # vqloco.motion.GAITS, the reference table's labels
+RUN_SPEED = 1.5  # m/s: commanded speeds from here on are shown as "run" (the Fig. 9 grid's walk/run split)
 CSV_COLUMNS = ("time_s", "marker_x", "marker_y", "marker_z", "cmd_direction_rad", "cmd_speed", "cmd_height",
                "root_x", "root_y", "root_z", "heading_rad", "vx", "vy", "speed", "code", "fell")
 
@@ -176,7 +177,7 @@ class PlaySession:
            "code": self.code, "fell": self.fell, "marker": self.marker.copy()}
     if self.stage == 2:
       direction, cmd_speed, height = (float(x) for x in self.command)
-      names = ("sit", "walk" if cmd_speed < 1.5 else "run", "jump")
+      names = ("sit", "walk" if cmd_speed < RUN_SPEED else "run", "jump")
       gait = "stand" if cmd_speed < self.stick.config.min_speed and self.stick.height_class == 1 else \
           names[self.stick.height_class]
       out.update(cmd_direction_rad=direction, cmd_speed=cmd_speed, cmd_height=height, gait=gait)
@@ -185,7 +186,7 @@ class PlaySession:
       k = min(self.step_count, clip.steps)
       _, _, ref_joints = clip.pose(k)
       out.update(clip=clip.name, clip_time_s=k * self.dt, clip_duration_s=clip.duration_s,
-                 gait=GAIT_NAMES[int(clip.gait[k])], cmd_height=float(clip.root_pos[k, 0, 2]),
+                 gait=GAITS[int(clip.gait[k])], cmd_height=float(clip.root_pos[k, 0, 2]),
                  cmd_speed=float(np.hypot(*clip.root_lin_vel[k, :2])),
                  joint_error_rad=float(np.sqrt(np.mean((qpos[r.joint_qpos_adr] - ref_joints) ** 2))))
     return out

@@ -33,6 +33,7 @@ from vqloco import paths
 from vqloco import robot as robot_lib
 from vqloco.deploy import frames
 from vqloco.deploy.controller import Measurement
+from vqloco.envs import randomize
 
 # Std of the observation noise at obs_noise = 1 (legged_gym's noise scales), in each measurement's units.
 NOISE_STD = {"q": 0.01, "qd": 1.5, "body_ang_vel": 0.2, "lin_vel": 0.1, "height": 0.01, "tilt": 0.05}
@@ -55,11 +56,11 @@ class NativeConfig:
     obs_noise: scale of :data:`NOISE_STD` (0: exact measurements).
     torque_speed_limit: apply the motor torque–speed curve.
     stall_torque_factor: stall torque / torque limit of that curve (> 1).
-    randomization: the paper's per-episode randomization (else the MJCF floor friction 1.0, the nominal
+    randomization: per-episode randomization from ``ranges`` (else the MJCF floor friction 1.0, the nominal
       torque limit and no pushes).
     friction: a fixed floor friction (overrides the randomized one).
-    friction_range, torque_limit_range, push_force_range: the paper's ranges.
-    push_period_s, push_duration_s: the push schedule, s.
+    ranges: the friction, torque-limit and push ranges and the push schedule (default: the paper's,
+      vqloco.envs.randomize.RandomizationConfig; its latency, mass and gain options are not used here).
     threads: mujoco.batch threads.
     seed: randomization and noise seed.
   """
@@ -73,11 +74,7 @@ class NativeConfig:
   stall_torque_factor: float = 2.0
   randomization: bool = False
   friction: float | None = None
-  friction_range: tuple[float, float] = (0.9, 2.0)
-  torque_limit_range: tuple[float, float] = robot_lib.TORQUE_LIMIT_RANGE
-  push_force_range: tuple[float, float] = (0.0, 10.0)
-  push_period_s: float = 2.0
-  push_duration_s: float = 0.2
+  ranges: randomize.RandomizationConfig = dataclasses.field(default_factory=randomize.RandomizationConfig)
   threads: int = 2
   seed: int = 0
 
@@ -170,8 +167,8 @@ class NativeSim:
     self.torque_limit = np.full((b, robot_lib.NUM_JOINTS), self.nominal_limit)
     self.push_phase = np.zeros(b, np.int64)
     if cfg.randomization:
-      friction = self.rng.uniform(*cfg.friction_range, b)
-      self.torque_limit = self.rng.uniform(*cfg.torque_limit_range, (b, robot_lib.NUM_JOINTS))
+      friction = self.rng.uniform(*cfg.ranges.friction_range, b)
+      self.torque_limit = self.rng.uniform(*cfg.ranges.torque_limit_range, (b, robot_lib.NUM_JOINTS))
       self.push_phase = self.rng.integers(0, self._push_period(), b)
     if cfg.friction is not None:
       friction[:] = cfg.friction
@@ -184,7 +181,7 @@ class NativeSim:
     self.pending: list[tuple[int, tuple[np.ndarray, np.ndarray]]] = []
 
   def _push_period(self) -> int:
-    return max(1, int(round(self.config.push_period_s / self.control_dt)))
+    return randomize.push_schedule(self.config.ranges, self.control_dt)[0]
 
   def measure(self) -> tuple[Measurement, Measurement]:
     """(true, measured) state of every robot; measured adds the observation noise."""
@@ -208,15 +205,14 @@ class NativeSim:
 
   def _update_push(self) -> None:
     cfg = self.config
-    if not cfg.randomization or cfg.push_force_range[1] <= 0:
+    if not cfg.randomization or cfg.ranges.push_force_range[1] <= 0:
       return
-    period = self._push_period()
-    duration = min(period, max(1, int(round(cfg.push_duration_s / self.control_dt))))
+    period, duration = randomize.push_schedule(cfg.ranges, self.control_dt)
     phase = (self.step_count + self.push_phase) % period
     start = (phase == 0) | (self.step_count == 0)
     direction = self.rng.normal(size=(self.nsim, 3))
     direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-9)
-    fresh = direction * self.rng.uniform(*cfg.push_force_range, (self.nsim, 1))
+    fresh = direction * self.rng.uniform(*cfg.ranges.push_force_range, (self.nsim, 1))
     self.push_force = np.where(start[:, None], fresh, self.push_force)
     self.xfrc[:, self.robot.trunk_body_id, :3] = np.where((phase < duration)[:, None], self.push_force, 0.0)
 
