@@ -73,6 +73,14 @@ def test_session_keys_move_the_marker_and_the_command(tmp_path):
   lines = (tmp_path / "play.csv").read_text().splitlines()
   assert lines[0].split(",") == list(CSV_COLUMNS) and len(lines) == 51 and info["qpos"].shape == (50, 19)
   assert obs.shape == (1, 132)
+  session.reset()
+  start = session.marker.copy()
+  for k in range(1, 16):  # the marker dragged along +y at 0.6 m/s, then raised above the jump boundary
+    session.drag_marker(start + np.array([0.0, 0.6 * k / 30, 0.0]))
+    dragged = session.step()
+  assert dragged["cmd_direction_rad"] == pytest.approx(math.pi / 2) and dragged["cmd_speed"] == pytest.approx(0.6)
+  session.drag_marker(session.marker + np.array([0.0, 0.0, 0.25]))
+  assert session.step()["gait"] == "jump"
   session.push(np.random.default_rng(0))
   assert np.linalg.norm(session.push_force) == pytest.approx(10.0) and session.push_steps_left == 6
   session.reset()
