@@ -11,6 +11,9 @@
 * Persistent compilation cache: compile time dominates CPU runs, so compiled programs are cached on disk
   (``$VQLOCO_JAX_CACHE`` or ``~/.cache/vqloco/jax``; set ``VQLOCO_JAX_CACHE=off`` to disable).
 * ``import mujoco.mjx`` prints a harmless "Failed to import warp" twice; :func:`import_mjx` hides it.
+* Ctrl-C while the ``vqloco`` command imports JAX and MuJoCo (the first seconds of every command) ends it
+  with one line and status 130 instead of a KeyboardInterrupt traceback through those imports
+  (:func:`started_as_cli`); in any other program the KeyboardInterrupt is left alone.
 * ``MUJOCO_GL``: MuJoCo picks its OpenGL backend when ``mujoco`` is first imported, and its Linux default
   (GLFW) needs a display. On a Linux machine with no display and no ``MUJOCO_GL`` set, we choose headless
   software rendering: ``egl`` when libEGL loads, else ``osmesa`` when libOSMesa loads (see README
@@ -21,6 +24,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib.abc
+import importlib.util
 import io
 import os
 import platform
@@ -28,6 +33,13 @@ import sys
 from pathlib import Path
 
 SAFE_XLA_FLAGS = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+INTERRUPTED_WHILE_STARTING = "vqloco: stopped by SIGINT while starting; nothing was written"
+
+
+def started_as_cli() -> bool:
+  """Whether this process is the ``vqloco`` command (the console script or ``python -m vqloco.cli``)."""
+  argv = getattr(sys, "orig_argv", sys.argv)
+  return any(Path(a).name == "vqloco" or a == "vqloco.cli" for a in argv[:4])
 CPU_DEVICES_ENV_VAR = "VQLOCO_CPU_DEVICES"
 FORCE_DEVICES_FLAG = "--xla_force_host_platform_device_count"
 
@@ -96,8 +108,19 @@ def set_cpu_devices(count: int) -> None:
   configure_xla_flags()
 
 
+CACHE_SETTINGS = {  # JAX config option -> value (besides the directory)
+    "jax_persistent_cache_min_compile_time_secs": 0.5,
+    "jax_persistent_cache_min_entry_size_bytes": 0,
+}
+
+
 def configure_compilation_cache() -> None:
-  """Enables JAX's persistent compilation cache in a per-user directory."""
+  """Enables JAX's persistent compilation cache in a per-user directory.
+
+  Before JAX is imported this only sets JAX's own environment variables (``JAX_COMPILATION_CACHE_DIR``, ...,
+  unless the user set them), so ``import vqloco`` does not import JAX: the exported-policy runtime
+  (vqloco.deploy) runs without it. Once JAX is imported the options are set through ``jax.config``.
+  """
   setting = os.environ.get("VQLOCO_JAX_CACHE", "")
   if setting.lower() in ("off", "0", "none"):
     return
@@ -106,11 +129,15 @@ def configure_compilation_cache() -> None:
     cache_dir.mkdir(parents=True, exist_ok=True)
   except OSError:
     return
+  options = {"jax_compilation_cache_dir": str(cache_dir), **CACHE_SETTINGS}
+  if "jax" not in sys.modules:
+    for name, value in options.items():
+      os.environ.setdefault(name.upper(), str(value))
+    return
   import jax  # noqa: PLC0415
 
-  jax.config.update("jax_compilation_cache_dir", str(cache_dir))
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+  for name, value in options.items():
+    jax.config.update(name, value)
 
 
 # Headless OpenGL backends in order of preference: (MUJOCO_GL value, library groups it needs: one library of
@@ -153,6 +180,12 @@ def configure_mujoco_gl() -> None:
     os.environ["MUJOCO_GL"] = backend
 
 
+def _print_without_warp_noise(text: str) -> None:
+  for line in text.splitlines():
+    if "warp" not in line:
+      print(line)
+
+
 def import_mjx():
   """Imports ``mujoco.mjx`` without its "Failed to import warp" noise and returns the module."""
   if "mujoco.mjx" in sys.modules:
@@ -160,7 +193,33 @@ def import_mjx():
   buffer = io.StringIO()
   with contextlib.redirect_stdout(buffer):
     import mujoco.mjx as mjx  # noqa: PLC0415
-  for line in buffer.getvalue().splitlines():
-    if "warp" not in line:
-      print(line)
+  _print_without_warp_noise(buffer.getvalue())
   return mjx
+
+
+class _QuietMjxFinder(importlib.abc.MetaPathFinder):
+  """Makes the first ``import mujoco.mjx`` anywhere (brax imports it too) print without the warp noise."""
+
+  def find_spec(self, name, path, target=None):
+    if name != "mujoco.mjx":
+      return None
+    sys.meta_path.remove(self)  # one-shot: later imports find the module in sys.modules
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.loader is None:
+      return spec
+    original = spec.loader.exec_module
+
+    def exec_module(module):
+      buffer = io.StringIO()
+      with contextlib.redirect_stdout(buffer):
+        original(module)
+      _print_without_warp_noise(buffer.getvalue())
+
+    spec.loader.exec_module = exec_module
+    return spec
+
+
+def quiet_mjx_on_import() -> None:
+  """Installs the hook that silences mujoco.mjx's warp noise on its first import (imports nothing now)."""
+  if "mujoco.mjx" not in sys.modules and not any(isinstance(f, _QuietMjxFinder) for f in sys.meta_path):
+    sys.meta_path.insert(0, _QuietMjxFinder())

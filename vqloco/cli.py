@@ -15,6 +15,16 @@
   vqloco evaluate-gait RUN_DIR --json OUT [--out-dir DIR] [--seconds S]
   vqloco compare-gait A/eval.json B/eval.json --labels "Δq̇" "Δq" --out fig9_side_by_side.png
   vqloco stick RUN_DIR --path square|stop_sit|run|jump|FILE.csv --out DIR
+  vqloco export RUN_DIR|pretrained:max --out DIR
+  vqloco sim2sim DIR [--clip NAME ... | --stick PATH] --json OUT [--latency-ms L] [--obs-noise S] [--randomization]
+  vqloco play [RUN_DIR|EXPORT_DIR|pretrained:max] [--port P] [--stage1 [--clip NAME]]
+
+Every command checks its inputs and outputs before working (vqloco.validate). Errors are one line on stderr,
+``vqloco COMMAND: error: ...`` with exit status 2; an unexpected exception is one line naming the command,
+its input and the exception, with a hint to rerun with ``--debug`` (which shows the traceback). ``--force``
+accepts input data outside the plausible ranges (frame rates, units). SIGINT / SIGTERM stop ``train-*`` at
+the next iteration boundary with a checkpoint and ``summary.json`` (exit status 130 / 143); other commands
+stop at once, leaving no half-written file.
 
 ``--robot R`` picks a registered robot (vqloco.robots: max, the default, or go2); later commands of a run
 (evaluate, render, record-demos, train-gait) take the robot from the run.
@@ -23,10 +33,13 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
 import vqloco  # noqa: F401  (XLA flags before JAX starts)
+from vqloco import interrupt
+from vqloco.validate import outputs
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -43,13 +56,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
   return 0
 
 
-def _load_clips_arg(paths: list[str], robot: str):
+def _load_clips_arg(paths: list[str], robot: str, force: bool = False):
   """Clips of clip specs: files/folders, ``builtin`` or ``builtin:PATTERN,...`` (vqloco.motion.clip_spec;
-  built-in clips retargeted to ``robot``)."""
+  built-in clips retargeted to ``robot``; ``force``: accept implausible clips, vqloco.validate.motion)."""
   from vqloco import robot as robot_lib  # noqa: PLC0415
   from vqloco.motion import clip_spec  # noqa: PLC0415
 
-  return clip_spec.resolve_clips(paths, robot_lib.make_robot(spec=robot))[0]
+  return clip_spec.resolve_clips(paths, robot_lib.make_robot(spec=robot), force)[0]
 
 
 def clip_spec_is_builtin(spec: str) -> bool:
@@ -84,7 +97,9 @@ def format_motion_table(clips) -> str:
 
 
 def _cmd_motions_info(args: argparse.Namespace) -> int:
-  clips = _load_clips_arg(args.paths, args.robot)
+  if args.plot:
+    outputs.check_output_file(args.plot, "--plot", outputs.PLOT_SUFFIXES, inputs=args.paths)
+  clips = _load_clips_arg(args.paths, args.robot, args.force)
   print(format_motion_table(clips))
   if args.plot:
     from vqloco.motion import plot  # noqa: PLC0415
@@ -97,6 +112,7 @@ def _cmd_motions_info(args: argparse.Namespace) -> int:
 def _cmd_motions_plot(args: argparse.Namespace) -> int:
   from vqloco.motion import plot  # noqa: PLC0415
 
+  outputs.check_output_file(args.out, "--out", outputs.PLOT_SUFFIXES, inputs=[args.library])
   source = _load_clips_arg([args.library], args.robot) if clip_spec_is_builtin(args.library) else args.library
   plot.plot_clip(source, args.clip, args.out)
   print(f"wrote {args.out}")
@@ -108,7 +124,12 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
 
   from vqloco import robot as robot_lib  # noqa: PLC0415
 
-  clips, report = retarget.retarget_files(args.inputs, format=args.format, robot=robot_lib.make_robot(spec=args.robot))
+  outputs.check_output_file(args.out, "--out", (".npz",), inputs=args.inputs)
+  if args.report:
+    outputs.check_output_file(args.report, "--report", (".json",), inputs=args.inputs)
+  outputs.check_distinct({"--out": args.out, "--report": args.report})
+  clips, report = retarget.retarget_files(args.inputs, format=args.format, robot=robot_lib.make_robot(spec=args.robot),
+                                          force=args.force)
   clip_lib.save_clips(args.out, clips)
   print(f"retargeted {len(clips)} clips to the {args.robot} -> {args.out}")
   for name, row in report.items():
@@ -122,11 +143,13 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_imitation(args: argparse.Namespace) -> int:
-  from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import imitation, policy_io  # noqa: PLC0415
+  from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = Path(args.out)
+  out = run_dirs.check_training_run_dir(args.out, args.resume, run_dirs.STAGE1)
+  if args.resume:
+    run_dirs.check_resumable(out)
   saved = out / "config.json"
   if args.resume and saved.is_file() and args.config is None and not args.set:
     run = policy_io.load_run_config(out)  # continue with the run's own config
@@ -139,11 +162,15 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     clips = list(policy_io.load_run_config(out).clip_sources)
   else:
     clips = "builtin"
-  summary = imitation.train_imitation(
-      config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
-      resume=args.resume, env_config=env_config, eval_every=args.eval_every,
-      eval_randomized_episodes=args.eval_randomized_episodes, init_from=args.init_from,
-  )
+  with interrupt.stop_on_signals() as stop:
+    summary = imitation.train_imitation(
+        config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+        resume=args.resume, env_config=env_config, eval_every=args.eval_every,
+        eval_randomized_episodes=args.eval_randomized_episodes, init_from=args.init_from, force=args.force,
+        stop=stop,
+    )
+  if stop:
+    return _report_stop(args, summary, stop)
   m = summary["metrics"]
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
@@ -163,7 +190,7 @@ def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
   settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
   result = evaluate.evaluate_imitation(
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
-      friction=args.friction,
+      friction=args.friction, force=args.force,
   )
   labels = [(k, b) for k, b in (("randomization_on", "rand."), ("randomization_off", "nominal"))
             if k in result[result["meta"]["clips"][0]]]
@@ -190,7 +217,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         camera=render.CameraConfig(target=args.follow),
     )
   except render.RenderingUnavailableError as err:
-    print(f"vqloco: error: {err}", file=sys.stderr)
+    print(f"vqloco render: error: {_one_line(err)}", file=sys.stderr)
     return 2
   print(f"rendered {result['frames']} frames ({result['seconds']:.2f} s, ended: {result['ended']}) of "
         f"{result['clip']} at checkpoint {result['checkpoint_step']}: joint RMSE "
@@ -215,21 +242,27 @@ def _cmd_record_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_gait(args: argparse.Namespace) -> int:
-  from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import gait, gait_config, policy_io  # noqa: PLC0415
+  from vqloco.validate import run_dirs  # noqa: PLC0415
 
-  out = Path(args.out)
+  out = run_dirs.check_training_run_dir(args.out, args.resume, run_dirs.STAGE2)
+  if args.resume:
+    run_dirs.check_resumable(out)
+  run_dirs.check_trained_run(args.stage1, run_dirs.STAGE1, "--stage1")
   if args.resume and (out / "config.json").is_file() and args.config is None and not args.set:
     run = gait.load_gait_run_config(out)  # continue with the run's own config
     config, env_config = run.train, run.env
   else:
     stage1_env = policy_io.load_run_config(args.stage1).env
     config, env_config = gait_config.load_gait_configs(args.config, args.set, stage1_env)
-  summary = gait.train_gait_activation(
-      config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
-      resume=args.resume, env_config=env_config,
-  )
+  with interrupt.stop_on_signals() as stop:
+    summary = gait.train_gait_activation(
+        config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
+        resume=args.resume, env_config=env_config, stop=stop,
+    )
+  if stop:
+    return _report_stop(args, summary, stop)
   m, nan = summary["metrics"], float("nan")
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
@@ -260,6 +293,7 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
 def _cmd_compare_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait_eval  # noqa: PLC0415
 
+  outputs.check_output_file(args.out, "--out", outputs.PLOT_SUFFIXES, inputs=args.eval_json)
   labels = args.labels or [Path(p).parent.name or str(p) for p in args.eval_json]
   if len(labels) != len(args.eval_json):
     raise ValueError(f"--labels: expected one label per JSON ({len(args.eval_json)}), got {len(labels)}")
@@ -278,10 +312,22 @@ def _cmd_compare_gait(args: argparse.Namespace) -> int:
 def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
-  info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed)
+  info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed, force=args.force)
   print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, mean speed error "
         f"{info['mean_speed_error']} m/s -> {info['csv']}, {info['png']}")
   return 0
+
+
+def _report_stop(args: argparse.Namespace, summary: dict, stop: interrupt.StopRequest) -> int:
+  """The one line of a training run stopped by a signal; returns the shell's status for it (130 / 143)."""
+  print(f"vqloco {args.command}: stopped by {stop.name} after iteration {summary['iterations']}: saved checkpoint "
+        f"{summary['checkpoint_step']} and summary.json in {summary['run_dir']}; continue with --resume",
+        file=sys.stderr)
+  return interrupt.exit_code(stop.signum)
+
+
+def _add_force(parser: argparse.ArgumentParser, what: str) -> None:
+  parser.add_argument("--force", action="store_true", help=f"accept {what} (see vqloco.validate)")
 
 
 def _add_gait_commands(sub) -> None:
@@ -327,6 +373,7 @@ def _add_gait_commands(sub) -> None:
   stick.add_argument("--path", required=True, help="square | stop_sit | run | jump | marker file (.csv/.npy/.npz)")
   stick.add_argument("--out", required=True, help="folder for stick_rollout.csv / .png")
   stick.add_argument("--seed", type=int, default=0)
+  _add_force(stick, "a marker file whose time stamps, speeds or heights look like other units")
   stick.set_defaults(func=_cmd_stick)
 
 
@@ -343,8 +390,122 @@ def _add_robot_argument(parser: argparse.ArgumentParser, what: str) -> None:
                       help=f"{what} (vqloco.robots; default {robots.DEFAULT_ROBOT})")
 
 
+class _Parser(argparse.ArgumentParser):
+  """argparse with a one-line usage error (``vqloco COMMAND: error: ... (see --help)``, exit status 2)."""
+
+  def error(self, message: str):
+    self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# ------------------------------------------------------------------------------ deployment (export, sim2sim)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+  from vqloco import export  # noqa: PLC0415
+
+  info = export.export_policy(args.target, args.out, stage=args.stage)
+  check = info["check"]
+  print(f"exported the stage-{info['stage']} policy of {info['run_dir']} (checkpoint {info['step']}) -> "
+        f"{info['out_dir']}: {', '.join(info['files'])}")
+  print(f"  agreement with JAX on {check['samples']} observations: NumPy max |Δaction| "
+        f"{check['numpy_max_abs_action_error']:.1e} (codes {check['numpy_code_agreement']:.3f}), ONNX Runtime "
+        f"{check['onnxruntime_max_abs_action_error']:.1e} (codes {check['onnxruntime_code_agreement']:.3f})")
+  return 0
+
+
+def _print_sim2sim(result: dict) -> None:
+  if "clips" in result:
+    print(f"{'clip':28s} {'gait':>5s} {'return native/mjx':>18s} {'success native/mjx':>19s} {'joint rmse':>12s}")
+    for name, row in result["clips"].items():
+      n, m = row["native"], row.get("mjx", {})
+      fmt = lambda key, x: f"{x.get(key, float('nan')):.3f}"  # noqa: E731
+      print(f"{name[:28]:28s} {row['gait']:>5s} {fmt('normalized_return', n):>8s} / {fmt('normalized_return', m):5s}"
+            f" {fmt('success_rate', n):>9s} / {fmt('success_rate', m):5s} {fmt('joint_rmse_rad', n):>6s} / "
+            f"{fmt('joint_rmse_rad', m)}")
+    for gait, entry in result["per_gait"].items():
+      print(f"  {gait:6s} normalized return native {entry['native_normalized_return']:.3f}"
+            + (f", MJX {entry['mjx_normalized_return']:.3f}, gap {entry['gap_normalized_return']:+.3f}"
+               if "mjx_normalized_return" in entry else ""))
+    return
+  for side in ("native", "mjx"):
+    if side in result:
+      shown = {k: v for k, v in result[side].items() if isinstance(v, (int, float)) or v is None}
+      print(f"{side}: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()))
+
+
+def _cmd_sim2sim(args: argparse.Namespace) -> int:
+  from vqloco.sim2sim import compare, native  # noqa: PLC0415
+
+  config = native.NativeConfig(
+      physics=args.physics, latency_s=args.latency_ms / 1000.0, obs_noise=args.obs_noise,
+      torque_speed_limit=args.torque_speed_limit, randomization=args.randomization, friction=args.friction,
+      threads=args.threads, seed=args.seed)
+  result = compare.run_sim2sim(args.export_dir, clips=args.clip, stick=args.stick, config=config,
+                               episodes=args.episodes, backend=args.backend, with_mjx=not args.no_mjx,
+                               run_dir=args.run, json_path=args.json)
+  _print_sim2sim(result)
+  print(f"wrote {args.json}")
+  return 0
+
+
+def _cmd_play(args: argparse.Namespace) -> int:
+  from vqloco import play  # noqa: PLC0415
+
+  info = play.run_play(args.target, port=args.port, host=args.host, stage=1 if args.stage1 else 2, clip=args.clip,
+                       seconds=args.seconds, record_dir=args.record_dir, friction=args.friction)
+  print(f"played {info['steps']} control steps ({info['control_hz']:.1f} Hz at the end, "
+        f"{info['cpu_ms_per_step']:.1f} ms CPU per step)")
+  return 0
+
+
+def _add_deploy_commands(sub) -> None:
+  exp = sub.add_parser("export", help="a trained policy as policy.onnx + policy.npz + policy.json (no JAX needed)")
+  exp.add_argument("target", help="run directory (stage 1 or 2) or pretrained:NAME")
+  exp.add_argument("--out", required=True, help="folder to write (new, empty or a previous export)")
+  exp.add_argument("--stage", type=int, choices=[1, 2], default=1,
+                   help="with pretrained:NAME, which shipped policy (1: the tracker, 2: the gait policy)")
+  exp.set_defaults(func=_cmd_export)
+
+  s2s = sub.add_parser("sim2sim", help="an exported policy in native MuJoCo next to its MJX numbers")
+  s2s.add_argument("export_dir", help="folder written by vqloco export")
+  task = s2s.add_mutually_exclusive_group()
+  task.add_argument("--clip", nargs="+", default=None, help="stage 1: clip names (default: every clip)")
+  task.add_argument("--stick", default=None, help="stage 2: square|stop_sit|run|jump|marker file (default: "
+                    "the Fig. 9 grid of evaluate-gait)")
+  s2s.add_argument("--json", required=True, help="JSON file to write")
+  s2s.add_argument("--latency-ms", type=float, default=0.0, help="action latency, ms (0-100)")
+  s2s.add_argument("--obs-noise", type=float, default=0.0, help="observation noise scale (1: legged_gym's)")
+  s2s.add_argument("--torque-speed-limit", action="store_true", help="motor torque-speed curve on")
+  s2s.add_argument("--randomization", action="store_true",
+                   help="the paper's friction, torque-limit and push randomization (both sides)")
+  s2s.add_argument("--friction", type=float, default=None, help="fixed floor friction (both sides)")
+  s2s.add_argument("--episodes", type=int, default=4, help="episodes per clip with --randomization")
+  s2s.add_argument("--physics", choices=["native", "training"], default="native",
+                   help="native: all collisions, default solver, 1 ms; training: the MJCF's MJX settings")
+  s2s.add_argument("--backend", choices=["numpy", "onnx"], default="numpy", help="policy runtime")
+  s2s.add_argument("--no-mjx", action="store_true", help="skip the MJX side")
+  s2s.add_argument("--run", default=None, help="the source run (default: policy.json's source.run_dir)")
+  s2s.add_argument("--threads", type=int, default=2, help="mujoco.batch threads")
+  s2s.add_argument("--seed", type=int, default=0)
+  s2s.set_defaults(func=_cmd_sim2sim)
+
+  play = sub.add_parser("play", help="steer the robot live in a browser (stick marker, keys, buttons)")
+  play.add_argument("target", nargs="?", default="pretrained:max",
+                    help="stage-2 run, export folder or pretrained:NAME (default pretrained:max)")
+  play.add_argument("--port", type=int, default=8080)
+  play.add_argument("--host", default="127.0.0.1", help="address to serve on (0.0.0.0: every interface)")
+  play.add_argument("--stage1", action="store_true", help="play the stage-1 tracker on its clips (ghost, clip picker)")
+  play.add_argument("--clip", default=None, help="with --stage1: the first clip")
+  play.add_argument("--friction", type=float, default=1.0, help="initial floor friction")
+  play.add_argument("--record-dir", default="vqloco_play", help="where Record writes its CSV (and video)")
+  play.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: Ctrl+C)")
+  play.set_defaults(func=_cmd_play)
+
+
 def build_parser() -> argparse.ArgumentParser:
-  parser = argparse.ArgumentParser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
+  parser = _Parser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
+  parser.add_argument("--debug", action="store_true",
+                      help="show the Python traceback of an unexpected error instead of one line")
   parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
                       help="split training over N forced XLA-CPU devices (2 keeps both cores of a 2-core "
                            "machine busy; same as VQLOCO_CPU_DEVICES=N)")
@@ -367,6 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="clip files (.json/.txt Max format, .npz) or folders, 'builtin' or 'builtin:PATTERN,...'")
   info.add_argument("--plot", default=None, help="write a minutes-per-gait bar chart (paper Fig. 2)")
   _add_robot_argument(info, "the robot the built-in clips are retargeted to")
+  _add_force(info, "clips whose frame rate, joint angles or root motion look implausible")
   info.set_defaults(func=_cmd_motions_info)
   plot = motions_sub.add_parser("plot", help="source toes vs robot feet and joint curves of one clip")
   plot.add_argument("library", help="clip/library .npz, 'builtin' or 'builtin:PATTERN,...'")
@@ -381,6 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
   retarget.add_argument("--report", default=None, help="quality report JSON to write")
   retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
   _add_robot_argument(retarget, "the robot to retarget to")
+  _add_force(retarget, "keypoints whose frame rate or scale (leg length) look implausible")
   retarget.set_defaults(func=_cmd_retarget)
 
   train = sub.add_parser("train-imitation", help="train the stage-1 VQ imitation policy")
@@ -411,6 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
   train.add_argument("--init-from", default=None, metavar="RUN_DIR",
                      help="start a new run from another run's latest checkpoint (learner, sampler scores, "
                           "iteration; fresh envs): continue on another batch size / device, or branch an A/B")
+  _add_force(train, "clips whose frame rate, joint angles or root motion look implausible")
   train.set_defaults(func=_cmd_train_imitation)
 
   evaluate = sub.add_parser("evaluate-imitation", help="evaluate a stage-1 run on every clip")
@@ -422,6 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
   evaluate.add_argument("--friction", type=float, default=None,
                         help="floor friction for every episode (default: randomized when on, the MJCF floor value "
                              "(1.0) when off; the default training range is U(0.9, 2.0))")
+  _add_force(evaluate, "--clips whose frame rate, joint angles or root motion look implausible")
   evaluate.set_defaults(func=_cmd_evaluate_imitation)
 
   rend = sub.add_parser("render", help="video of a stage-1 policy (dark) against its reference (ghost)")
@@ -441,20 +606,85 @@ def build_parser() -> argparse.ArgumentParser:
   rend.add_argument("--no-shadows", action="store_true", help="faster software rendering")
   rend.set_defaults(func=_cmd_render)
   _add_gait_commands(sub)
+  _add_deploy_commands(sub)
   return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-  args = build_parser().parse_args(argv)
-  try:
-    if args.cpu_devices is not None:
-      from vqloco import _runtime  # noqa: PLC0415
+# Errors a command raises for bad input or a failing file system: their message is the whole story.
+EXPECTED_ERRORS = (OSError, ValueError, RuntimeError)
+_INPUT_ARGS = ("paths", "inputs", "library", "eval_json", "run_dir", "stage1_run", "stage1", "demos", "path",
+               "config", "clips", "out", "json", "report", "plot")
+_FLAG_INPUTS = ("stage1", "demos", "path", "config", "clips", "out", "json", "report", "plot")  # --NAME VALUE
+MAX_MESSAGE = 600  # characters of an error message shown on its one line
 
-      _runtime.set_cpu_devices(args.cpu_devices)
-    return int(args.func(args) or 0)
-  except (FileNotFoundError, ValueError, RuntimeError) as err:
-    print(f"vqloco: error: {err}", file=sys.stderr)
+
+def _one_line(text: str) -> str:
+  text = " ".join(str(text).split())
+  return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
+
+
+def _command_name(args: argparse.Namespace) -> str:
+  sub = getattr(args, "motions_command", None)
+  return f"{args.command} {sub}" if sub else args.command
+
+
+def _inputs(args: argparse.Namespace) -> str:
+  """The command's inputs and output, as a short text for the one-line error."""
+  parts = []
+  for name in _INPUT_ARGS:
+    value = getattr(args, name, None)
+    if value in (None, [], ""):
+      continue
+    text = " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+    parts.append(f"--{name.replace('_', '-')} {text}" if name in _FLAG_INPUTS else text)
+  return _one_line(", ".join(parts))[:200] or "none"
+
+
+def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
+  """The one line of a command stopped at once by a signal; returns 130 / 143."""
+  signum = getattr(err, "signum", signal.SIGINT)
+  note = "temporary files were removed; files already written are complete"
+  if args.command in ("train-imitation", "train-gait"):
+    note = f"{args.out} continues from its last checkpoint with --resume"
+  print(f"vqloco {_command_name(args)}: stopped at once by {interrupt.signal_name(signum)}; {note}", file=sys.stderr)
+  return interrupt.exit_code(signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+  try:
+    args = build_parser().parse_args(argv)
+  except KeyboardInterrupt:
+    from vqloco import _runtime  # noqa: PLC0415
+
+    print(_runtime.INTERRUPTED_WHILE_STARTING, file=sys.stderr)
+    return interrupt.exit_code(signal.SIGINT)
+  name = _command_name(args)
+  try:
+    with interrupt.signals_raise():
+      if args.cpu_devices is not None:
+        from vqloco import _runtime  # noqa: PLC0415
+
+        _runtime.set_cpu_devices(args.cpu_devices)
+      return int(args.func(args) or 0)
+  except KeyboardInterrupt as err:
+    return _interrupted(args, err)
+  except EXPECTED_ERRORS as err:
+    if args.debug:
+      raise
+    print(f"vqloco {name}: error: {_one_line(err) or type(err).__name__}", file=sys.stderr)
     return 2
+  except Exception as err:  # noqa: BLE001  (any other exception is a bug: one line, the traceback on --debug)
+    if args.debug:
+      raise
+    text = _one_line(err)
+    print(f"vqloco {name}: unexpected {type(err).__name__}{': ' + text if text else ''} (input: {_inputs(args)}); "
+          "rerun with --debug for the traceback", file=sys.stderr)
+    return 1
+  finally:
+    from vqloco import _runtime  # noqa: PLC0415
+
+    if _runtime.started_as_cli():  # the command is over: a signal while the process exits keeps its status
+      interrupt.ignore_stop_signals()
 
 
 if __name__ == "__main__":

@@ -19,6 +19,10 @@ from vqloco import envs, robots
 STANDING_FRACTION = 0.77
 
 
+MAX_ENVS = 4096  # envs of the stance check (memory grows with the batch)
+MAX_SECONDS = 60.0  # simulated seconds of the stance check
+
+
 @dataclasses.dataclass(frozen=True)
 class StandCheckConfig:
   """Attributes: num_envs (batch), seconds (simulated), joint_noise (rad, initial perturbation), seed, robot
@@ -29,6 +33,14 @@ class StandCheckConfig:
   joint_noise: float = 0.1
   seed: int = 0
   robot: str = robots.DEFAULT_ROBOT
+
+  def __post_init__(self):
+    if isinstance(self.num_envs, bool) or not isinstance(self.num_envs, int) or not 1 <= self.num_envs <= MAX_ENVS:
+      raise ValueError(f"DemoConfig.num_envs (--num-envs) must be an int in [1, {MAX_ENVS}], got {self.num_envs!r}")
+    if not 0 < self.seconds <= MAX_SECONDS:
+      raise ValueError(f"DemoConfig.seconds (--seconds) must be in (0, {MAX_SECONDS:g}] s, got {self.seconds!r}")
+    if not 0 <= self.joint_noise < 1:
+      raise ValueError(f"DemoConfig.joint_noise must be in [0, 1) rad, got {self.joint_noise!r}")
 
 
 def run_stand_check(config: StandCheckConfig, print_fn=print) -> dict:

@@ -55,13 +55,14 @@ def _items(clips: ClipsArg) -> list:
 
 
 def resolve_clips(
-    clips: ClipsArg, robot: robot_lib.RobotModel | None = None
+    clips: ClipsArg, robot: robot_lib.RobotModel | None = None, force: bool = False
 ) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
-  """(clips, sources) of a clip spec (module docstring); built-in clips are retargeted to ``robot``.
+  """(clips, sources) of a clip spec (module docstring); built-in clips are retargeted to ``robot``. Clips
+  read from files are checked for plausibility (vqloco.validate.motion; ``force`` accepts implausible ones).
 
   Raises:
     FileNotFoundError: a missing file or folder.
-    ValueError: an empty selection, a pattern matching nothing, duplicate names, or a bad file.
+    ValueError: an empty selection, a pattern matching nothing, duplicate names, or a bad or implausible file.
   """
   items = _items(clips)
   if not items:
@@ -73,7 +74,7 @@ def resolve_clips(
     elif is_builtin(item):
       out += builtin_subset(str(item), robot)
     else:
-      out += formats.load_clips([item])
+      out += formats.load_clips([item], force=force)
   names = [c.name for c in out]
   repeated = sorted({n for n in names if names.count(n) > 1})
   if repeated:

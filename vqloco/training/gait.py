@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import paths
+from vqloco import interrupt, paths
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
@@ -39,6 +39,7 @@ from vqloco.training import checkpoint, demo_pairs as demos_lib, host_loop, poli
 from vqloco.training.gait_config import GaitTrainConfig, check_env_matches_stage1, gait_env_config_from_dict
 from vqloco.training.gait_config import gait_env_config_from_stage1
 from vqloco.training.gait_ppo import DemoPairs, demo_sampling_cdf, make_gait_train
+from vqloco.validate import run_dirs
 
 RUN_KIND = "gait_activation"
 PROGRESS_KEYS = ("train/episode_return", "reward/reward_context", "reward/adversarial", "amp/real_accuracy",
@@ -177,8 +178,10 @@ def train_gait_activation(
     resume: bool = False,
     progress: bool = True,
     env_config: gait_env.GaitActivationEnvConfig | None = None,
+    stop: interrupt.StopRequest | None = None,
 ) -> dict[str, Any]:
-  """Trains the stage-2 context encoder (module docstring) and returns a run summary.
+  """Trains the stage-2 context encoder (module docstring) and returns a run summary. The run directory,
+  the stage-1 run, the demos and the device split are checked before anything is written.
 
   Args:
     config: training config (``ppo.num_iterations`` is the default budget).
@@ -189,10 +192,11 @@ def train_gait_activation(
     resume: continue from the latest checkpoint (same config, stage-1 run and demos required).
     progress: show the progress bar.
     env_config: gait env settings (default: the paper's with the stage-1 run's actuation and randomization).
+    stop: when set (vqloco.interrupt), training ends at the next iteration boundary and saves.
 
   Returns:
-    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics"}``,
-    also written to ``run_dir/summary.json``.
+    ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics",
+    "stopped_by"}``, also written to ``run_dir/summary.json``.
 
   Raises:
     FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
@@ -201,6 +205,8 @@ def train_gait_activation(
   """
   iterations, seconds = host_loop.budget(config.ppo.num_iterations, iterations, minutes)
   run_dir = Path(run_dir)
+  run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE2)
+  run_dirs.check_trained_run(stage1_run, run_dirs.STAGE1, "stage-1 run")
   stage1 = _Stage1(stage1_run, policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
   check_env_matches_stage1(env_cfg, stage1.policy.run.env)
@@ -208,18 +214,19 @@ def train_gait_activation(
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
+  nets, disc_nets = make_networks(run)
+  trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))  # checks devices
+  pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
   start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS,
                                           upgrade=policy_io.upgrade_run_config)
-  nets, disc_nets = make_networks(run)
-  trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))
-  pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
-  state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step, run.to_dict(),
-                                                RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
+  state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
+                                                run.to_dict(), RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
   loop = host_loop.LoopConfig(
       run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
       checkpoint_every=config.checkpoint_every, progress_keys=PROGRESS_KEYS, progress=progress,
   )
-  return host_loop.run_training(loop, lambda s: trainer.step(s, pairs), state, start, extra, iterations, seconds)
+  return host_loop.run_training(loop, lambda s: trainer.step(s, pairs), state, start, extra, iterations, seconds,
+                                stop=stop, resumed=start_step is not None)
 
 
 # --------------------------------------------------------------------------------------------- loading

@@ -59,21 +59,22 @@ def scalars(metrics: Mapping[str, Any]) -> dict[str, float]:
 
 
 def initial_state(
-    init: Callable[[jax.Array], Any], seed: int, run_dir: Path, start_step: int | None,
+    init: Callable[[jax.Array], Any], seed: int, run_dir: Path, resume: bool,
     run_config: Mapping[str, Any], config_defaults: Mapping[str, Any] | None = None,
     config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> tuple[Any, int, dict | None]:
   """(state, start iteration, the checkpoint's extra JSON: wall time and env steps so far): fresh from
-  ``init(PRNGKey(seed))``, or restored
-  from checkpoint ``start_step`` of ``run_dir`` (the state's ``iteration`` field gives the start), whose saved
-  config must equal ``run_config`` after ``config_upgrade`` (vqloco.training.checkpoint.load_checkpoint)."""
+  ``init(PRNGKey(seed))`` when not ``resume``, else restored from the newest intact checkpoint of ``run_dir``
+  (damaged newer steps are reported and moved aside: vqloco.training.checkpoint.restore_newest_intact; the
+  state's ``iteration`` field gives the start), whose saved config must equal ``run_config`` after
+  ``config_upgrade``."""
   key = jax.random.PRNGKey(seed)
-  if start_step is None:
+  if not resume:
     return init(key), 0, None
   target = jax.eval_shape(init, key)
-  state, _ = checkpoint.load_checkpoint(run_dir, start_step, target=target, expected_config=run_config,
-                                       config_defaults=config_defaults, config_upgrade=config_upgrade)
-  return state, int(jax.device_get(state.iteration)), checkpoint.load_extra_json(run_dir, start_step)
+  state, _, extra = checkpoint.restore_newest_intact(run_dir, target, expected_config=run_config,
+                                                     config_defaults=config_defaults, config_upgrade=config_upgrade)
+  return state, int(jax.device_get(state.iteration)), extra
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,21 +148,24 @@ class _Session:
 def run_training(
     cfg: LoopConfig, step: Callable[[Any], tuple[Any, Mapping]], state: Any, start: int, extra: dict | None,
     iterations: int | None, seconds: float | None,
-    evaluate: Callable[[Any], Evaluation] | None = None, stop: Any = None,
+    evaluate: Callable[[Any], Evaluation] | None = None, stop: Any = None, resumed: bool = False,
 ) -> dict[str, Any]:
   """Runs ``step`` from iteration ``start`` until ``iterations`` (in total) or ``seconds`` (in this call; the
   iteration running then completes), checkpointing, logging and evaluating (module docstring); the final
   state is always saved. ``stop``, when given, is an object whose truth ends the loop at the next iteration
-  boundary (e.g. set by a signal handler; the final state is saved as after a budget).
+  boundary (e.g. vqloco.interrupt.stop_on_signals; the final state is saved as after a budget). ``resumed``:
+  ``state`` was restored from checkpoint ``start``, so a stop before the first iteration saves nothing new.
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
-    "metrics": the last iteration's metrics}`` plus ``"eval"`` (the last evaluation's metrics or None) when
+    "metrics": the last iteration's metrics, "stopped_by": the stop's ``name`` or None}`` plus ``"eval"`` (the last evaluation's metrics or None) when
     ``evaluate`` is given; also written to ``run_dir/summary.json``.
   """
   total = int(seconds) if seconds is not None else iterations
   session = _Session(cfg, start, extra, total, "s" if seconds else "it")
   with_eval = evaluate is not None
+  if resumed:
+    session.saved_step = start
   try:
     t0, iteration, metrics = time.perf_counter(), start, {}
     session.meter.mark(session.env_steps(start))
@@ -191,6 +195,7 @@ def run_training(
       "run_dir": str(cfg.run_dir), "iterations": iteration, "start_iteration": start,
       "env_steps": session.env_steps(iteration), "walltime_s": session.meter.walltime_s,
       "checkpoint_step": checkpoint.latest_step(cfg.run_dir), "metrics": metrics,
+      "stopped_by": getattr(stop, "name", None),
   }
   if with_eval:
     summary["eval"] = None if session.last_eval is None else session.last_eval.metrics

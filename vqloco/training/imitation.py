@@ -27,11 +27,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vqloco.configs import engine
+from vqloco import interrupt
 from vqloco import robot as robot_lib
+from vqloco.configs import engine
 from vqloco.envs import env_config as env_config_lib
 from vqloco.envs import imitation as imitation_env
 from vqloco.motion import clip as clip_lib
+from vqloco.learning import sharded_ppo
 from vqloco.motion.clip_spec import ClipsArg, clip_sources, resolve_clips  # noqa: F401  (re-exported)
 from vqloco.training import checkpoint, evaluate, host_loop, policy_io
 from vqloco.training.config import TrainConfig
@@ -40,6 +42,7 @@ from vqloco.training.imitation_ppo import make_train
 from vqloco.training.policy_io import (  # noqa: F401  (re-exported: the run directory's env)
     abstract_train_state, make_env, make_library, make_physics, read_run_clips,
 )
+from vqloco.validate import run_dirs
 
 # Keys older configs and command lines gave the training config that the env config now holds (one place:
 # the env consumes them); load_configs moves them there.
@@ -57,7 +60,7 @@ RUN_CONFIG_DEFAULTS = {
 
 
 def _run_clips(
-    run_dir: Path, clips: ClipsArg, resume: bool, robot: str
+    run_dir: Path, clips: ClipsArg, resume: bool, robot: str, force: bool = False
 ) -> tuple[list[clip_lib.MotionClip], tuple[str, ...]]:
   """A resumed run's own clips (``clips.npz``; ``clips`` must name the same sources), else ``clips`` (built-in
   clips retargeted to ``robot``)."""
@@ -67,7 +70,7 @@ def _run_clips(
       raise ValueError(f"cannot resume {run_dir}: it trained on clips {list(saved.clip_sources)}, "
                        f"got {list(clip_sources(clips))}")
     return read_run_clips(run_dir), saved.clip_sources
-  return resolve_clips(clips, robot_lib.make_robot(spec=robot))
+  return resolve_clips(clips, robot_lib.make_robot(spec=robot), force)
 
 
 def load_configs(
@@ -170,8 +173,11 @@ def train_imitation(
     eval_every: int | None = None,
     eval_randomized_episodes: int = 0,
     init_from: str | Path | None = None,
+    force: bool = False,
+    stop: interrupt.StopRequest | None = None,
 ) -> dict[str, Any]:
-  """Trains the stage-1 policy (see module docstring) and returns a run summary.
+  """Trains the stage-1 policy (see module docstring) and returns a run summary. The run directory, the
+  device split and the clips are checked before anything is written.
 
   Args:
     config: training config (``ppo.num_iterations`` is the default budget and the linear-schedule length).
@@ -179,8 +185,9 @@ def train_imitation(
     run_dir: the run directory (created; must not hold a run unless ``resume``).
     iterations: stop after this many iterations in total (counting those before a resume).
     minutes: stop after this much wall time in this call (the iteration running then completes).
-    resume: continue from the latest checkpoint of ``run_dir`` (same config required); starts afresh
-      when the directory holds no checkpoint.
+    resume: continue from the newest intact checkpoint of ``run_dir`` (same config required; damaged newer
+      steps are reported and moved aside, vqloco.training.checkpoint.restore_newest_intact); starts afresh
+      when the folder holds no checkpoint yet (or no run: the CLI's ``--resume`` refuses that).
     progress: show the progress bar (when stderr is a terminal).
     env_config: env settings, the actuation (action space, scale, PD) included (default: the paper's).
     eval_every: iterations between evaluations (default: ``checkpoint_every``; 0: never).
@@ -190,15 +197,20 @@ def train_imitation(
     init_from: a new run starts from this run directory's latest checkpoint (:func:`warm_start`: its
       learner, sampler scores, iteration and wall time; fresh envs), e.g. to continue on another batch size
       or device, or to branch an A/B from a trained run. Ignored when resuming ``run_dir`` itself.
+    force: accept clips that fail the plausibility checks (vqloco.validate.motion).
+    stop: when set (vqloco.interrupt.stop_on_signals: SIGINT / SIGTERM), training ends at the next
+      iteration boundary; the state is saved as usual and the summary names the signal.
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
-    "metrics": last iteration's metrics, "eval": last evaluation's eval/* metrics or None}``, also written
-    to ``run_dir/summary.json``.
+    "metrics": last iteration's metrics, "eval": last evaluation's eval/* metrics or None, "stopped_by":
+    the stop signal's name or None}``, also written to ``run_dir/summary.json``.
 
   Raises:
     FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
-    ValueError: bad budget, clips or config; a resume with a different config.
+    FileNotFoundError: missing clip files.
+    ValueError: bad budget, clips, config or device split; a resume with a different config or of a folder
+      with a run's files but no config.json.
   """
   iterations, seconds = host_loop.budget(config.ppo.num_iterations, iterations, minutes)
   eval_every = config.checkpoint_every if eval_every is None else eval_every
@@ -207,8 +219,12 @@ def train_imitation(
   if eval_randomized_episodes < 0:
     raise ValueError(f"eval_randomized_episodes must be >= 0, got {eval_randomized_episodes}")
   run_dir = Path(run_dir)
+  run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE1)
+  if init_from is not None:
+    run_dirs.check_trained_run(init_from, run_dirs.STAGE1, "--init-from")
+  sharded_ppo.select_devices(config.ppo)  # the device split is checked before anything is written
   env_cfg = env_config or imitation_env.default_config()
-  clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot)
+  clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot, force)
   nets, run = make_run(config, env_cfg, clip_list, sources)
   start_step = checkpoint.prepare_run_dir(
       run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list),
@@ -220,7 +236,8 @@ def train_imitation(
   if start_step is None and init_from is not None:
     state, start, extra = warm_start(trainer.init(jax.random.PRNGKey(config.seed)), init_from)
   else:
-    state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step, run.to_dict(),
+    state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
+                                                  run.to_dict(),
                                                   RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
   evaluators = {}  # log prefix -> Evaluator
   if eval_every:
@@ -244,4 +261,5 @@ def train_imitation(
       run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
       checkpoint_every=config.checkpoint_every, eval_every=eval_every, progress_keys=PROGRESS_KEYS, progress=progress,
   )
-  return host_loop.run_training(loop, trainer.step, state, start, extra, iterations, seconds, evaluation)
+  return host_loop.run_training(loop, trainer.step, state, start, extra, iterations, seconds, evaluation,
+                                stop=stop, resumed=start_step is not None)

@@ -39,6 +39,7 @@ from vqloco.configs import engine
 from vqloco.motion import clip as clip_lib
 from vqloco.training import checkpoint, imitation_ppo
 from vqloco.training.config import TrainConfig
+from vqloco.validate.npz import read_npz
 
 RUN_FORMAT = 2
 RUN_FORMATS_READ = (1, 2)  # format 1: before the env config held the action space (train.action_space)
@@ -291,11 +292,7 @@ def save_policy_file(policy: LoadedPolicy, path: PathLike) -> Path:
 def _read_policy_file(path: Path) -> dict[str, Any]:
   """The nested ``{"learner": {"params", "normalizer"}, "iteration"}`` of a :func:`save_policy_file` file,
   shaped like an untyped checkpoint restore (for :func:`fill_like`)."""
-  try:
-    with np.load(path) as data:
-      flat = {k: data[k] for k in data.files}
-  except (OSError, ValueError) as e:
-    raise ValueError(f"{path}: not a readable policy file ({e})") from e
+  flat = read_npz(path, "policy file")
   learner: dict[str, Any] = {}
   for key, value in flat.items():
     if key == "step":
