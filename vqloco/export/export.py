@@ -117,8 +117,9 @@ def policy_arrays(kind: str, policy: Any, where: str) -> tuple[dict[str, np.ndar
 def make_spec(kind: str, policy: Any, run_dir: Path, arrays: dict[str, np.ndarray], selection: str,
               activation: str) -> spec_lib.PolicySpec:
   """The policy.json of a loaded policy (vqloco.deploy.spec)."""
-  robot = robot_lib.make_robot()
   env = policy.run.env
+  robot = robot_lib.make_robot(spec=env.robot)
+  sign = robot.spec.source_joint_sign
   dt = float(env.pd.control_dt)
   stage = 2 if kind == KIND_STAGE2 else 1
   slices = layout.stage2_layout() if stage == 2 else layout.stage1_layout(env.future_offsets_s)
@@ -128,20 +129,20 @@ def make_spec(kind: str, policy: Any, run_dir: Path, arrays: dict[str, np.ndarra
   sections: dict[str, Any] = {
       "onnx": {"file": spec_lib.ONNX_FILE, "opset": spec_lib.ONNX_OPSET,
                "input": {"name": spec_lib.ONNX_INPUT, "shape": ["batch", size], "dtype": "float32"},
-               "outputs": [{"name": "action", "shape": ["batch", robot_lib.NUM_JOINTS], "dtype": "float32"},
+               "outputs": [{"name": "action", "shape": ["batch", robot.spec.num_joints], "dtype": "float32"},
                            {"name": "code", "shape": ["batch"], "dtype": "int64"}]},
       "weights": spec_lib.WEIGHTS_FILE,
       "observation": {"size": size, "dtype": "float32", "quaternions": "(w, x, y, z)",
                       "world_frame": "z up, floor at z = 0 (the mocap frame in stage 1)",
                       "heading_frame": "the robot's yaw-only frame: x forward along its facing, y left, z up"},
-      "action": {"size": robot_lib.NUM_JOINTS, "space": space, "scale": float(env.action_scale),
+      "action": {"size": robot.spec.num_joints, "space": space, "scale": float(env.action_scale),
                  "prior_gain": float(env.action_prior_gain), "home_joint_angles": home,
                  "units": "rad/s" if space == "delta_qdot" else "rad",
                  "pd_targets": spec_lib.PD_TARGETS[space],
                  "trained_latency_steps": int(env.randomization.max_latency_steps)},
-      "joints": {"names": list(robot_lib.JOINT_NAMES), "actuators": list(robot_lib.ACTUATOR_NAMES),
+      "joints": {"names": list(robot.spec.joint_names), "actuators": list(robot.spec.actuator_names),
                  "axes": "hip about +x, thigh and knee about +y (the MJCF's)",
-                 "sign_to_max_urdf": robot_lib.MAX_JOINT_SIGN.tolist(),
+                 "sign_to_max_urdf": None if sign is None else robot.spec.per_joint(sign).tolist(),
                  "range": robot.joint_range.astype(float).tolist(),
                  "velocity_limit": robot.joint_velocity_limit.astype(float).tolist()},
       "pd": {"kp": float(env.pd.kp), "kd": float(env.pd.kd), "torque_limit": float(env.pd.torque_limit),
@@ -176,7 +177,7 @@ def reference_arrays(policy: Any, run_dir: Path) -> dict[str, np.ndarray]:
 
   env = policy.run.env
   dt = float(env.pd.control_dt)
-  library = imitation.make_library(imitation.read_run_clips(run_dir), robot_lib.make_robot())
+  library = imitation.make_library(imitation.read_run_clips(run_dir), robot_lib.make_robot(spec=env.robot))
   steps = evaluate.clip_steps(library, dt)
   offsets = np.asarray((0.0,) + tuple(env.future_offsets_s), np.float32)
   sample = jax.jit(sample_reference)

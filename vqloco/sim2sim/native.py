@@ -31,6 +31,7 @@ import numpy as np
 
 from vqloco import paths
 from vqloco import robot as robot_lib
+from vqloco import robots
 from vqloco.deploy import frames
 from vqloco.deploy.controller import Measurement
 from vqloco.envs import randomize
@@ -106,7 +107,8 @@ def make_native_model(config: NativeConfig) -> tuple[mujoco.MjModel, robot_lib.R
     return model, robot_lib.make_robot(model)
   spec = mujoco.MjSpec.from_file(str(paths.scene_xml()))
   if config.all_collisions:
-    for name in (robot_lib.TRUNK_GEOM, *robot_lib.THIGH_GEOMS, *robot_lib.CALF_GEOMS):
+    robot = robots.get_spec(robots.DEFAULT_ROBOT)  # the scene's robot (paths.scene_xml)
+    for name in (robot.trunk_geom, *robot.leg_names(robot.thigh_pattern), *robot.leg_names(robot.calf_pattern)):
       geom = spec.geom(name)
       geom.contype, geom.conaffinity = 1, 1
   model = spec.compile()
@@ -164,11 +166,11 @@ class NativeSim:
     self.batch.forward()
     cfg, b = self.config, self.nsim
     friction = np.full(b, float(self.model.geom_friction[self.robot.floor_geom_id, 0]))
-    self.torque_limit = np.full((b, robot_lib.NUM_JOINTS), self.nominal_limit)
+    self.torque_limit = np.full((b, self.robot.spec.num_joints), self.nominal_limit)
     self.push_phase = np.zeros(b, np.int64)
     if cfg.randomization:
       friction = self.rng.uniform(*cfg.ranges.friction_range, b)
-      self.torque_limit = self.rng.uniform(*cfg.ranges.torque_limit_range, (b, robot_lib.NUM_JOINTS))
+      self.torque_limit = self.rng.uniform(*cfg.ranges.torque_limit_range, (b, self.robot.spec.num_joints))
       self.push_phase = self.rng.integers(0, self._push_period(), b)
     if cfg.friction is not None:
       friction[:] = cfg.friction
@@ -177,7 +179,7 @@ class NativeSim:
     self.push_force = np.zeros((b, 3))
     self.failed[:] = False
     self.step_count = 0
-    self.targets = (self.qpos[:, self.robot.joint_qpos_adr].copy(), np.zeros((b, robot_lib.NUM_JOINTS)))
+    self.targets = (self.qpos[:, self.robot.joint_qpos_adr].copy(), np.zeros((b, self.robot.spec.num_joints)))
     self.pending: list[tuple[int, tuple[np.ndarray, np.ndarray]]] = []
 
   def _push_period(self) -> int:

@@ -55,11 +55,12 @@ def check_joint_angles(joint_pos: np.ndarray, where: str, force: bool = False) -
   from vqloco import robot as robot_lib  # noqa: PLC0415
 
   lo, hi = _joint_range().T
+  names = robot_lib.make_robot().spec.joint_names
   excess = np.maximum(lo - JOINT_LIMIT_MARGIN - joint_pos, joint_pos - hi - JOINT_LIMIT_MARGIN)
   if np.any(excess > 0):
     frame, joint = np.unravel_index(int(np.argmax(excess)), excess.shape)
     bad = int((excess > 0).any(axis=1).sum())
-    implausible(force, f"{where}: joint {robot_lib.JOINT_NAMES[joint]} is at {joint_pos[frame, joint]:.3g} rad at "
+    implausible(force, f"{where}: joint {names[joint]} is at {joint_pos[frame, joint]:.3g} rad at "
                        f"frame {frame} ({bad} frames out of range), beyond its range [{lo[joint]:.2f}, "
                        f"{hi[joint]:.2f}] rad ± {JOINT_LIMIT_MARGIN:g}; are the angles in degrees?")
 
