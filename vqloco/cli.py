@@ -279,14 +279,32 @@ def _format_heights(per_target: dict) -> str:
 def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   from vqloco.training import gait_eval  # noqa: PLC0415
 
+  stick_path = None if args.stick_path.lower() == "none" else args.stick_path
   config = gait_eval.GaitEvalConfig(seconds=args.seconds, switch_s=args.seconds / 2,
-                                    settle_s=min(1.0, args.seconds / 4))
-  result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config)
-  print(f"velocity tracking reward {result['mean_velocity_tracking_reward']:.3f} over {len(result['grid'])} "
-        f"cells, context reward {result['mean_context_reward']:.3f}, falls {result['fall_fraction']:.2f}")
-  heights, apex = _format_heights(result["height"]), _format_heights(result["height_apex"])
-  print(f"  root height per target: {heights}; apex {apex}; separated: {result['height_separated']}; "
-        f"wrote {args.json}")
+                                    settle_s=min(1.0, args.seconds / 4), episodes=args.episodes,
+                                    stick_path=stick_path)
+  settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
+  result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config,
+                                   randomization=settings)
+  blocks = [(f"randomized as trained ({config.episodes} episodes)", result)] if result["meta"]["randomization"] \
+      else [("nominal", result)]
+  if "nominal" in result:
+    blocks.append(("nominal", result["nominal"]))
+  for label, block in blocks:
+    slow = block["mean_velocity_tracking_reward_le_1_5"]
+    print(f"{label}: velocity tracking reward {block['mean_velocity_tracking_reward']:.3f} over "
+          f"{len(block['grid'])} cells ({'n/a' if slow is None else f'{slow:.3f}'} at <= 1.5 m/s), context reward "
+          f"{block['mean_context_reward']:.3f}, falls {block['fall_fraction']:.2f}")
+    heights, apex = _format_heights(block["height"]), _format_heights(block["height_apex"])
+    print(f"  root height per target: {heights}; apex {apex}; separated: {block['height_separated']}")
+    switches = ", ".join(f"{k} {'n/a' if v is None else f'{v:.2f} s'}" for k, v in block["switch_times"].items())
+    print(f"  gait switches: {switches}")
+    for name, stick in block.get("stick", {}).items():
+      fmt = lambda x, unit: "n/a" if x is None else f"{x:.2f}{unit}"  # noqa: E731
+      print(f"  stick {name}: speed error {fmt(stick['speed_error_m_s'], ' m/s')}, heading error "
+            f"{fmt(stick['heading_error_deg'], ' deg')}, longest stall {stick['stalled_s']:.2f} s, "
+            f"fell: {stick['fell']}")
+  print(f"wrote {args.json}")
   return 0
 
 
@@ -313,8 +331,10 @@ def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
   info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed, force=args.force)
-  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, mean speed error "
-        f"{info['mean_speed_error']} m/s -> {info['csv']}, {info['png']}")
+  fmt = lambda x, unit: "n/a" if x is None else f"{x:.3f}{unit}"  # noqa: E731
+  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, speed error {fmt(info['speed_error_m_s'], ' m/s')}, "
+        f"heading error {fmt(info['heading_error_deg'], ' deg')}, longest stall {info['stalled_s']:.2f} s -> "
+        f"{info['csv']}, {info['png']}, {info['summary']}")
   return 0
 
 
@@ -356,10 +376,15 @@ def _add_gait_commands(sub) -> None:
   train.set_defaults(func=_cmd_train_gait)
 
   ev = sub.add_parser("evaluate-gait", help="Fig. 9 velocity-tracking grid, heights and gait-switch times")
-  ev.add_argument("run_dir", help="run directory of train-gait")
+  ev.add_argument("run_dir", help="run directory of train-gait or pretrained:NAME")
   ev.add_argument("--json", required=True, help="JSON file to write")
   ev.add_argument("--out-dir", default=None, help="folder for grid.csv and the polar PNG")
   ev.add_argument("--seconds", type=float, default=5.0, help="horizon of every run (target switch at half)")
+  ev.add_argument("--randomization", nargs="+", choices=["on", "off"], default=["on", "off"],
+                  help="on: the run's randomization as trained (the headline), off: nominal (default: both)")
+  ev.add_argument("--episodes", type=int, default=4, help="randomized episodes per command (default 4)")
+  ev.add_argument("--stick-path", default="square", help="scripted stick path run inside the evaluation "
+                  "(square|stop_and_sit|run|jump, or none)")
   ev.set_defaults(func=_cmd_evaluate_gait)
 
   cmp = sub.add_parser("compare-gait", help="Fig. 9 polar maps of several evaluate-gait JSONs side by side")
@@ -369,7 +394,7 @@ def _add_gait_commands(sub) -> None:
   cmp.set_defaults(func=_cmd_compare_gait)
 
   stick = sub.add_parser("stick", help="follow a stick command; plots commanded vs achieved")
-  stick.add_argument("run_dir", help="run directory of train-gait")
+  stick.add_argument("run_dir", help="run directory of train-gait or pretrained:NAME")
   stick.add_argument("--path", required=True, help="square | stop_sit | run | jump | marker file (.csv/.npy/.npz)")
   stick.add_argument("--out", required=True, help="folder for stick_rollout.csv / .png")
   stick.add_argument("--seed", type=int, default=0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -32,6 +33,24 @@ def test_stick_rollout_follows_the_command_file(tmp_path):
   heights = np.array([float(r["height"]) for r in rows])
   assert np.all((heights > 0.0) & (heights < 0.6))  # the robot starts standing at the home pose
   assert (tmp_path / "out" / "stick_rollout.png").read_bytes()[:4] == b"\x89PNG"
+  # the commanded path: the commanded velocity integrated from the robot's start (+y at 1 m/s after 0.3 s)
+  cmd_y = np.array([float(r["cmd_y"]) for r in rows])
+  y0 = float(rows[0]["y"])
+  assert cmd_y[-1] - y0 == pytest.approx(np.sum(command.speed) / 30.0, abs=1e-4)
+  summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+  assert summary["steps"] == 31 and {"speed_error_m_s", "heading_error_deg", "stalled_s", "fell"} <= set(summary)
+
+
+def test_unwrapped_directions_and_commanded_path():
+  commanded = np.mod(np.radians([350.0, 355.0, 0.0, 5.0, 10.0]), 2 * np.pi)  # crosses 0 / 2π
+  achieved = np.mod(np.radians([352.0, 1.0, 2.0, 6.0, 200.0]), 2 * np.pi)
+  speed = np.array([1.0, 1.0, 1.0, 1.0, 0.05])
+  cmd, got = stick_rollout.unwrapped_directions(commanded, achieved, speed)
+  assert np.all(np.abs(np.diff(cmd)) < np.radians(6))  # no 2π jump
+  np.testing.assert_allclose(np.degrees(got[:4]) - np.degrees(cmd[:4]), [2.0, 6.0, 2.0, 1.0], atol=1e-9)
+  assert np.isnan(got[4])  # too slow to have a direction
+  path = stick_rollout.commanded_path(np.array([0.0, np.pi / 2]), np.array([1.0, 2.0]), 0.5, np.array([1.0, 1.0]))
+  np.testing.assert_allclose(path, [[1.5, 1.0], [1.5, 2.0]], atol=1e-12)
 
 
 def test_stick_cli_and_scripted_alias(tmp_path, capsys):

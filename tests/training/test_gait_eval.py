@@ -15,7 +15,7 @@ from vqloco.training import gait_eval
 
 DT = 1.0 / 30.0
 TINY = gait_eval.GaitEvalConfig(speeds=(1.0, 2.5), directions_deg=(0.0, 90.0, 270.0), seconds=0.5, switch_s=0.2,
-                                settle_s=0.1)
+                                settle_s=0.1, episodes=2, stick_path="jump")
 
 
 def test_default_grid_is_the_papers_and_one_batch():
@@ -55,7 +55,17 @@ def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
     assert mean is None or result["height_apex"][key] >= mean - 1e-6
   assert result["height_separated"] in (True, False, None)
   assert set(result["switch_times"]) == set(gait_eval.SWITCHES)
-  assert result["meta"]["num_envs"] == 6 + 12 + 4 and result["meta"]["step"] == 4
+  assert result["meta"]["num_envs"] == (6 + 12 + 4) * 2 and result["meta"]["step"] == 4
+  assert result["meta"]["randomization"] == "as trained" and result["meta"]["settings"] == ["as trained", "off"]
+  slow = [r["reward"] for r in result["grid"] if r["speed"] <= 1.5]
+  assert result["mean_velocity_tracking_reward_le_1_5"] == pytest.approx(np.mean(slow))
+  for block in (result, result["nominal"]):  # the headline (randomized as trained) and the nominal block
+    stick = block["stick"]["jump"]
+    assert set(stick) == {"speed_error_m_s", "heading_error_deg", "stalled_s", "fell", "episodes"}
+    assert 0.0 <= stick["stalled_s"] <= 7.0 and isinstance(stick["fell"], bool)
+    assert stick["speed_error_m_s"] is None or 0.0 <= stick["speed_error_m_s"] < 5.0
+  assert result["stick"]["jump"]["episodes"] == 2 and result["nominal"]["stick"]["jump"]["episodes"] == 1
+  assert "nominal" not in result["nominal"] and set(result["nominal"]["height"]) == {"0.1", "0.3", "0.5"}
   assert json.loads((tmp_path / "e.json").read_text())["grid"] == result["grid"]
   with open(tmp_path / "fig" / "grid.csv") as f:
     rows = list(csv.DictReader(f))
@@ -67,11 +77,15 @@ def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
 def test_evaluate_gait_cli_uses_the_full_grid(tmp_path, capsys):
   a = helpers.gait_runs()[0]
   out = tmp_path / "cli.json"
-  assert cli.main(["evaluate-gait", str(a), "--json", str(out), "--seconds", "0.2"]) == 0
+  assert cli.main(["evaluate-gait", str(a), "--json", str(out), "--seconds", "0.2", "--randomization", "off",
+                   "--stick-path", "none"]) == 0
   result = json.loads(out.read_text())
-  assert len(result["grid"]) == 96 and {"grid", "mean_context_reward", "height", "switch_times"} <= set(result)
+  assert len(result["grid"]) == 96 and {"grid", "mean_context_reward", "height", "switch_times",
+                                         "mean_velocity_tracking_reward_le_1_5"} <= set(result)
+  assert result["meta"]["randomization"] is False and "nominal" not in result and "stick" not in result
   printed = capsys.readouterr().out
-  assert "velocity tracking reward" in printed and "root height per target: 0.1 m -> " in printed
+  assert "nominal: velocity tracking reward" in printed and "root height per target: 0.1 m -> " in printed
+  assert "at <= 1.5 m/s" in printed and "gait switches: walk_to_run" in printed
   assert cli._format_heights({"0.1": 0.25, "0.5": None}) == "0.1 m -> 0.250 m, 0.5 m -> fell"
   assert cli.main(["evaluate-gait", str(tmp_path / "nope"), "--json", str(out)]) == 2
 
@@ -110,3 +124,53 @@ def test_height_separation_by_hand():
   assert gait_eval.height_separation(mean, {"0.1": 0.25, "0.3": 0.33, "0.5": 0.33}) is False  # no higher apex
   assert gait_eval.height_separation({**mean, "0.1": 0.31}, {"0.1": 0.3, "0.3": 0.33, "0.5": 0.45}) is False
   assert gait_eval.height_separation({**mean, "0.5": None}, {"0.1": 0.3, "0.3": 0.33, "0.5": None}) is None
+
+
+def test_stick_tracking_metrics_by_hand():
+  dt = 0.1
+  cmd_dir = np.zeros(10)
+  cmd_speed = np.array([0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.1, 0.1])  # asked to move on steps 2-7
+  # achieved: stalled (0.1 < 0.25 m/s) on steps 2-4, then 1 m/s at 90 deg off on 5-7
+  velocity = np.zeros((10, 2))
+  velocity[2:5] = [0.1, 0.0]
+  velocity[5:8] = [0.0, 1.0]
+  alive = np.ones(10, bool)
+  m = gait_eval.stick_tracking_metrics(cmd_dir, cmd_speed, velocity, alive, dt)
+  assert m["speed_error_m_s"] == pytest.approx((3 * 0.9 + 2 * 0.1) / 10)
+  assert m["heading_error_deg"] == pytest.approx((3 * 0.0 + 3 * 90.0) / 6)
+  assert m["stalled_s"] == pytest.approx(0.3) and m["fell"] is False
+  alive[6:] = False  # a fall at step 6: later steps do not count
+  m = gait_eval.stick_tracking_metrics(cmd_dir, cmd_speed, velocity, alive, dt)
+  assert m["fell"] is True and m["speed_error_m_s"] == pytest.approx((3 * 0.9 + 0.0) / 6)
+  assert m["heading_error_deg"] == pytest.approx(90.0 / 4)
+  # wrap-around: commanded 350 deg, achieved 10 deg is 20 deg off, not 340
+  m = gait_eval.stick_tracking_metrics(np.full(1, np.radians(350)), np.ones(1),
+                                       np.array([[np.cos(np.radians(10)), np.sin(np.radians(10))]]), np.ones(1, bool), dt)
+  assert m["heading_error_deg"] == pytest.approx(20.0)
+
+
+def test_average_episodes_means_and_unmeasured_values():
+  def result(reward, sit, switch):
+    return {"grid": [{"speed": 1.0, "direction_deg": 0.0, "reward": reward}],
+            "mean_velocity_tracking_reward": reward, "mean_velocity_tracking_reward_le_1_5": reward,
+            "mean_context_reward": reward / 2, "fall_fraction": 0.0 if sit else 1.0,
+            "height": {"0.1": sit, "0.3": 0.31, "0.5": 0.30}, "height_apex": {"0.1": sit, "0.3": 0.33, "0.5": 0.45},
+            "height_separated": None, "switch": {"walk_to_run": {"seconds": switch, "measured": "speed",
+                                                                 "fell": switch is None}},
+            "switch_times": {"walk_to_run": switch}}
+
+  avg = gait_eval.average_episodes([result(0.2, 0.2, 0.5), result(0.6, None, None), result(0.4, 0.24, 1.0)])
+  assert avg["grid"][0]["reward"] == pytest.approx(0.4) and avg["mean_context_reward"] == pytest.approx(0.2)
+  assert avg["height"]["0.1"] == pytest.approx(0.22) and avg["fall_fraction"] == pytest.approx(1 / 3)
+  assert avg["switch"]["walk_to_run"] == {"seconds": pytest.approx(0.75), "measured": "speed",
+                                          "fell": pytest.approx(1 / 3), "measured_episodes": 2}
+  assert avg["switch_times"] == {"walk_to_run": pytest.approx(0.75)} and avg["height_separated"] is True
+  assert gait_eval.average_episodes([result(0.3, None, None)])["switch_times"]["walk_to_run"] is None
+
+
+def test_gait_eval_config_checks_episodes_and_stick_path():
+  with pytest.raises(ValueError, match="episodes"):
+    gait_eval.GaitEvalConfig(episodes=0)
+  with pytest.raises(ValueError, match="stick_path"):
+    gait_eval.GaitEvalConfig(stick_path="zigzag")
+  assert gait_eval.GaitEvalConfig(stick_path=None).stick_path is None

@@ -68,6 +68,34 @@ def test_frozen_decoder_and_codebook_are_the_stage1_ones_bitwise(runs):
   assert opt_leaves < 3 * len(jax.tree.leaves(raw["learner"]["params"])) + 10  # Adam mu, nu + counters
 
 
+def test_policy_only_stage2_directory_loads_the_same_policy_and_ships(runs, tmp_path):
+  """vqloco.pretrained.write_stage2 / ship_stage2: config.json + policy.npz (params, normaliser, frozen
+  decoder) load as the same stage-2 policy; shipping needs the skill set's stage 1 and records stage 2."""
+  from vqloco import pretrained  # noqa: PLC0415
+
+  a = runs[0]
+  with pytest.raises(FileNotFoundError, match="ship its stage 1 first"):
+    pretrained.ship_stage2(a, "toy", root=tmp_path)
+  pretrained.write_stage1(helpers.stage1_run(), tmp_path / "toy" / "stage1")
+  (tmp_path / "toy" / pretrained.RECORD_FILE).write_text(json.dumps({"name": "toy"}))
+  evaluation = {"grid": [{"speed": 1.0, "direction_deg": 0.0, "reward": 0.5}], "mean_velocity_tracking_reward": 0.5,
+                "nominal": {"grid": [], "mean_velocity_tracking_reward": 0.4}}
+  folder = pretrained.ship_stage2(a, "toy", root=tmp_path, provenance={"iteration": 4}, evaluation=evaluation)
+  assert sorted(p.name for p in folder.iterdir()) == ["config.json", "policy.npz"]
+  record = json.loads((tmp_path / "toy" / pretrained.RECORD_FILE).read_text())
+  assert record["stage2"] == {"provenance": {"iteration": 4}, "evaluation": {
+      "mean_velocity_tracking_reward": 0.5, "nominal": {"mean_velocity_tracking_reward": 0.4}}}
+  original, shipped = gait.load_gait_policy(a), gait.load_gait_policy(folder)
+  assert shipped.step == original.step == 4 and shipped.run.to_dict() == original.run.to_dict()
+  for tree in ("params", "normalizer", "frozen"):
+    left, right = jax.tree.leaves(getattr(original, tree)), jax.tree.leaves(getattr(shipped, tree))
+    assert len(left) == len(right) > 0, tree
+    for x, y in zip(left, right):
+      np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  with pytest.raises(ValueError, match="policy-only run directory"):
+    gait.load_gait_policy(folder, step=2)
+
+
 def test_gait_run_directory_is_self_describing(runs):
   a = runs[0]
   run = gait.load_gait_run_config(a)

@@ -5,14 +5,19 @@ The command (vqloco.commands.stick: a scripted path or a marker file) gives one 
 (vqloco.envs.GaitActivationEnv.set_targets), randomization off, the deterministic policy (most likely code),
 the robot starting at rest facing the first commanded direction. Written to ``out_dir``:
 
-* ``stick_rollout.csv``: per step time s, commanded direction rad / speed m/s / height m, achieved world
-  velocity vx, vy m/s, speed m/s, velocity direction rad, root height m, code index, alive (no fall yet);
-* ``stick_rollout.png``: commanded vs achieved speed, velocity direction and height over time.
+* ``stick_rollout.csv``: per step time s, commanded direction rad / speed m/s / height m, the commanded path
+  cmd_x, cmd_y m (the commanded velocity integrated from the robot's start), achieved world velocity vx, vy
+  m/s, speed m/s, velocity direction rad, root position x, y m, root height m, code index, alive (no fall
+  yet);
+* ``stick_rollout.png``: commanded vs achieved speed, velocity direction (unwrapped: no jumps between 0
+  and 2π) and height over time, and the commanded vs achieved path from above;
+* ``summary.json``: :func:`vqloco.training.gait_eval.stick_tracking_metrics` and the run's facts.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +31,9 @@ from vqloco.training import gait_eval
 from vqloco.validate import outputs, run_dirs
 
 PATH_ALIASES = {"stop_sit": "stop_and_sit"}
-CSV_COLUMNS = ("time_s", "cmd_direction_rad", "cmd_speed", "cmd_height", "vx", "vy", "speed",
-               "velocity_direction_rad", "height", "code_index", "alive")
+CSV_COLUMNS = ("time_s", "cmd_direction_rad", "cmd_speed", "cmd_height", "cmd_x", "cmd_y", "vx", "vy", "speed",
+               "velocity_direction_rad", "x", "y", "height", "code_index", "alive")
+DIRECTION_MIN_SPEED = 0.1  # m/s: the plot shows the achieved velocity direction only above this speed
 
 
 def resolve_command(
@@ -50,13 +56,32 @@ def rollout_stick(
   rollout = gait_eval.make_command_rollout(policy, env, commands.shape[0])
   rec = jax.tree.map(lambda x: np.asarray(x)[:, 0], jax.device_get(
       rollout(commands, commands[0, :, 0], jax.random.PRNGKey(seed))))
+  cmd_path = commanded_path(command.direction, command.speed, env.dt, rec.position[0])
   return {
       "time_s": command.time - command.time[0], "cmd_direction_rad": command.direction,
-      "cmd_speed": command.speed, "cmd_height": command.height, "vx": rec.velocity[:, 0], "vy": rec.velocity[:, 1],
-      "speed": np.linalg.norm(rec.velocity, axis=-1),
+      "cmd_speed": command.speed, "cmd_height": command.height, "cmd_x": cmd_path[:, 0], "cmd_y": cmd_path[:, 1],
+      "vx": rec.velocity[:, 0], "vy": rec.velocity[:, 1], "speed": np.linalg.norm(rec.velocity, axis=-1),
       "velocity_direction_rad": np.mod(np.arctan2(rec.velocity[:, 1], rec.velocity[:, 0]), 2 * np.pi),
+      "x": rec.position[:, 0], "y": rec.position[:, 1],
       "height": rec.height, "code_index": rec.code_index, "alive": rec.alive.astype(np.int32),
   }
+
+
+def commanded_path(direction: np.ndarray, speed: np.ndarray, dt: float, start: np.ndarray) -> np.ndarray:
+  """[T, 2] the path (m) a robot following the commanded velocity exactly would take from ``start`` [2]:
+  position after each control step of ``dt`` s (the velocity of step t moves it during step t)."""
+  step = speed[:, None] * np.stack([np.cos(direction), np.sin(direction)], axis=-1) * dt
+  return np.asarray(start, np.float64)[None] + np.cumsum(step, axis=0)
+
+
+def unwrapped_directions(commanded: np.ndarray, achieved: np.ndarray, speed: np.ndarray,
+                         min_speed: float = DIRECTION_MIN_SPEED) -> tuple[np.ndarray, np.ndarray]:
+  """(commanded [T], achieved [T]) directions in rad without 2π jumps, for plotting: the commanded one
+  unwrapped (np.unwrap); the achieved one shifted by whole turns to lie within π of the commanded one, NaN
+  where the robot moves slower than ``min_speed`` (its velocity direction is noise then)."""
+  cmd = np.unwrap(commanded)
+  got = achieved + 2 * np.pi * np.round((cmd - achieved) / (2 * np.pi))
+  return cmd, np.where(speed >= min_speed, got, np.nan)
 
 
 def write_csv(columns: dict[str, np.ndarray], path: str | Path) -> None:
@@ -68,28 +93,46 @@ def write_csv(columns: dict[str, np.ndarray], path: str | Path) -> None:
 
 
 def plot_rollout(columns: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
-  """Three panels: speed, velocity direction and height, commanded (dashed) vs achieved (solid)."""
+  """Speed, velocity direction (unwrapped, :func:`unwrapped_directions`) and height over time, commanded
+  (dashed) vs achieved (solid, until a fall), and the commanded vs achieved path from above."""
   import matplotlib  # noqa: PLC0415
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # noqa: PLC0415
 
-  t = columns["time_s"]
-  fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-  panels = (("cmd_speed", "speed", "speed m/s"), ("cmd_direction_rad", "velocity_direction_rad", "direction rad"),
-            ("cmd_height", "height", "root height m"))
+  t, alive = columns["time_s"], columns["alive"] > 0
+  fig = plt.figure(figsize=(13, 7))
+  grid = fig.add_gridspec(3, 2, width_ratios=(1.6, 1.0))
+  axes = [fig.add_subplot(grid[i, 0]) for i in range(3)]
+  cmd_dir, got_dir = unwrapped_directions(columns["cmd_direction_rad"], columns["velocity_direction_rad"],
+                                          columns["speed"])
+  panels = ((columns["cmd_speed"], columns["speed"], "speed m/s"),
+            (np.degrees(cmd_dir), np.degrees(got_dir), "direction deg (unwrapped)"),
+            (columns["cmd_height"], columns["height"], "root height m"))
   for ax, (cmd, got, label) in zip(axes, panels):
-    ax.plot(t, columns[cmd], "k--", label="commanded")
-    ax.plot(t, np.where(columns["alive"] > 0, columns[got], np.nan), "C0", label="achieved (until a fall)")
+    ax.plot(t, cmd, "k--", label="commanded")
+    ax.plot(t, np.where(alive, got, np.nan), "C0", label="achieved (until a fall)")
     ax.set_ylabel(label)
     ax.grid(alpha=0.3)
-  fell = np.nonzero(columns["alive"] == 0)[0]
+  fell = np.nonzero(~alive)[0]
   if len(fell):
     for ax in axes:
       ax.axvline(t[fell[0]], color="r", alpha=0.5, label="fall")
   axes[0].legend(loc="upper right")
   axes[-1].set_xlabel("time s")
   axes[0].set_title(title)
+  top = fig.add_subplot(grid[:, 1])
+  top.plot(columns["cmd_x"], columns["cmd_y"], "k--", label="commanded")
+  top.plot(np.where(alive, columns["x"], np.nan), np.where(alive, columns["y"], np.nan), "C0", label="achieved")
+  top.plot(columns["x"][:1], columns["y"][:1], "go", label="start")
+  if len(fell):
+    top.plot(columns["x"][fell[0]], columns["y"][fell[0]], "rx", markersize=10, label="fall")
+  top.set_aspect("equal", adjustable="datalim")
+  top.set_xlabel("x m")
+  top.set_ylabel("y m")
+  top.set_title("path from above")
+  top.grid(alpha=0.3)
+  top.legend(loc="best")
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   fig.savefig(path, dpi=110, bbox_inches="tight")
@@ -104,8 +147,10 @@ def run_stick(
   command (``force``: accept an implausible marker file), the run and ``out_dir`` are checked first.
 
   Returns:
-    ``{"csv", "png", "steps", "fell_at_s" (None if no fall), "mean_speed_error", "mean_height_error"}``
-    (errors over the alive steps, m/s and m).
+    ``{"csv", "png", "summary", "steps", "fell_at_s" (None if no fall), "mean_speed_error",
+    "mean_height_error"}`` (errors over the alive steps, m/s and m) plus
+    :func:`vqloco.training.gait_eval.stick_tracking_metrics` (``speed_error_m_s``, ``heading_error_deg``,
+    ``stalled_s``, ``fell``); the summary is also written to ``out_dir/summary.json``.
   """
   out = outputs.check_output_folder(out_dir, "output folder")
   command = resolve_command(source, force=force)
@@ -118,7 +163,14 @@ def run_stick(
   alive = columns["alive"] > 0
   fell = np.nonzero(~alive)[0]
   mean = lambda x: float(np.mean(x[alive])) if alive.any() else None  # noqa: E731
-  return {"csv": str(out / "stick_rollout.csv"), "png": str(png), "steps": int(len(alive)),
-          "fell_at_s": float(columns["time_s"][fell[0]]) if len(fell) else None,
-          "mean_speed_error": mean(np.abs(columns["speed"] - columns["cmd_speed"])),
-          "mean_height_error": mean(np.abs(columns["height"] - columns["cmd_height"]))}
+  summary = {"csv": str(out / "stick_rollout.csv"), "png": str(png), "summary": str(out / "summary.json"),
+             "run_dir": str(run_dir), "step": policy.step, "path": str(source), "steps": int(len(alive)),
+             "fell_at_s": float(columns["time_s"][fell[0]]) if len(fell) else None,
+             "mean_speed_error": mean(np.abs(columns["speed"] - columns["cmd_speed"])),
+             "mean_height_error": mean(np.abs(columns["height"] - columns["cmd_height"]))}
+  velocity = np.stack([columns["vx"], columns["vy"]], axis=-1)
+  summary.update(gait_eval.stick_tracking_metrics(columns["cmd_direction_rad"], columns["cmd_speed"], velocity,
+                                                  alive, float(np.median(np.diff(columns["time_s"])))
+                                                  if len(alive) > 1 else 0.0))
+  fileio.write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+  return summary

@@ -79,8 +79,24 @@ def load(name: str) -> Skills:
   stage2 = None
   stage2_dir = skill_dir(name) / "stage2"
   if (stage2_dir / checkpoint.RUN_CONFIG_FILE).is_file():
-    stage2 = gait.load_gait_policy(stage2_dir)
+    stage2 = gait.load_gait_policy(stage2_dir)  # policy-only (write_stage2)
   return Skills(name=name, stage1=stage1, stage2=stage2, record=read_record(name))
+
+
+def _write_policy_only(out_dir: Path, write: Any) -> Path:
+  """``write(folder)`` into a fresh folder beside ``out_dir``, then renamed over it (atomic replace)."""
+  out_dir.parent.mkdir(parents=True, exist_ok=True)
+  tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+  tmp.chmod(0o755)  # mkdtemp makes it private
+  try:
+    write(tmp)
+    if out_dir.exists():
+      shutil.rmtree(out_dir)
+    tmp.rename(out_dir)
+  except BaseException:
+    shutil.rmtree(tmp, ignore_errors=True)
+    raise
+  return out_dir
 
 
 def write_stage1(
@@ -92,22 +108,61 @@ def write_stage1(
   Raises:
     FileNotFoundError / ValueError: as vqloco.training.policy_io.load_policy.
   """
-  run_dir, out_dir = Path(run_dir), Path(out_dir)
+  run_dir = Path(run_dir)
   policy = policy_io.load_policy(run_dir, step)
-  out_dir.parent.mkdir(parents=True, exist_ok=True)
-  tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
-  tmp.chmod(0o755)  # mkdtemp makes it private
-  try:
-    shutil.copy2(run_dir / checkpoint.RUN_CONFIG_FILE, tmp / checkpoint.RUN_CONFIG_FILE)
-    shutil.copy2(run_dir / policy_io.CLIPS_FILE, tmp / policy_io.CLIPS_FILE)
-    policy_io.save_policy_file(policy, tmp / policy_io.POLICY_FILE)
-    if out_dir.exists():
-      shutil.rmtree(out_dir)
-    tmp.rename(out_dir)
-  except BaseException:
-    shutil.rmtree(tmp, ignore_errors=True)
-    raise
-  return out_dir
+
+  def write(folder: Path) -> None:
+    shutil.copy2(run_dir / checkpoint.RUN_CONFIG_FILE, folder / checkpoint.RUN_CONFIG_FILE)
+    shutil.copy2(run_dir / policy_io.CLIPS_FILE, folder / policy_io.CLIPS_FILE)
+    policy_io.save_policy_file(policy, folder / policy_io.POLICY_FILE)
+
+  return _write_policy_only(Path(out_dir), write)
+
+
+def write_stage2(
+    run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, step: int | None = None,
+) -> Path:
+  """Writes the policy-only stage-2 run directory (config.json + policy.npz with the frozen decoder) of
+  ``run_dir``'s latest (or ``step``) checkpoint to ``out_dir`` (replaced atomically).
+
+  Raises:
+    FileNotFoundError / ValueError: as vqloco.training.gait.load_gait_policy.
+  """
+
+  run_dir = Path(run_dir)
+  policy = gait.load_gait_policy(run_dir, step)
+
+  def write(folder: Path) -> None:
+    shutil.copy2(run_dir / checkpoint.RUN_CONFIG_FILE, folder / checkpoint.RUN_CONFIG_FILE)
+    gait.save_gait_policy_file(policy, folder / policy_io.POLICY_FILE)
+
+  return _write_policy_only(Path(out_dir), write)
+
+
+def ship_stage2(
+    run_dir: str | os.PathLike, name: str, *, step: int | None = None, provenance: dict[str, Any] | None = None,
+    evaluation: dict[str, Any] | None = None, root: str | os.PathLike | None = None,
+) -> Path:
+  """Ships ``run_dir``'s latest (or ``step``) stage-2 policy into skill set ``name`` (which must hold the
+  stage-1 policy it was trained on): writes ``<root>/<name>/stage2`` (:func:`write_stage2`) and adds
+  ``"stage2": {"provenance", "evaluation"}`` (an evaluate_gait result without its per-cell grid) to its
+  ``record.json``."""
+  from vqloco import fileio  # noqa: PLC0415
+
+  folder = Path(root or paths.pretrained_root()) / name
+  record_path = folder / RECORD_FILE
+  if not record_path.is_file():
+    raise FileNotFoundError(f"{folder}: no shipped skill set {name!r} ({RECORD_FILE}); ship its stage 1 first")
+  stage2 = write_stage2(run_dir, folder / "stage2", step=step)
+  record = json.loads(record_path.read_text())
+  entry: dict[str, Any] = {"provenance": provenance or {}}
+  if evaluation is not None:
+    entry["evaluation"] = {k: v for k, v in evaluation.items() if k != "grid"}
+    if "nominal" in evaluation:
+      entry["evaluation"]["nominal"] = {k: v for k, v in evaluation["nominal"].items() if k != "grid"}
+  record["stage2"] = entry
+  fileio.write_text_atomic(record_path, json.dumps(record, indent=2) + "\n")
+  return stage2
 
 
 CHECK_CLIPS = ("stand", "walk_circle", "dog_fast_run_02_004_ret")  # the record's re-checkable evaluation

@@ -265,15 +265,22 @@ class LoadedGaitPolicy:
 
 
 def load_gait_policy(run_dir: str | Path, step: int | None = None) -> LoadedGaitPolicy:
-  """Rebuilds a stage-2 policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint alone.
+  """Rebuilds a stage-2 policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint alone, or
+  from the ``policy.npz`` of a policy-only run directory (the shipped skills: ``pretrained:NAME``).
 
   Raises:
     FileNotFoundError: missing run directory, config or checkpoint.
     ValueError: not a stage-2 run, or a checkpoint without the expected leaves.
   """
+  run_dir = paths.resolve_run_dir(run_dir, "stage2")
   run = load_gait_run_config(run_dir)
   nets, _ = make_networks(run)
-  state, _ = checkpoint.load_checkpoint(run_dir, step)
+  if policy_io.is_policy_only(run_dir):
+    if step is not None:
+      raise ValueError(f"{run_dir} is a policy-only run directory ({policy_io.POLICY_FILE}); it has no step {step}")
+    state = policy_io.read_policy_file(run_dir / policy_io.POLICY_FILE)
+  else:
+    state, _ = checkpoint.load_checkpoint(run_dir, step)
   if "learner" not in state or "frozen" not in state:
     raise ValueError(f"checkpoint of {run_dir} is not a stage-2 training state (no learner / frozen)")
   learner = state["learner"]
@@ -288,6 +295,13 @@ def load_gait_policy(run_dir: str | Path, step: int | None = None) -> LoadedGait
   stage1_params = jax.eval_shape(nets.stage1.init, jax.random.PRNGKey(0))
   template = context_lib.make_frozen_decoder(stage1_params, None, p)
   frozen = policy_io.fill_like(template, state["frozen"], f"{run_dir} frozen decoder")
-  step = int(jax.device_get(state["iteration"])) if step is None else step
+  step = int(np.asarray(jax.device_get(state["iteration"]))) if step is None else step
   return LoadedGaitPolicy(run=run, step=step, nets=nets, params=params, normalizer=normalizer, frozen=frozen)
+
+
+def save_gait_policy_file(policy: LoadedGaitPolicy, path: str | Path) -> Path:
+  """Writes a stage-2 policy's parameters, normaliser and frozen decoder as the ``policy.npz`` of a
+  policy-only run directory (vqloco.training.policy_io.save_policy_trees)."""
+  return policy_io.save_policy_trees(path, policy.step, {"params": policy.params, "normalizer": policy.normalizer,
+                                                         "frozen": policy.frozen})
 

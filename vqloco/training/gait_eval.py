@@ -1,12 +1,16 @@
 """Evaluation of a stage-2 (gait activation) policy: the paper's Fig. 9 and gait-switching measurements.
 
-All runs use the deterministic policy (most likely code), randomization off, and external targets
-(vqloco.envs.GaitActivationEnv.set_targets every control step), batched as ONE vmapped rollout:
+All runs use the deterministic policy (most likely code) and external targets
+(vqloco.envs.GaitActivationEnv.set_targets every control step), batched as ONE vmapped rollout per setting.
+The headline setting is the run's domain randomization as trained (friction, torque limits, pushes;
+``episodes`` draws per command, the results averaged over them); the nominal setting (randomization off, the
+MJCF floor, one episode) is reported beside it under ``"nominal"``. Per setting:
 
 * ``grid``: target speed 0.5..3.0 m/s (step 0.5) x direction 0..337.5 deg (step 22.5), height 0.3 m, the
   robot starting at rest facing the target direction; ``reward`` is the velocity tracking reward
   exp(cos(θ − θᵈ) − 1) · exp(−|v − vᵈ|) (the context reward without its height factor) averaged over the
-  horizon, steps after a fall counting 0;
+  horizon, steps after a fall counting 0; ``mean_velocity_tracking_reward`` is its mean over the grid and
+  ``mean_velocity_tracking_reward_le_1_5`` over the cells up to 1.5 m/s;
 * ``mean_context_reward``: the full r_c averaged the same way over the grid;
 * ``height``: per target height (0.1, 0.3, 0.5 m) at ``height_speed`` m/s (sits at ``sit_speed``, 0) in four
   directions, the mean root height after the first ``settle_s`` s (alive steps only; None when all four
@@ -16,7 +20,9 @@ All runs use the deterministic policy (most likely code), randomization off, and
   apex; None when a target fell);
 * ``switch``: a target change at ``switch_s`` (walk→run, run→walk, stand→sit, walk→jump); the switch time is
   the first time after the change when the measured speed or height is nearer the new target than the value
-  held in the 0.5 s before the change (None when it never is).
+  held in the 0.5 s before the change (None when it never is);
+* ``stick``: the scripted ``square`` stick path (vqloco.commands.stick) followed from rest:
+  :func:`stick_tracking_metrics` (speed error, heading error, longest stall, fall).
 
 :func:`evaluate_gait` writes the JSON, ``grid.csv`` and the polar heat map ``fig9_velocity_tracking.png``.
 """
@@ -35,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vqloco import fileio
+from vqloco.commands import stick as stick_lib
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
@@ -42,6 +49,12 @@ from vqloco.training import gait as gait_lib
 from vqloco.validate import outputs, run_dirs
 
 GRID_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+SLOW_SPEED = 1.5  # m/s: ``mean_velocity_tracking_reward_le_1_5`` averages the grid cells up to this speed
+DEFAULT_EPISODES = 4  # randomized episodes per command (the evaluation protocol's, vqloco.training.evaluate)
+# The stick metrics: a commanded speed at or above STICK_MOVING_SPEED asks the robot to move; a moving step
+# whose achieved speed is below STALL_FRACTION of the commanded one is stalled.
+STICK_MOVING_SPEED = 0.2  # m/s
+STALL_FRACTION = 0.25
 GRID_DIRECTIONS_DEG: tuple[float, ...] = tuple(22.5 * i for i in range(16))
 WALK_HEIGHT = gaits.WALK_HEIGHT
 # name: (speed before, height before, speed after, height after, measured quantity)
@@ -57,6 +70,7 @@ class StepRecord(NamedTuple):
   """Per control step of a command rollout, [T, B] each (``code_index`` int32, ``alive`` bool)."""
 
   velocity: jnp.ndarray  # [T, B, 2] root horizontal velocity, world frame, m/s
+  position: jnp.ndarray  # [T, B, 2] root horizontal position, world frame, m
   height: jnp.ndarray  # root height, m
   tracking: jnp.ndarray  # direction factor x speed factor
   context_reward: jnp.ndarray  # r_c
@@ -64,9 +78,12 @@ class StepRecord(NamedTuple):
   alive: jnp.ndarray  # no fall yet (this step and all before)
 
 
-def make_eval_env(policy: gait_lib.LoadedGaitPolicy, num_steps: int) -> gait_env.GaitActivationEnv:
-  """The run's gait env with randomization off and no time limit within ``num_steps`` control steps."""
-  config = gait_env.eval_gait_config(policy.run.env)
+def make_eval_env(
+    policy: gait_lib.LoadedGaitPolicy, num_steps: int, randomization: bool = False
+) -> gait_env.GaitActivationEnv:
+  """The run's gait env with its domain randomization as trained (``randomization``) or off, and no time
+  limit within ``num_steps`` control steps."""
+  config = policy.run.env if randomization else gait_env.eval_gait_config(policy.run.env)
   steps = max(config.max_episode_steps, num_steps + 1)
   return gait_env.GaitActivationEnv(dataclasses.replace(config, max_episode_steps=steps))
 
@@ -93,7 +110,7 @@ def make_command_rollout(
       qpos, qvel = nxt.pipeline_state.qpos, nxt.pipeline_state.qvel
       m = nxt.metrics
       record = StepRecord(
-          velocity=qvel[:, v : v + 2], height=qpos[:, r + 2],
+          velocity=qvel[:, v : v + 2], position=qpos[:, r : r + 2], height=qpos[:, r + 2],
           tracking=m["context/direction_factor"] * m["context/speed_factor"],
           context_reward=m["reward/reward_context"], code_index=sample.index, alive=alive,
       )
@@ -123,6 +140,9 @@ class GaitEvalConfig:
     settle_s: the height test ignores the first this many seconds.
     switch_s: time of the target change of the switch tests, s (< seconds).
     seed: PRNG seed (resets).
+    episodes: randomized episodes per command (domain draws), averaged; the nominal setting runs one.
+    stick_path: the scripted stick path (vqloco.commands.stick.SCRIPTED_PATHS) run inside the evaluation
+      (None: none).
   """
 
   speeds: tuple[float, ...] = GRID_SPEEDS
@@ -134,10 +154,17 @@ class GaitEvalConfig:
   settle_s: float = 1.0
   switch_s: float = 2.5
   seed: int = 0
+  episodes: int = DEFAULT_EPISODES
+  stick_path: str | None = "square"
 
   def __post_init__(self):
     if not self.speeds or not self.directions_deg or not self.heights:
       raise ValueError("GaitEvalConfig: speeds, directions_deg and heights must be non-empty")
+    if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or not 1 <= self.episodes <= 64:
+      raise ValueError(f"GaitEvalConfig.episodes must be an int in [1, 64], got {self.episodes!r}")
+    if self.stick_path is not None and self.stick_path not in stick_lib.SCRIPTED_PATHS:
+      raise ValueError(f"GaitEvalConfig.stick_path must be one of {stick_lib.SCRIPTED_PATHS} or None, got "
+                       f"{self.stick_path!r}")
     if not 0 < self.switch_s < self.seconds or not 0 <= self.settle_s < self.seconds:
       raise ValueError(f"GaitEvalConfig needs 0 < switch_s < seconds and 0 <= settle_s < seconds, got "
                        f"{self.switch_s}, {self.settle_s}, {self.seconds}")
@@ -201,7 +228,9 @@ def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, sl
     fell = not bool(rec.alive[-1, col])
     switch[name] = {"seconds": None if fell else switch_time(values, old, new, start, dt), "measured": what,
                     "fell": fell}
+  slow = [r["reward"] for r in rows if r["speed"] <= SLOW_SPEED + 1e-9]
   return {"grid": rows, "mean_velocity_tracking_reward": float(np.mean(tracking)),
+          "mean_velocity_tracking_reward_le_1_5": float(np.mean(slow)) if slow else None,
           "mean_context_reward": float(np.mean(alive[:, grid] * rec.context_reward[:, grid])),
           "fall_fraction": float(1.0 - np.mean(rec.alive[-1, grid])), "height": height, "height_apex": apex,
           "height_separated": height_separation(height, apex), "switch": switch,
@@ -219,6 +248,80 @@ def height_separation(height: Mapping[str, float | None], apex: Mapping[str, flo
   if any(v is None for v in values):
     return None
   return bool(values[0] < values[1] and values[3] > values[2])
+
+
+def _mean_or_none(values: Sequence[float | None]) -> float | None:
+  known = [v for v in values if v is not None]
+  return float(np.mean(known)) if known else None
+
+
+def average_episodes(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+  """One :func:`summarize` result from several episodes' (same commands, other domain draws): rewards,
+  heights, apexes and switch times averaged (None values left out; None when all are), falls as the
+  fraction of episodes; ``height_separated`` recomputed from the means; ``switch[name]["measured_episodes"]``
+  counts the episodes whose switch time was measured."""
+  first = results[0]
+  grid = [{**row, "reward": float(np.mean([r["grid"][i]["reward"] for r in results]))}
+          for i, row in enumerate(first["grid"])]
+  height = {k: _mean_or_none([r["height"][k] for r in results]) for k in first["height"]}
+  apex = {k: _mean_or_none([r["height_apex"][k] for r in results]) for k in first["height_apex"]}
+  switch = {}
+  for name, entry in first["switch"].items():
+    seconds = [r["switch"][name]["seconds"] for r in results]
+    switch[name] = {"seconds": _mean_or_none(seconds), "measured": entry["measured"],
+                    "fell": float(np.mean([bool(r["switch"][name]["fell"]) for r in results])),
+                    "measured_episodes": sum(v is not None for v in seconds)}
+  out = {"grid": grid, "height": height, "height_apex": apex, "height_separated": height_separation(height, apex),
+         "switch": switch, "switch_times": {k: v["seconds"] for k, v in switch.items()}}
+  for key in ("mean_velocity_tracking_reward", "mean_velocity_tracking_reward_le_1_5", "mean_context_reward",
+              "fall_fraction"):
+    out[key] = _mean_or_none([r[key] for r in results])
+  return out
+
+
+def stick_tracking_metrics(
+    cmd_direction: np.ndarray, cmd_speed: np.ndarray, velocity: np.ndarray, alive: np.ndarray, dt: float
+) -> dict[str, Any]:
+  """How a rollout followed a stick command (one env).
+
+  Args:
+    cmd_direction, cmd_speed: [T] commanded direction rad and speed m/s.
+    velocity: [T, 2] achieved root horizontal velocity, world frame, m/s.
+    alive: [T] bool, no fall yet.
+    dt: control step, s.
+
+  Returns:
+    ``{"speed_error_m_s"``: mean |achieved − commanded speed| over the alive steps,
+    ``"heading_error_deg"``: mean |achieved velocity direction − commanded direction| (wrapped to ±180°)
+    over the alive steps asked to move (commanded speed >= :data:`STICK_MOVING_SPEED`),
+    ``"stalled_s"``: the longest run of alive steps asked to move whose speed stays below
+    :data:`STALL_FRACTION` of the commanded one, ``"fell": bool}`` (errors None when no step counts).
+  """
+  alive = np.asarray(alive, bool)
+  speed = np.linalg.norm(velocity, axis=-1)
+  moving = alive & (cmd_speed >= STICK_MOVING_SPEED)
+  achieved = np.arctan2(velocity[:, 1], velocity[:, 0])
+  heading = np.degrees(np.abs(np.angle(np.exp(1j * (achieved - cmd_direction)))))
+  stalled = moving & (speed < STALL_FRACTION * cmd_speed)
+  longest = run = 0
+  for flag in stalled:
+    run = run + 1 if flag else 0
+    longest = max(longest, run)
+  return {"speed_error_m_s": float(np.mean(np.abs(speed - cmd_speed)[alive])) if alive.any() else None,
+          "heading_error_deg": float(np.mean(heading[moving])) if moving.any() else None,
+          "stalled_s": float(longest * dt), "fell": bool(not alive[-1])}
+
+
+def _stick_block(records: StepRecord, command: np.ndarray, dt: float) -> dict[str, Any]:
+  """:func:`stick_tracking_metrics` of every episode column of a stick rollout, averaged (stall: the
+  longest, fell: any)."""
+  rec = jax.tree.map(np.asarray, records)
+  rows = [stick_tracking_metrics(command[:, 0], command[:, 1], rec.velocity[:, e], rec.alive[:, e], dt)
+          for e in range(rec.alive.shape[1])]
+  return {"speed_error_m_s": _mean_or_none([r["speed_error_m_s"] for r in rows]),
+          "heading_error_deg": _mean_or_none([r["heading_error_deg"] for r in rows]),
+          "stalled_s": max(r["stalled_s"] for r in rows), "fell": any(r["fell"] for r in rows),
+          "episodes": len(rows)}
 
 
 def _polar_values(rows: Sequence[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -302,6 +405,32 @@ def write_grid_csv(rows: Sequence[dict[str, float]], path: str | Path) -> None:
     writer.writerows([[r["speed"], r["direction_deg"], f"{r['reward']:.6f}"] for r in rows])
 
 
+def evaluate_setting(
+    policy: gait_lib.LoadedGaitPolicy, config: GaitEvalConfig, randomization: bool
+) -> dict[str, Any]:
+  """The result block (module docstring) of one setting: ``randomization`` as trained over
+  ``config.episodes`` domain draws per command (averaged, :func:`average_episodes`), or off (one episode);
+  with ``"stick"`` when ``config.stick_path`` is set and ``"num_envs"`` (the grid rollout's batch)."""
+  commands, headings, columns = build_commands(config, policy.run.env.pd.control_dt)
+  episodes, width = (config.episodes if randomization else 1), commands.shape[1]
+  env = make_eval_env(policy, commands.shape[0], randomization)
+  rollout = make_command_rollout(policy, env, commands.shape[0])
+  key = jax.random.PRNGKey(config.seed)
+  records = jax.device_get(rollout(np.tile(commands, (1, episodes, 1)), np.tile(headings, episodes), key))
+  per_episode = [summarize(jax.tree.map(lambda x, e=e: np.asarray(x)[:, e * width:(e + 1) * width], records),
+                           config, columns, env.dt) for e in range(episodes)]
+  result = per_episode[0] if episodes == 1 else average_episodes(per_episode)
+  if config.stick_path is not None:
+    stick = stick_lib.load_stick_commands(config.stick_path, stick_lib.StickConfig(control_dt=env.dt)).as_array()
+    stick_env = make_eval_env(policy, len(stick), randomization)
+    stick_rollout = make_command_rollout(policy, stick_env, len(stick))
+    stick_records = jax.device_get(stick_rollout(np.repeat(stick[:, None], episodes, axis=1),
+                                                 np.full(episodes, stick[0, 0]), key))
+    result["stick"] = {config.stick_path: _stick_block(stick_records, stick, env.dt)}
+  result["num_envs"] = int(width * episodes)
+  return result
+
+
 def evaluate_gait(
     run_dir: str | Path,
     *,
@@ -309,43 +438,56 @@ def evaluate_gait(
     out_dir: str | Path | None = None,
     config: GaitEvalConfig | None = None,
     step: int | None = None,
+    randomization: Sequence[bool] = (True, False),
 ) -> dict[str, Any]:
   """Evaluates a stage-2 run (module docstring) and returns the result dict.
 
   Args:
-    run_dir: a train-gait run directory.
+    run_dir: a train-gait run directory or ``pretrained:NAME``.
     json_path: where to write the JSON (optional).
     out_dir: where to write ``grid.csv`` and ``fig9_velocity_tracking.png`` (optional).
-    config: grid and horizon (default: the paper's grid, 5 s).
+    config: grid, horizon, episodes and stick path (default: the paper's grid, 5 s, 4 episodes, the square).
     step: the checkpoint step (default: the latest).
+    randomization: the settings to run: True = the run's randomization as trained (the headline, top-level
+      keys), False = off (under ``"nominal"`` when both run).
 
   Returns:
-    ``{"grid": [{"speed", "direction_deg", "reward"}], "mean_velocity_tracking_reward", "mean_context_reward",
-    "fall_fraction", "height": {target m: mean root height m}, "switch": {...}, "switch_times", "meta"}``.
+    ``{"grid": [{"speed", "direction_deg", "reward"}], "mean_velocity_tracking_reward",
+    "mean_velocity_tracking_reward_le_1_5", "mean_context_reward", "fall_fraction", "height": {target m: mean
+    root height m}, "height_apex": {target m: apex m}, "height_separated", "switch": {...}, "switch_times",
+    "stick": {"square": {"speed_error_m_s", "heading_error_deg", "stalled_s", "fell"}}, "nominal": {the
+    same keys}, "meta"}``.
 
   Raises:
-    FileNotFoundError / ValueError: not a stage-2 run with a checkpoint, or an output path that cannot be
-      written (both checked before any rollout).
+    FileNotFoundError / ValueError: not a stage-2 run with a checkpoint, no setting, or an output path that
+      cannot be written (all checked before any rollout).
   """
   config = config or GaitEvalConfig()
+  settings = tuple(dict.fromkeys(bool(r) for r in randomization))
+  if not settings:
+    raise ValueError("randomization must name at least one setting (True and/or False)")
   if json_path is not None:
     outputs.check_output_file(json_path, "evaluation JSON", (".json",))
   if out_dir is not None:
     outputs.check_output_folder(out_dir, "output folder")
   run_dirs.check_trained_run(run_dir, run_dirs.STAGE2)
   policy = gait_lib.load_gait_policy(run_dir, step)
-  commands, headings, columns = build_commands(config, policy.run.env.pd.control_dt)
-  env = make_eval_env(policy, commands.shape[0])
-  rollout = make_command_rollout(policy, env, commands.shape[0])
-  records = jax.device_get(rollout(commands, headings, jax.random.PRNGKey(config.seed)))
-  result = summarize(records, config, columns, env.dt)
-  result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds,
-                    "num_envs": int(commands.shape[1]), "randomization": False}
+  blocks = {on: evaluate_setting(policy, config, on) for on in settings}
+  headline = True in blocks
+  result = dict(blocks[headline])
+  num_envs = result.pop("num_envs")
+  if headline and False in blocks:
+    result["nominal"] = {k: v for k, v in blocks[False].items() if k != "num_envs"}
+  result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds, "num_envs": num_envs,
+                    "randomization": "as trained" if headline else False,
+                    "episodes": config.episodes if headline else 1, "settings": ["as trained" if on else "off"
+                                                                                for on in settings]}
   if out_dir is not None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_grid_csv(result["grid"], out / "grid.csv")
-    result["meta"]["figure"] = str(plot_polar_grid(result["grid"], out / "fig9_velocity_tracking.png"))
+    grids = {("randomized as trained" if on else "nominal"): blocks[on]["grid"] for on in settings}
+    result["meta"]["figure"] = str(plot_polar_grids(grids, out / "fig9_velocity_tracking.png"))
   if json_path is not None:
     fileio.write_text_atomic(json_path, json.dumps(result, indent=2) + "\n")
   return result

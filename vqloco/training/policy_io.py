@@ -276,9 +276,15 @@ class LoadedPolicy:
 
 def save_policy_file(policy: LoadedPolicy, path: PathLike) -> Path:
   """Writes a policy's parameters and normaliser as one ``.npz`` (:data:`POLICY_FILE` of a policy-only run
-  directory; arrays keyed ``params/<pytree path>`` and ``normalizer/<pytree path>``, plus ``step``)."""
-  arrays: dict[str, np.ndarray] = {"step": np.asarray(policy.step, np.int64)}
-  trees = {"params": policy.params, "normalizer": policy.normalizer}
+  directory; :func:`save_policy_trees`)."""
+  return save_policy_trees(path, policy.step, {"params": policy.params, "normalizer": policy.normalizer})
+
+
+def save_policy_trees(path: PathLike, step: int, trees: Mapping[str, Any]) -> Path:
+  """Writes pytrees (``{"params": ..., "normalizer": ... or None[, "frozen": ...]}``) as one ``.npz`` with
+  arrays keyed ``<tree>/<pytree path>`` plus ``step``: a policy-only run directory's :data:`POLICY_FILE`
+  (:func:`read_policy_file` reads it back)."""
+  arrays: dict[str, np.ndarray] = {"step": np.asarray(step, np.int64)}
   for name, tree in trees.items():
     if tree is None:
       continue
@@ -289,9 +295,12 @@ def save_policy_file(policy: LoadedPolicy, path: PathLike) -> Path:
   return path
 
 
-def _read_policy_file(path: Path) -> dict[str, Any]:
-  """The nested ``{"learner": {"params", "normalizer"}, "iteration"}`` of a :func:`save_policy_file` file,
-  shaped like an untyped checkpoint restore (for :func:`fill_like`)."""
+TOP_LEVEL_TREES = ("frozen",)  # policy-file trees that sit beside the learner in a training state (stage 2)
+
+
+def read_policy_file(path: Path) -> dict[str, Any]:
+  """The nested ``{"learner": {"params", "normalizer"}, "iteration"[, "frozen"]}`` of a
+  :func:`save_policy_trees` file, shaped like an untyped checkpoint restore (for :func:`fill_like`)."""
   flat = read_npz(path, "policy file")
   learner: dict[str, Any] = {}
   for key, value in flat.items():
@@ -305,7 +314,13 @@ def _read_policy_file(path: Path) -> dict[str, Any]:
   if "params" not in learner or "step" not in flat:
     raise ValueError(f"{path}: not a policy file (expected 'step' and 'params/...' arrays)")
   learner.setdefault("normalizer", None)
-  return {"learner": learner, "iteration": flat["step"]}
+  state = {name: learner.pop(name) for name in TOP_LEVEL_TREES if name in learner}
+  return {"learner": learner, "iteration": flat["step"], **state}
+
+
+def is_policy_only(run_dir: Path) -> bool:
+  """Whether ``run_dir`` is a policy-only run directory (:data:`POLICY_FILE`, no checkpoints)."""
+  return (run_dir / POLICY_FILE).is_file() and not (run_dir / checkpoint.CHECKPOINTS_DIR).is_dir()
 
 
 def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
@@ -319,11 +334,10 @@ def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
   run_dir = paths.resolve_run_dir(run_dir)
   run = load_run_config(run_dir)
   nets = networks_from_kwargs(run.network_kwargs)
-  policy_file = run_dir / POLICY_FILE
-  if policy_file.is_file() and not (run_dir / checkpoint.CHECKPOINTS_DIR).is_dir():
+  if is_policy_only(run_dir):
     if step is not None:
       raise ValueError(f"{run_dir} is a policy-only run directory ({POLICY_FILE}); it has no step {step}")
-    state = _read_policy_file(policy_file)
+    state = read_policy_file(run_dir / POLICY_FILE)
   else:
     state, _ = checkpoint.load_checkpoint(run_dir, step)
   if "learner" not in state:
