@@ -39,7 +39,7 @@ out, num_envs, t0 = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 run = Path("/tmp/gpu_run")
 gpu = subprocess.run(["nvidia-smi", "--query-gpu=name,memory.total", "--format=csv,noheader"],
                      capture_output=True, text=True).stdout.strip()
-from vqloco.training import logging as logging_lib
+from vqloco.training import metrics_log as logging_lib
 m = logging_lib.read_metrics(run)
 rate = m["train/env_steps_per_s"]
 report = {"gpu": gpu, "num_envs": num_envs, "iterations": [int(m["step"][0]), int(m["step"][-1])],

@@ -26,7 +26,7 @@ from tests.reliability.test_interruptions import GAIT_ARGS, STAGE1_ARGS, assert_
 from tests.training import gait_helpers
 from vqloco._runtime import INTERRUPTED_WHILE_STARTING
 from vqloco.training import checkpoint
-from vqloco.training import logging as logging_lib
+from vqloco.training import metrics_log as logging_lib
 
 CATEGORY = "fault injection"
 REPO = Path(__file__).resolve().parents[2]

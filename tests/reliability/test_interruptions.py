@@ -19,7 +19,7 @@ from tests.reliability.test_checkpoints import _flip_bytes
 from tests.training import gait_helpers
 from vqloco import interrupt
 from vqloco.training import checkpoint
-from vqloco.training import logging as logging_lib
+from vqloco.training import metrics_log as logging_lib
 
 CATEGORY = "signals and resume"
 UNEXPECTED = "unexpected exceptions"

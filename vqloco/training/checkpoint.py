@@ -190,18 +190,18 @@ def prepare_run_dir(
   their ``defaults``, :func:`config_differences`; ``upgrade`` first converts a saved config of an older
   format); a folder with a config but no complete checkpoint starts afresh.
 
-  The folder's state is checked first (vqloco.validate.run_dirs.check_training_run_dir): a fresh start needs
-  a folder without a run's files, a resume of a folder with them needs its config.
+  The callers check the folder's state first (vqloco.validate.run_dirs.check_training_run_dir: a fresh start
+  needs a folder without a run's files, a resume of a folder with them needs its config); here a fresh
+  start refuses a folder that already holds a config.
 
   Raises:
-    FileExistsError: the folder holds a run (or a run's files) and ``resume`` is False.
-    ValueError: a resume whose config differs (naming the keys), or of a folder with a run's files but no
-      config.json.
+    FileExistsError: the folder holds a run and ``resume`` is False.
+    ValueError: a resume whose config differs (naming the keys).
   """
-  from vqloco.validate import run_dirs  # noqa: PLC0415  (it reads this module's names)
-
-  run_dirs.check_training_run_dir(run_dir, resume)
+  run_dir = Path(run_dir)
   has_config = (run_dir / RUN_CONFIG_FILE).is_file()
+  if has_config and not resume:
+    raise FileExistsError(f"{run_dir} already holds a run ({RUN_CONFIG_FILE}); resume it or use a fresh folder")
   if has_config:
     saved = read_run_config(run_dir)
     diff = config_differences(upgrade(saved) if upgrade else saved, config, defaults)

@@ -27,10 +27,10 @@ _STAGE2_KIND = "gait_activation"  # vqloco.training.gait.RUN_KIND, the "kind" of
 
 def _names():
   """(config file name, names of what a run writes after it), from the modules that write them."""
-  from vqloco.training import checkpoint, imitation, logging  # noqa: PLC0415  (they import this module)
+  from vqloco.training import checkpoint, host_loop, metrics_log  # noqa: PLC0415  (JAX only when a run is checked)
 
-  return checkpoint.RUN_CONFIG_FILE, (checkpoint.CHECKPOINTS_DIR, logging.METRICS_CSV, imitation.SUMMARY_FILE,
-                                      logging.TB_DIR)
+  return checkpoint.RUN_CONFIG_FILE, (checkpoint.CHECKPOINTS_DIR, metrics_log.METRICS_CSV, host_loop.SUMMARY_FILE,
+                                      metrics_log.TB_DIR)
 
 
 def run_outputs_present(run_dir: Path) -> list[str]:
