@@ -112,7 +112,7 @@ def _copy_metrics_up_to(src: Path, dst: Path, step: int) -> None:
 
 def _read(run_dir: Path) -> dict[str, np.ndarray]:
   sys.path.insert(0, str(REPO))
-  from vqloco.training import logging as logging_lib  # noqa: PLC0415
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
 
   return logging_lib.read_metrics(run_dir)
 

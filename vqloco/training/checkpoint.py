@@ -181,28 +181,30 @@ _MISSING = object()
 def prepare_run_dir(
     run_dir: Path, config: Mapping[str, Any], resume: bool,
     write_files: Callable[[Path], None] | None = None, defaults: Mapping[str, Any] | None = None,
+    upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> int | None:
   """Starts a run directory or checks it for a resume; returns the step to resume from (None: fresh start).
 
   A new run gets ``write_files(run_dir)`` (e.g. the clips) and then ``config.json``, which marks the folder
   as holding a run and so is written last. A resume needs the same config (keys the saved one lacks may hold
-  their ``defaults``, :func:`config_differences`); a folder with a config but no complete checkpoint starts
-  afresh.
+  their ``defaults``, :func:`config_differences`; ``upgrade`` first converts a saved config of an older
+  format); a folder with a config but no complete checkpoint starts afresh.
 
-  The folder's state is checked first (vqloco.validate.run_dirs.check_training_run_dir): a fresh start needs
-  a folder without a run's files, a resume of a folder with them needs its config.
+  The callers check the folder's state first (vqloco.validate.run_dirs.check_training_run_dir: a fresh start
+  needs a folder without a run's files, a resume of a folder with them needs its config); here a fresh
+  start refuses a folder that already holds a config.
 
   Raises:
-    FileExistsError: the folder holds a run (or a run's files) and ``resume`` is False.
-    ValueError: a resume whose config differs (naming the keys), or of a folder with a run's files but no
-      config.json.
+    FileExistsError: the folder holds a run and ``resume`` is False.
+    ValueError: a resume whose config differs (naming the keys).
   """
-  from vqloco.validate import run_dirs  # noqa: PLC0415  (it reads this module's names)
-
-  run_dirs.check_training_run_dir(run_dir, resume)
+  run_dir = Path(run_dir)
   has_config = (run_dir / RUN_CONFIG_FILE).is_file()
+  if has_config and not resume:
+    raise FileExistsError(f"{run_dir} already holds a run ({RUN_CONFIG_FILE}); resume it or use a fresh folder")
   if has_config:
-    diff = config_differences(read_run_config(run_dir), config, defaults)
+    saved = read_run_config(run_dir)
+    diff = config_differences(upgrade(saved) if upgrade else saved, config, defaults)
     if diff:
       raise ValueError(f"cannot resume {run_dir}: its config differs in {diff} (resume with the same config)")
     step = latest_step(run_dir)
@@ -493,6 +495,7 @@ def load_checkpoint(
     *,
     expected_config: Mapping[str, Any] | None = None,
     config_defaults: Mapping[str, Any] | None = None,
+    config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
   """Restores a saved training state and the config saved with it.
 
@@ -505,6 +508,7 @@ def load_checkpoint(
       local device, typed PRNG keys included.
     expected_config: when given, the saved config must equal it (see :func:`config_differences`).
     config_defaults: defaults forgiven where the saved config lacks a key (:func:`config_differences`).
+    config_upgrade: converts a saved config of an older format before it is compared.
 
   Returns:
     ``(state, config)``.
@@ -520,7 +524,8 @@ def load_checkpoint(
   except ValueError as err:
     raise CorruptCheckpointError(str(err)) from err
   if expected_config is not None:
-    diff = config_differences(config, expected_config, config_defaults)
+    diff = config_differences(config_upgrade(config) if config_upgrade else config, expected_config,
+                              config_defaults)
     if diff:
       raise ValueError(f"checkpoint {folder} was saved with a different config; differing keys: {diff}")
   return _restore_state(folder, target), config
@@ -562,6 +567,7 @@ def restore_newest_intact(
     *,
     expected_config: Mapping[str, Any] | None = None,
     config_defaults: Mapping[str, Any] | None = None,
+    config_upgrade: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
     report: Callable[[str], None] = _warn,
 ) -> tuple[Any, int, dict[str, Any] | None]:
   """For a resume: restores the newest step whose files read back intact, as :func:`load_checkpoint`.
@@ -588,7 +594,7 @@ def restore_newest_intact(
     if reason is None:
       try:
         state, _ = load_checkpoint(run_dir, step, target, expected_config=expected_config,
-                                   config_defaults=config_defaults)
+                                   config_defaults=config_defaults, config_upgrade=config_upgrade)
         extra = load_extra_json(run_dir, step)
         break
       except CorruptCheckpointError as err:

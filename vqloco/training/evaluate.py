@@ -31,12 +31,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from vqloco import fileio, networks
+from vqloco import fileio, networks, robots
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations, randomize
 from vqloco.motion import labels as labels_lib
 from vqloco.motion.clip import GAITS, MotionLibrary
+from vqloco.motion import clip_spec
 from vqloco.motion.sampling import sample_reference
+from vqloco.training import policy_io
 from vqloco.validate import outputs, run_dirs
 
 DEFAULT_EPISODES = 4
@@ -44,9 +46,15 @@ MAX_EPISODES = 1000  # randomized episodes per clip (the batch holds clips x epi
 MAX_LOOP_SECONDS = 20.0  # a looping clip is evaluated for this long
 REASONS = imitation_env.TERMINATION_REASONS
 # The evaluation protocol's randomized block: the paper's domain randomization (Sec. II-D) whatever a run
-# trained with -- floor friction U(0.9, 2.0) drawn uniformly, torque limits U(16, 20) N m, pushes of
-# U(0, 10) N for 0.2 s every 2 s -- so that runs are compared under one setting.
+# trained with -- floor friction U(0.9, 2.0) drawn uniformly, torque limits U(16, 20) N m (the robot spec's
+# range for another robot: protocol_randomization), pushes of U(0, 10) N for 0.2 s every 2 s -- so that runs are
+# compared under one setting.
 PROTOCOL_RANDOMIZATION = randomize.RandomizationConfig()
+
+
+def protocol_randomization(robot: str) -> randomize.RandomizationConfig:
+  """:data:`PROTOCOL_RANDOMIZATION` for ``robot`` (a registered name): its own torque-limit range."""
+  return dataclasses.replace(PROTOCOL_RANDOMIZATION, torque_limit_range=robots.get_spec(robot).torque_limit_range)
 GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jump, see clip_gait_class
 GAIT_CLASS_MIN_FRACTION = 0.15
 
@@ -136,11 +144,11 @@ def reset_to(
   ref, future = jax.tree.map(lambda x: x[0], refs), jax.tree.map(lambda x: x[1:], refs)
   data = env.reference_data(ref)
   proprio = jnp.tile(observations.proprio_from_state(robot, data.qpos, data.qvel)[None],
-                     (observations.HISTORY_STEPS, 1))
+                     (state.proprio_history.shape[0], 1))
   actions = jnp.zeros_like(state.action_history)
   obs = observations.compute_observation(
       robot, data.qpos, data.qvel, future, observations.clip_phase(lib, clip_id, clip_time), proprio,
-      actions, randomize.params_vector(state.domain, cfg.pd),
+      actions, randomize.params_vector(state.domain, cfg.pd, robot.torque_scale),
   )
   duration = lib.duration[clip_id]
   steps_left = jnp.maximum(jnp.floor((duration - clip_time) / env.dt + 1e-4), 1.0).astype(jnp.int32)
@@ -399,7 +407,7 @@ def make_evaluator(
   if episodes < 1:
     raise ValueError(f"evaluation episodes must be >= 1, got {episodes}")
   if protocol:
-    config = dataclasses.replace(config, randomization=PROTOCOL_RANDOMIZATION)
+    config = dataclasses.replace(config, randomization=protocol_randomization(config.robot))
   env = make_eval_env(library, config, randomization, physics, friction)
   count = episodes if randomization else 1
   clip_ids = np.repeat(np.arange(library.num_clips), count)
@@ -450,8 +458,6 @@ def evaluate_imitation(
     ValueError: an empty ``randomization``, bad ``episodes``, or a ``friction`` below the feet's (MuJoCo
       takes the larger of floor and foot friction, so a lower floor value would not act).
   """
-  from vqloco.training import imitation, policy_io  # noqa: PLC0415  (imitation imports this module)
-
   settings = tuple(dict.fromkeys(bool(r) for r in randomization))
   if not settings:
     raise ValueError("randomization must name at least one setting (True and/or False)")
@@ -460,10 +466,11 @@ def evaluate_imitation(
   if json_path is not None:
     outputs.check_output_file(json_path, "evaluation JSON", (".json",))
   run_dirs.check_trained_run(run_dir, run_dirs.STAGE1)
-  clip_list = imitation.read_run_clips(run_dir) if clips is None else imitation.resolve_clips(clips, force)[0]
   policy = policy_io.load_policy(run_dir, step)
-  physics = imitation.make_physics(policy.run.env)
-  library = imitation.make_library(clip_list, physics.robot)
+  physics = policy_io.make_physics(policy.run.env)
+  clip_list = (policy_io.read_run_clips(run_dir) if clips is None
+               else clip_spec.resolve_clips(clips, physics.robot, force)[0])
+  library = policy_io.make_library(clip_list, physics.robot)
   per_setting, classes = {}, []
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,
@@ -492,8 +499,9 @@ def evaluate_imitation(
   out["meta"] = {
       "run_dir": str(run_dir), "step": policy.step, "episodes_randomized": episodes, "seed": seed,
       "headline": f"randomization_{headline}", "clips": list(library.names), "friction": friction,
-      "protocol_randomization": dataclasses.asdict(PROTOCOL_RANDOMIZATION),
-      "trained_randomization_is_protocol": dataclasses.replace(trained, enabled=True) == PROTOCOL_RANDOMIZATION,
+      "protocol_randomization": dataclasses.asdict(protocol_randomization(policy.run.env.robot)),
+      "trained_randomization_is_protocol":
+          dataclasses.replace(trained, enabled=True) == protocol_randomization(policy.run.env.robot),
   }
   if json_path is not None:
     fileio.write_text_atomic(json_path, json.dumps(json_safe(out), indent=2, allow_nan=False) + "\n")
