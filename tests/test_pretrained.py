@@ -40,3 +40,19 @@ def test_shipped_skills_load_and_score_as_recorded(name):
     np.testing.assert_allclose(measured[clip]["normalized_return"], row["normalized_return"], atol=0.02,
                                err_msg=clip)
     np.testing.assert_allclose(measured[clip]["success_rate"], row["success_rate"], atol=0.26, err_msg=clip)
+
+
+@pytest.mark.parametrize("name", [n for n in SHIPPED if "stage2" in pretrained.read_record(n)])
+def test_shipped_stage2_loads_over_its_own_stage1(name):
+  """A shipped stage-2 policy loads by name (``pretrained.load``, ``pretrained:NAME`` for stage-2 commands),
+  was trained over the same skill set's shipped stage 1, and its record holds the protocol's headline keys."""
+  skills = pretrained.load(name)
+  record = skills.record["stage2"]
+  assert skills.stage2 is not None and skills.stage2.step == record["provenance"]["iteration"]
+  assert skills.stage2.run.stage1["run_dir"] == f"pretrained:{name}"
+  assert skills.stage2.run.stage1["step"] == skills.stage1.step
+  assert paths.resolve_run_dir(f"pretrained:{name}", "stage2").name == "stage2"
+  evaluation = record["evaluation"]
+  assert evaluation["meta"]["randomization"] == "as trained" and "nominal" in evaluation
+  for key in ("mean_velocity_tracking_reward", "mean_velocity_tracking_reward_le_1_5", "height_apex", "stick"):
+    assert key in evaluation and key in evaluation["nominal"], key

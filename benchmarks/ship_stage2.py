@@ -1,0 +1,63 @@
+"""Evaluate a stage-2 run under the evaluation protocol and ship it as the ``pretrained:NAME`` gait policy.
+
+  python benchmarks/ship_stage2.py runs/stage2_max/gait --demos-info runs/stage2_max/stdout.log
+
+1. ``evaluate-gait``: randomization as trained (4 episodes per command, the headline) beside the nominal
+   block, the Fig. 9 grid, heights, switches and the scripted stick square
+   (``benchmarks/results/stage2_<name>/eval.json`` + ``grid.csv`` + ``fig9_velocity_tracking.png``);
+2. ``stick --path square`` on the run (``stick_square/``: CSV, plot, summary.json);
+3. :func:`vqloco.pretrained.ship_stage2`: ``vqloco/pretrained/<name>/stage2`` and the ``stage2`` entry of
+   its ``record.json`` (provenance and the evaluation without its per-cell grid).
+
+The stage-2 run must have been trained over the shipped stage 1 (``train-gait --stage1 pretrained:NAME``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("run_dir", help="the stage-2 run directory (train-gait --stage1 pretrained:NAME)")
+  parser.add_argument("--name", default="max", help="the skill set (pretrained:NAME)")
+  parser.add_argument("--out", default=None, help="results folder (default benchmarks/results/stage2_NAME)")
+  parser.add_argument("--episodes", type=int, default=4, help="randomized episodes per command")
+  parser.add_argument("--recipe", default="", help="the training command, for the record")
+  args = parser.parse_args(argv)
+  sys.path.insert(0, str(REPO))
+  from vqloco import pretrained  # noqa: PLC0415
+  from vqloco.commands import stick_rollout  # noqa: PLC0415
+  from vqloco.training import checkpoint, gait, gait_eval  # noqa: PLC0415
+
+  run_dir = Path(args.run_dir)
+  out = Path(args.out or REPO / "benchmarks" / "results" / f"stage2_{args.name}")
+  run = gait.load_gait_run_config(run_dir)
+  if run.stage1["run_dir"] != f"pretrained:{args.name}":
+    raise SystemExit(f"ship_stage2: {run_dir} trained over {run.stage1['run_dir']!r}, not pretrained:{args.name}")
+  step = checkpoint.latest_step(run_dir)
+  extra = checkpoint.load_extra_json(run_dir, step) or {}
+  t0 = time.time()
+  result = gait_eval.evaluate_gait(run_dir, json_path=out / "eval.json", out_dir=out,
+                                   config=gait_eval.GaitEvalConfig(episodes=args.episodes))
+  print(f"evaluated checkpoint {step} in {time.time() - t0:.0f} s")
+  stick = stick_rollout.run_stick(run_dir, "square", out / "stick_square")
+  provenance = {"run": str(run_dir), "iteration": step, "env_steps": int(extra.get("env_steps", 0)),
+                "train_walltime_h": float(extra.get("walltime_s", 0.0)) / 3600, "stage1": run.stage1,
+                "shipped": time.strftime("%Y-%m-%d"), "recipe": args.recipe}
+  folder = pretrained.ship_stage2(run_dir, args.name, provenance=provenance, evaluation=result)
+  summary = {k: v for k, v in result.items() if k != "grid"}
+  summary["stick_square_run"] = {k: stick[k] for k in ("speed_error_m_s", "heading_error_deg", "stalled_s", "fell")}
+  print(json.dumps(summary, indent=1, default=str)[:4000])
+  print(f"shipped -> {folder}")
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())
