@@ -222,8 +222,9 @@ def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = 
     ``{"out_dir", "stage", "files", "check": {...}}``.
 
   Raises:
-    FileNotFoundError: unknown run or missing run files; ValueError: ``out_dir`` holds other files, or
-    a run the exporter cannot express (its message names what).
+    FileNotFoundError: unknown run or missing run files.
+    ValueError: ``out_dir`` holds other files, or a run the exporter cannot express (its message names
+      what).
   """
   run_dir, out_dir = resolve_target(target, stage), Path(out_dir)
   kind, policy = load_run_policy(run_dir)

@@ -58,7 +58,9 @@ def read_npy(path: str | os.PathLike, what: str = "npy file") -> np.ndarray:
   """The array of the ``.npy`` at ``path`` (no pickles).
 
   Raises:
-    FileNotFoundError / IsADirectoryError / ValueError as :func:`read_npz`.
+    FileNotFoundError: as :func:`read_npz`.
+    IsADirectoryError: as :func:`read_npz`.
+    ValueError: as :func:`read_npz`.
   """
   path = _existing_file(path, what)
   magic = _magic(path)
