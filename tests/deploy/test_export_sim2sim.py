@@ -121,7 +121,7 @@ def test_native_pd_stance_stands_on_its_feet_only():
     sim.advance(home, np.zeros_like(home))
   assert sim.step_count == 30
   height = sim.qpos[:, r.root_qpos_adr + 2]
-  np.testing.assert_allclose(height, 0.3096, atol=0.002)  # the MJX PD stance: 0.3094 m (README)
+  np.testing.assert_allclose(height, 0.3096, atol=0.002)  # the MJX PD stance: 0.3094 m (benchmarks/RESULTS.md, solver options)
   data = sim.batch.get_data(0)
   mujoco.mj_forward(sim.model, data)
   assert data.ncon == 4 and set(data.contact.geom[:, 1]) <= set(r.foot_geom_ids.tolist())
