@@ -1,12 +1,12 @@
 """The ``vqloco`` command: a thin layer over the library.
 
   vqloco [--cpu-devices N] COMMAND ...   (N forced XLA-CPU devices for data-parallel training, see README)
-  vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S]
-  vqloco motions info PATH... [--plot stats.png]
-  vqloco motions plot LIB --clip NAME --out fig.png
-  vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz]
+  vqloco demo [--out DIR] [--minutes M] | vqloco demo --stand [--num-envs N] [--seconds S] [--robot R]
+  vqloco motions info PATH... [--plot stats.png] [--robot R]
+  vqloco motions plot LIB --clip NAME --out fig.png [--robot R]
+  vqloco retarget INPUT... --out LIB.npz [--report REPORT.json] [--format dog_mocap|npz] [--robot R]
   vqloco train-imitation [--config FILE] [--set key=value ...] --out RUN_DIR [--clips builtin|PATH ...]
-                         [--minutes M | --iterations N] [--resume] [--eval-every N]
+                         [--minutes M | --iterations N] [--resume] [--eval-every N] [--robot R]
   vqloco evaluate-imitation RUN_DIR --json OUT [--clips ...] [--episodes N] [--randomization on off] [--friction F]
   vqloco render RUN_DIR --clip NAME --out video.mp4 [--seconds S] [--gif] [--width W --height H]
   vqloco record-demos STAGE1_RUN --out demos.npz [--seconds-per-clip S] [--starts-per-clip N] [--randomization]
@@ -25,6 +25,9 @@ its input and the exception, with a hint to rerun with ``--debug`` (which shows 
 accepts input data outside the plausible ranges (frame rates, units). SIGINT / SIGTERM stop ``train-*`` at
 the next iteration boundary with a checkpoint and ``summary.json`` (exit status 130 / 143); other commands
 stop at once, leaving no half-written file.
+
+``--robot R`` picks a registered robot (vqloco.robots: max, the default, or go2); later commands of a run
+(evaluate, render, record-demos, train-gait) take the robot from the run.
 """
 
 from __future__ import annotations
@@ -41,29 +44,32 @@ from vqloco.validate import outputs
 
 def _cmd_demo(args: argparse.Namespace) -> int:
   if args.stand:
-    from vqloco import demo  # noqa: PLC0415
+    from vqloco import stand_check  # noqa: PLC0415
 
-    config = demo.DemoConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed)
-    result = demo.run_stand_demo(config)
+    config = stand_check.StandCheckConfig(num_envs=args.num_envs, seconds=args.seconds, seed=args.seed,
+                                          robot=args.robot)
+    result = stand_check.run_stand_check(config)
     return 0 if result["all_standing"] else 1
-  from vqloco import story  # noqa: PLC0415
+  from vqloco import end_to_end  # noqa: PLC0415
 
-  story.run_story(story.StoryConfig(out_dir=args.out, minutes=args.minutes, seed=args.seed))
+  end_to_end.run_story(end_to_end.StoryConfig(out_dir=args.out, minutes=args.minutes, seed=args.seed))
   return 0
 
 
-def _load_clips_arg(paths: list[str], force: bool = False):
-  """Clips from files/folders, or the built-in library for the word ``builtin`` (``force``: accept
-  implausible clips, vqloco.validate.motion)."""
-  from vqloco import motion  # noqa: PLC0415
+def _load_clips_arg(paths: list[str], robot: str, force: bool = False):
+  """Clips of clip specs: files/folders, ``builtin`` or ``builtin:PATTERN,...`` (vqloco.motion.clip_spec;
+  built-in clips retargeted to ``robot``; ``force``: accept implausible clips, vqloco.validate.motion)."""
+  from vqloco import robot as robot_lib  # noqa: PLC0415
+  from vqloco.motion import clip_spec  # noqa: PLC0415
 
-  clips = []
-  for path in paths:
-    if path == "builtin":
-      clips += motion.builtin_library().clips()
-    else:
-      clips += motion.load_clips([path], force=force)
-  return clips
+  return clip_spec.resolve_clips(paths, robot_lib.make_robot(spec=robot), force)[0]
+
+
+def clip_spec_is_builtin(spec: str) -> bool:
+  """Whether ``spec`` names built-in clips (``builtin`` or ``builtin:PATTERN,...``)."""
+  from vqloco.motion import clip_spec  # noqa: PLC0415
+
+  return clip_spec.is_builtin(spec)
 
 
 def format_motion_table(clips) -> str:
@@ -93,7 +99,7 @@ def format_motion_table(clips) -> str:
 def _cmd_motions_info(args: argparse.Namespace) -> int:
   if args.plot:
     outputs.check_output_file(args.plot, "--plot", outputs.PLOT_SUFFIXES, inputs=args.paths)
-  clips = _load_clips_arg(args.paths, args.force)
+  clips = _load_clips_arg(args.paths, args.robot, args.force)
   print(format_motion_table(clips))
   if args.plot:
     from vqloco.motion import plot  # noqa: PLC0415
@@ -107,7 +113,7 @@ def _cmd_motions_plot(args: argparse.Namespace) -> int:
   from vqloco.motion import plot  # noqa: PLC0415
 
   outputs.check_output_file(args.out, "--out", outputs.PLOT_SUFFIXES, inputs=[args.library])
-  source = _load_clips_arg([args.library]) if args.library == "builtin" else args.library
+  source = _load_clips_arg([args.library], args.robot) if clip_spec_is_builtin(args.library) else args.library
   plot.plot_clip(source, args.clip, args.out)
   print(f"wrote {args.out}")
   return 0
@@ -116,13 +122,16 @@ def _cmd_motions_plot(args: argparse.Namespace) -> int:
 def _cmd_retarget(args: argparse.Namespace) -> int:
   from vqloco.motion import clip as clip_lib, retarget  # noqa: PLC0415
 
+  from vqloco import robot as robot_lib  # noqa: PLC0415
+
   outputs.check_output_file(args.out, "--out", (".npz",), inputs=args.inputs)
   if args.report:
     outputs.check_output_file(args.report, "--report", (".json",), inputs=args.inputs)
   outputs.check_distinct({"--out": args.out, "--report": args.report})
-  clips, report = retarget.retarget_files(args.inputs, format=args.format, force=args.force)
+  clips, report = retarget.retarget_files(args.inputs, format=args.format, robot=robot_lib.make_robot(spec=args.robot),
+                                          force=args.force)
   clip_lib.save_clips(args.out, clips)
-  print(f"retargeted {len(clips)} clips -> {args.out}")
+  print(f"retargeted {len(clips)} clips to the {args.robot} -> {args.out}")
   for name, row in report.items():
     print(f"  {name:24s} {row['frames']:6d} frames  foot error {row['foot_error_mm_mean']:6.2f}/"
           f"{row['foot_error_mm_max']:6.1f} mm  skate {row['skate_mm_per_s']:5.2f} mm/s  "
@@ -134,7 +143,6 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_imitation(args: argparse.Namespace) -> int:
-  from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import imitation, policy_io  # noqa: PLC0415
   from vqloco.validate import run_dirs  # noqa: PLC0415
@@ -147,7 +155,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     run = policy_io.load_run_config(out)  # continue with the run's own config
     config, env_config = run.train, run.env
   else:
-    config, env_config = imitation.load_configs(args.config, args.set)
+    config, env_config = imitation.load_configs(args.config, args.set, robot=args.robot)
   if args.clips is not None:
     clips = args.clips
   elif args.resume and saved.is_file():
@@ -223,9 +231,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_record_demos(args: argparse.Namespace) -> int:
-  from vqloco.training import demos  # noqa: PLC0415
+  from vqloco.training import demo_pairs  # noqa: PLC0415
 
-  info = demos.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
+  info = demo_pairs.record_demos(args.stage1_run, args.out, seconds_per_clip=args.seconds_per_clip,
                             randomization=args.randomization, episodes_per_clip=args.episodes_per_clip,
                             seed=args.seed, starts_per_clip=args.starts_per_clip)
   gaits = ", ".join(f"{g} {n}" for g, n in info["steps_per_gait"].items() if n)
@@ -234,7 +242,6 @@ def _cmd_record_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_gait(args: argparse.Namespace) -> int:
-  from pathlib import Path  # noqa: PLC0415
 
   from vqloco.training import gait, gait_config, policy_io  # noqa: PLC0415
   from vqloco.validate import run_dirs  # noqa: PLC0415
@@ -370,6 +377,19 @@ def _add_gait_commands(sub) -> None:
   stick.set_defaults(func=_cmd_stick)
 
 
+def _robot_names() -> tuple[str, ...]:
+  from vqloco import robots  # noqa: PLC0415
+
+  return tuple(robots.REGISTRY)
+
+
+def _add_robot_argument(parser: argparse.ArgumentParser, what: str) -> None:
+  from vqloco import robots  # noqa: PLC0415
+
+  parser.add_argument("--robot", default=robots.DEFAULT_ROBOT, choices=sorted(robots.REGISTRY),
+                      help=f"{what} (vqloco.robots; default {robots.DEFAULT_ROBOT})")
+
+
 class _Parser(argparse.ArgumentParser):
   """argparse with a one-line usage error (``vqloco COMMAND: error: ... (see --help)``, exit status 2)."""
 
@@ -498,19 +518,23 @@ def build_parser() -> argparse.ArgumentParser:
   demo.add_argument("--num-envs", type=int, default=64, help="--stand: batch")
   demo.add_argument("--seconds", type=float, default=2.0, help="--stand: simulated seconds")
   demo.add_argument("--seed", type=int, default=0)
+  _add_robot_argument(demo, "--stand: the robot")
   demo.set_defaults(func=_cmd_demo)
 
   motions = sub.add_parser("motions", help="inspect motion clips and libraries")
   motions_sub = motions.add_subparsers(dest="motions_command", required=True)
   info = motions_sub.add_parser("info", help="per-clip duration, fps, speed/height ranges, gait minutes")
-  info.add_argument("paths", nargs="+", help="clip files (.json/.txt Max format, .npz) or folders, or 'builtin'")
+  info.add_argument("paths", nargs="+",
+                    help="clip files (.json/.txt Max format, .npz) or folders, 'builtin' or 'builtin:PATTERN,...'")
   info.add_argument("--plot", default=None, help="write a minutes-per-gait bar chart (paper Fig. 2)")
+  _add_robot_argument(info, "the robot the built-in clips are retargeted to")
   _add_force(info, "clips whose frame rate, joint angles or root motion look implausible")
   info.set_defaults(func=_cmd_motions_info)
   plot = motions_sub.add_parser("plot", help="source toes vs robot feet and joint curves of one clip")
-  plot.add_argument("library", help="clip/library .npz, or 'builtin'")
+  plot.add_argument("library", help="clip/library .npz, 'builtin' or 'builtin:PATTERN,...'")
   plot.add_argument("--clip", required=True, help="clip name")
   plot.add_argument("--out", required=True, help="PNG to write")
+  _add_robot_argument(plot, "the robot the built-in clips are retargeted to")
   plot.set_defaults(func=_cmd_motions_plot)
 
   retarget = sub.add_parser("retarget", help="retarget animal keypoint files to robot clips")
@@ -518,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
   retarget.add_argument("--out", required=True, help="clip library .npz to write")
   retarget.add_argument("--report", default=None, help="quality report JSON to write")
   retarget.add_argument("--format", default=None, choices=["dog_mocap", "npz"], help="input format (default: detect)")
+  _add_robot_argument(retarget, "the robot to retarget to")
   _add_force(retarget, "keypoints whose frame rate or scale (leg length) look implausible")
   retarget.set_defaults(func=_cmd_retarget)
 
@@ -539,6 +564,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue the run in --out from its latest checkpoint")
   train.add_argument("--eval-every", type=int, default=None,
                      help="iterations between evaluations (default checkpoint_every)")
+  train.add_argument("--robot", default=None, choices=sorted(_robot_names()),
+                     help="the robot (default: the config's, else max); its gains and torque limits are the env "
+                          "defaults and the built-in clips are retargeted to it")
   train.add_argument("--eval-randomized-episodes", type=int, default=0, metavar="N",
                      help="also evaluate under the evaluation protocol's randomization (the paper's ranges) "
                           "with N episodes per clip at every evaluation, logged as eval_randomized/* "

@@ -25,11 +25,11 @@ import numpy as np
 from vqloco import networks
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
+from vqloco.motion import gaits
 from vqloco.motion.clip import MotionClip, MotionLibrary
 from vqloco.motion.sampling import sample_reference
 from vqloco.training import evaluate, imitation, policy_io
 
-STAND_HEIGHT_M = 0.3  # height of the (unused) stage-2 target; the decoder never sees it
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -170,9 +170,9 @@ class CodeRollout(NamedTuple):
   Attributes:
     codes: [T] the code index fed at every step.
     qpos: [T + 1, nq] MuJoCo positions, the home pose first.
-    joint_pos: [T + 1, 12] joint angles, rad.
+    joint_pos: [T + 1, J] joint angles, rad.
     root_pos: [T + 1, 3] trunk position, world frame, m.
-    actions: [T, 12] decoder mean actions (policy units, before the env's action scale).
+    actions: [T, J] decoder mean actions (policy units, before the env's action scale).
     fallen: [T] bool, the stage-2 fall test (trunk/thigh on the ground or tilt) after each step.
     control_dt: control step, s.
   """
@@ -216,12 +216,13 @@ def decoder_env_config(
 def make_decoder_rollout(
     env: gait_env.GaitActivationEnv, nets: networks.VQPolicyNetworks
 ) -> Callable[[Any, Any, jnp.ndarray, jax.Array], tuple[jnp.ndarray, ...]]:
-  """Jitted ``(params, normalizer, codes [T], heading []) -> (qpos [T, nq], actions [T, 12], fallen [T])``
+  """Jitted ``(params, normalizer, codes [T], heading []) -> (qpos [T, nq], actions [T, J], fallen [T])``
   of one env from the home pose (the states *after* each step)."""
   proprio_size, future_size, critic_size = nets.observation_sizes
 
   def run(params, normalizer, codes, heading):
-    command = jnp.stack([heading, jnp.zeros(()), jnp.asarray(STAND_HEIGHT_M)])
+    # the (unused) stage-2 target; the decoder never sees it
+    command = jnp.stack([heading, jnp.zeros(()), jnp.asarray(gaits.WALK_HEIGHT)])
     state = env.reset_external(jax.random.PRNGKey(0), command, heading)
     no_sit = jnp.zeros((), bool)
 
