@@ -149,7 +149,7 @@ def main() -> None:
   result = gait_eval.evaluate_gait(runs / "gait", json_path=out / "eval.json", out_dir=out, config=ev_cfg)
   (c0, c1), (a0, a1) = _first_last(metrics, "reward/reward_context"), _first_last(metrics, "reward/adversarial")
   rates = metrics.get("train/env_steps_per_s", np.array([np.nan]))
-  rates = rates[np.isfinite(rates)]  # the first iteration of a session (compilation) logs no rate
+  rates = rates[np.isfinite(rates)]  # the first iteration of a process (compilation) logs no rate
   record = {
       "stage1_run": str(args.stage1_run), "minutes": None if args.iterations else args.minutes,
       "config_file": args.config, "overrides": args.set,

@@ -11,7 +11,7 @@ background with ``--resume``, which continues bitwise as if never interrupted.
 
   python benchmarks/long_run.py start      # a new run with the recipe below
   python benchmarks/long_run.py snapshot   # then: git add benchmarks/long_run && git commit
-  python benchmarks/long_run.py resume     # next session / machine
+  python benchmarks/long_run.py resume     # on a fresh machine, or after a stop
   python benchmarks/long_run.py status     # iteration, env steps, hours, the newest evaluations
   python benchmarks/long_run.py ship       # evaluate the newest checkpoint and ship it as pretrained:max
 """

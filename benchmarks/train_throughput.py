@@ -1,6 +1,6 @@
 """Stage-1 training throughput against the bare env, for several PPO settings, in one process.
 
-The host's speed drifts by up to 1.7x within a session (benchmarks/RESULTS.md, session 9), so separate runs do
+The host's speed drifts by up to 1.7x within a day (benchmarks/RESULTS.md, "Stage-2 learning", E14), so separate runs do
 not compare. This script builds, in one process on the same env, the jitted training iteration of every
 ``--variant`` (a comma-separated list of ``key=value`` overrides of ``--config``; ``""`` is the config as is)
 and the bare env (``jit(scan(vmap(env.step)))``, Gaussian actions, same batch, unroll and device split as

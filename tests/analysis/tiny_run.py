@@ -1,4 +1,4 @@
-"""A tiny stage-1 run shared by the analysis tests and the notebook test (trained once per session).
+"""A tiny stage-1 run shared by the analysis tests and the notebook test (trained once per pytest session).
 
 pytest's session base folder is the same for every test module, so the first module to ask trains the run
 there (16 envs x 8 steps, one iteration, no evaluation: ~2 min on 2 cores) and later modules reuse it.

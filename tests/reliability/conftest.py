@@ -3,7 +3,7 @@
 Every case calls :func:`vqloco.cli.main` in this process (no JAX compilation: nearly all cases fail during
 validation) and checks the goals of issue 27: no traceback, an exit status and ONE stderr line naming what
 was wrong, the case done within :data:`CASE_SECONDS`, and (where a folder is given) no file changed. The
-outcomes are tallied per category and printed as a table at the end of the session (and written as JSON to
+outcomes are tallied per category and printed as a table at the end of the pytest session (and written as JSON to
 ``$VQLOCO_RELIABILITY_TABLE`` when set, for benchmarks/RESULTS.md).
 """
 
@@ -39,7 +39,7 @@ class Outcome:
 
 
 def tally(category: str, outcome: str) -> None:
-  """Counts one case of ``category`` with ``outcome`` toward the session's table."""
+  """Counts one case of ``category`` with ``outcome`` toward the pytest session's table."""
   _TALLY[(category, outcome)] += 1
 
 

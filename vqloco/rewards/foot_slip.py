@@ -2,7 +2,9 @@
 
 The Peng-2020 imitation terms compare joint angles, root-relative feet and the root, so none of them sees a
 stance foot sliding over the ground: a policy whose feet slide (mostly as they touch down) can score well on
-a grippy floor, then stall on a slippery one (benchmarks/RESULTS.md, sessions 11 and 13). This term is
+a grippy floor, then stall on a slippery one: the learned trot reaches 0.712 normalized return at floor
+friction 1.45 and 0.341 at 1.0, its touchdown feet sliding a median 0.25 m/s there (benchmarks/RESULTS.md,
+"Stage-1 learning", E16 and E19). This term is
 
   r_slip = scale · exp(−coef · Σ_feet s_f ‖v_f‖²)
 

@@ -6,7 +6,7 @@ vqloco.training.gait_ppo):
 
 * progress bar with ETA (iterations, or seconds for a ``minutes`` budget) and the stage's key metrics;
 * metrics to ``run_dir/metrics.csv`` and TensorBoard at step = iteration, plus ``train/env_steps_per_s``
-  (vqloco.training.metrics_log; the first iteration of a session includes compilation, so it logs no rate,
+  (vqloco.training.metrics_log; the first iteration of a process, fresh or resumed, includes compilation, so it logs no rate,
   and checkpoint and evaluation time are not counted as training time);
 * atomic orbax checkpoints of the whole state every ``checkpoint_every`` iterations and at the end, with the
   run config JSON and ``{"iteration", "env_steps", "walltime_s", "metrics"[, "eval"]}`` beside them
@@ -176,7 +176,7 @@ def run_training(
       metrics = scalars(raw)
       iteration += 1
       rate = session.meter.metrics(session.env_steps(iteration))
-      if first:  # the first iteration of a session includes compilation: no rate
+      if first:  # the first iteration of a process (fresh or resumed) includes compilation: no rate
         del rate["train/env_steps_per_s"]
         first = False
       metrics.update(rate)
