@@ -7,7 +7,9 @@
    (``benchmarks/results/stage2_<name>/eval.json`` + ``grid.csv`` + ``fig9_velocity_tracking.png``);
 2. ``stick --path square`` on the run (``stick_square/``: CSV, plot, summary.json);
 3. :func:`vqloco.pretrained.ship_stage2`: ``vqloco/pretrained/<name>/stage2`` and the ``stage2`` entry of
-   its ``record.json`` (provenance and the evaluation without its per-cell grid).
+   its ``record.json`` (provenance and the evaluation without its per-cell grid);
+4. ``vqloco export pretrained:<name> --stage 2`` into ``vqloco/pretrained/<name>/export_stage2`` (what
+   ``vqloco play pretrained:<name>`` runs, so a fresh install does not export first).
 
 The stage-2 run must have been trained over the shipped stage 1 (``train-gait --stage1 pretrained:NAME``).
 """
@@ -32,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--recipe", default="", help="the training command, for the record")
   args = parser.parse_args(argv)
   sys.path.insert(0, str(REPO))
-  from vqloco import pretrained  # noqa: PLC0415
+  from vqloco import paths, pretrained  # noqa: PLC0415
+  from vqloco.export import export as export_lib  # noqa: PLC0415
   from vqloco.commands import stick_rollout  # noqa: PLC0415
   from vqloco.training import checkpoint, gait, gait_eval  # noqa: PLC0415
 
@@ -52,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
                 "train_walltime_h": float(extra.get("walltime_s", 0.0)) / 3600, "stage1": run.stage1,
                 "shipped": time.strftime("%Y-%m-%d"), "recipe": args.recipe}
   folder = pretrained.ship_stage2(run_dir, args.name, provenance=provenance, evaluation=result)
+  export_dir = paths.pretrained_root() / args.name / "export_stage2"
+  info = export_lib.export_policy(f"pretrained:{args.name}", export_dir, stage=2)
+  print(f"exported -> {export_dir}: {', '.join(info['files'])}")
   summary = {k: v for k, v in result.items() if k != "grid"}
   summary["stick_square_run"] = {k: stick[k] for k in ("speed_error_m_s", "heading_error_deg", "stalled_s", "fell")}
   print(json.dumps(summary, indent=1, default=str)[:4000])

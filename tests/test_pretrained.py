@@ -56,3 +56,11 @@ def test_shipped_stage2_loads_over_its_own_stage1(name):
   assert evaluation["meta"]["randomization"] == "as trained" and "nominal" in evaluation
   for key in ("mean_velocity_tracking_reward", "mean_velocity_tracking_reward_le_1_5", "height_apex", "stick"):
     assert key in evaluation and key in evaluation["nominal"], key
+  from vqloco import play  # noqa: PLC0415
+  from vqloco.deploy import spec as spec_lib  # noqa: PLC0415
+
+  shipped = play.shipped_export(f"pretrained:{name}", 2)
+  if shipped is not None:  # play's prebuilt export is the shipped stage-2 policy's
+    spec = spec_lib.read_spec(shipped)
+    assert spec.stage == 2 and spec.sections["source"]["step"] == skills.stage2.step
+    assert play.resolve_export(f"pretrained:{name}", 2) == shipped

@@ -15,15 +15,19 @@ CACHE_DIR = Path.home() / ".cache" / "vqloco" / "play"
 
 
 def resolve_export(target: str, stage: int, cache_dir: Path = CACHE_DIR) -> Path:
-  """The export directory to play: ``target`` itself when it holds a policy.json, else the export of the run
-  (or ``pretrained:NAME``'s stage-``stage`` run), made once and cached under ``cache_dir``.
+  """The export directory to play: ``target`` itself when it holds a policy.json, the shipped export of
+  ``pretrained:NAME``'s stage-``stage`` policy (``vqloco/pretrained/NAME/export_stage<stage>``, so a fresh
+  install plays without exporting), else the export of the run, made once and cached under ``cache_dir``.
 
   Raises:
     FileNotFoundError: no such run or export; ValueError: a run or export of the other stage.
   """
   path = Path(target)
+  shipped = shipped_export(target, stage)
   if (path / spec_lib.SPEC_FILE).is_file():
     export_dir = path
+  elif shipped is not None:
+    export_dir = shipped
   else:
     run_dir = _run_dir(target, stage)
     config = json.loads((run_dir / "config.json").read_text())
@@ -46,6 +50,17 @@ def resolve_export(target: str, stage: int, cache_dir: Path = CACHE_DIR) -> Path
     hint = " (pass --stage1 to play the tracker on its clips)" if stage == 2 else ""
     raise ValueError(f"{target} holds a stage-{spec.stage} policy; play needs stage {stage} here{hint}")
   return export_dir
+
+
+def shipped_export(target: str, stage: int) -> Path | None:
+  """The shipped export folder of ``pretrained:NAME``'s stage-``stage`` policy, or None (another target, or
+  a skill set shipped without one)."""
+  from vqloco import paths  # noqa: PLC0415
+
+  if not target.startswith(paths.PRETRAINED_PREFIX):
+    return None
+  folder = paths.pretrained_root() / target[len(paths.PRETRAINED_PREFIX):] / f"export_stage{stage}"
+  return folder if (folder / spec_lib.SPEC_FILE).is_file() else None
 
 
 def _run_dir(target: str, stage: int) -> Path:
