@@ -141,5 +141,6 @@ def score_commands(env: gait_env.GaitActivationEnv, record: NativeRecord, comman
       make_gait_scorer(env)(record.qpos[1:], record.qvel[1:], commands, jnp.asarray(allowed))))
   alive = np.logical_and.accumulate(~(fell | record.failed), axis=0)
   r, v = env.physics.robot.root_qpos_adr, env.physics.robot.root_qvel_adr
-  return gait_eval.StepRecord(velocity=record.qvel[1:, :, v : v + 2], height=record.qpos[1:, :, r + 2],
+  return gait_eval.StepRecord(velocity=record.qvel[1:, :, v : v + 2], position=record.qpos[1:, :, r : r + 2],
+                              height=record.qpos[1:, :, r + 2],
                               tracking=tracking, context_reward=reward, code_index=record.code, alive=alive)
