@@ -14,6 +14,12 @@ background with ``--resume``, which continues bitwise as if never interrupted.
   python benchmarks/long_run.py resume     # on a fresh machine, or after a stop
   python benchmarks/long_run.py status     # iteration, env steps, hours, the newest evaluations
   python benchmarks/long_run.py ship       # evaluate the newest checkpoint and ship it as pretrained:max
+  python benchmarks/long_run.py branch     # the run stopped: continue it under the current RECIPE (warm start)
+
+``branch`` is how the recipe changes without losing the run: the stopped run's folder is kept as
+``run_until_<step>``, and a new run in ``runs/long_s1/run`` starts from its newest checkpoint (``--init-from``:
+parameters, optimizer, normaliser, sampler scores, iteration, env steps and wall time) on the same clips with
+the RECIPE below; the earlier part's metrics go along as ``metrics_before.csv`` (committed by ``snapshot``).
 """
 
 from __future__ import annotations
@@ -34,8 +40,12 @@ REPO = Path(__file__).resolve().parent.parent
 RUN_DIR = REPO / "runs" / "long_s1" / "run"
 STATE_DIR = REPO / "benchmarks" / "long_run" / "state"
 OUT_DIR = REPO / "benchmarks" / "long_run"
-# The recipe: the bundled CPU config with the paper's uniform friction draw (the evaluation protocol's).
-RECIPE = ["--config", "stage1_cpu", "--set", "env.randomization.friction_power=1", "--set", "checkpoint_every=100"]
+# The recipe: the bundled CPU config with the paper's uniform friction draw (the evaluation protocol's), and
+# from iteration 5200 on a learning-rate floor of 1e-5 (A/B E24 in RESULTS.md: window means 0.363 vs 0.342
+# randomized over 2 seeds; the 1e-4 floor held the KL at 0.35 against its 0.1 target).
+RECIPE = ["--config", "stage1_cpu", "--set", "env.randomization.friction_power=1", "--set", "checkpoint_every=100",
+          "--set", "ppo.min_learning_rate=1e-5"]
+BEFORE_METRICS = "metrics_before.csv"  # a branched run's earlier part (see the module docstring)
 CLIPS = ["builtin", "MAX_CLIPS"]  # MAX_CLIPS: the shared data's lifelike_max_motions folder
 EVAL = ["--eval-every", "400", "--eval-randomized-episodes", "4"]
 CPU_DEVICES = os.environ.get("LONG_RUN_CPU_DEVICES", "2")
@@ -60,10 +70,12 @@ def _train_command(run_dir: Path, resume: bool) -> list[str]:
   return cmd + RECIPE + ["--clips"] + [_max_clips() if c == "MAX_CLIPS" else c for c in CLIPS]
 
 
-def _launch(run_dir: Path, resume: bool) -> None:
+def _launch(run_dir: Path, resume: bool, init_from: Path | None = None) -> None:
   log = run_dir.parent / "stdout.log"
   run_dir.parent.mkdir(parents=True, exist_ok=True)
   cmd = _train_command(run_dir, resume)
+  if init_from is not None:  # branch: the earlier run's clips and state
+    cmd = cmd[:cmd.index("--clips")] + ["--clips", str(init_from / "clips.npz"), "--init-from", str(init_from)]
   with open(log, "a") as f:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
   (run_dir.parent / "pid").write_text(f"{proc.pid}\n")
@@ -89,6 +101,8 @@ def snapshot(run_dir: Path, state_dir: Path) -> int:
   (tmp / "checkpoints").mkdir(parents=True)
   for name in ("config.json", "clips.npz"):
     shutil.copy2(run_dir / name, tmp / name)
+  if (run_dir / BEFORE_METRICS).is_file():
+    shutil.copy2(run_dir / BEFORE_METRICS, tmp / BEFORE_METRICS)
   shutil.copytree(run_dir / "checkpoints" / f"{step:012d}", tmp / "checkpoints" / f"{step:012d}")
   _copy_metrics_up_to(run_dir / "metrics.csv", tmp / "metrics.csv", step)
   old = state_dir.with_name(state_dir.name + ".old")
@@ -241,7 +255,7 @@ def status(run_dir: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("action", choices=["start", "snapshot", "resume", "status", "curves", "ship"])
+  parser.add_argument("action", choices=["start", "snapshot", "resume", "status", "curves", "ship", "branch"])
   parser.add_argument("--name", default="max", help="ship: the skill set's name (pretrained:NAME)")
   parser.add_argument("--run-dir", default=str(RUN_DIR))
   parser.add_argument("--state-dir", default=str(STATE_DIR))
@@ -267,6 +281,17 @@ def main(argv: list[str] | None = None) -> int:
           f"{json.dumps({k: round(v, 3) for k, v in last.items()})}")
   elif args.action == "ship":
     print(f"shipped -> {ship(run_dir, args.name)}")
+  elif args.action == "branch":
+    pid_file = run_dir.parent / "pid"
+    if pid_file.is_file() and Path(f"/proc/{pid_file.read_text().strip()}").exists():
+      raise SystemExit(f"long_run: the run (pid {pid_file.read_text().strip()}) is still training; stop it first "
+                       "(kill -INT: it saves a checkpoint)")
+    step = _complete_steps(run_dir)[-1]
+    old = run_dir.with_name(f"{run_dir.name}_until_{step}")
+    run_dir.rename(old)
+    run_dir.mkdir()
+    shutil.copy2(old / "metrics.csv", run_dir / BEFORE_METRICS)
+    _launch(run_dir, resume=False, init_from=old)
   elif args.action == "curves":
     print(curves(run_dir, OUT_DIR))
   else:
