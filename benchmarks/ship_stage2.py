@@ -32,6 +32,9 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--out", default=None, help="results folder (default benchmarks/results/stage2_NAME)")
   parser.add_argument("--episodes", type=int, default=4, help="randomized episodes per command")
   parser.add_argument("--recipe", default="", help="the training command, for the record")
+  parser.add_argument("--eval-json", default=None,
+                      help="an evaluate-gait JSON of the run's latest checkpoint (default 4 episodes) to ship with "
+                           "instead of evaluating again; copied into the results folder")
   args = parser.parse_args(argv)
   sys.path.insert(0, str(REPO))
   from vqloco import paths, pretrained  # noqa: PLC0415
@@ -47,8 +50,13 @@ def main(argv: list[str] | None = None) -> int:
   step = checkpoint.latest_step(run_dir)
   extra = checkpoint.load_extra_json(run_dir, step) or {}
   t0 = time.time()
-  result = gait_eval.evaluate_gait(run_dir, json_path=out / "eval.json", out_dir=out,
-                                   config=gait_eval.GaitEvalConfig(episodes=args.episodes))
+  if args.eval_json is not None:
+    result = json.loads(Path(args.eval_json).read_text())
+    if result["meta"]["step"] != step or result["meta"]["randomization"] != "as trained":
+      raise SystemExit(f"ship_stage2: {args.eval_json} is not the randomized evaluation of checkpoint {step}")
+  else:
+    result = gait_eval.evaluate_gait(run_dir, json_path=out / "eval.json", out_dir=out,
+                                     config=gait_eval.GaitEvalConfig(episodes=args.episodes))
   print(f"evaluated checkpoint {step} in {time.time() - t0:.0f} s")
   stick = stick_rollout.run_stick(run_dir, "square", out / "stick_square")
   provenance = {"run": str(run_dir), "iteration": step, "env_steps": int(extra.get("env_steps", 0)),
