@@ -18,6 +18,7 @@
   vqloco export RUN_DIR|pretrained:max --out DIR
   vqloco sim2sim DIR [--clip NAME ... | --stick PATH] --json OUT [--latency-ms L] [--obs-noise S] [--randomization]
   vqloco play [RUN_DIR|EXPORT_DIR|pretrained:max] [--port P] [--stage1 [--clip NAME]]
+  vqloco launch --processes N [--port P] -- COMMAND ...   (N local processes of one jax.distributed run)
 
 Every command checks its inputs and outputs before working (vqloco.validate). Errors are one line on stderr,
 ``vqloco COMMAND: error: ...`` with exit status 2; an unexpected exception is one line naming the command,
@@ -35,6 +36,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import traceback
 from pathlib import Path
 
 import vqloco  # noqa: F401  (XLA flags before JAX starts)
@@ -502,6 +504,26 @@ def _add_deploy_commands(sub) -> None:
   play.set_defaults(func=_cmd_play)
 
 
+def _cmd_launch(args: argparse.Namespace) -> int:
+  from vqloco import launch  # noqa: PLC0415
+
+  command = args.launched[1:] if args.launched[:1] == ["--"] else args.launched
+  return launch.launch_command(command, args.processes, args.port)
+
+
+def _add_launch_command(sub) -> None:
+  launch = sub.add_parser("launch", help="run a command as N local processes of one multi-process JAX run",
+                          description="Starts N processes of 'vqloco COMMAND ...' joined by jax.distributed "
+                          "(coordinator on 127.0.0.1, CPU collectives through Gloo); output lines are prefixed "
+                          "[i]; when one process fails the others are stopped. Across hosts set "
+                          "VQLOCO_COORDINATOR, VQLOCO_NUM_PROCESSES and VQLOCO_PROCESS_ID instead (README).")
+  launch.add_argument("--processes", type=int, required=True, metavar="N", help="processes to start")
+  launch.add_argument("--port", type=int, default=None, help="the coordinator's port (default: a free one)")
+  launch.add_argument("launched", nargs=argparse.REMAINDER, metavar="-- COMMAND ...",
+                      help="the vqloco command every process runs, after '--'")
+  launch.set_defaults(func=_cmd_launch)
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = _Parser(prog="vqloco", description="Highly dynamic quadruped behaviours from dog mocap.")
   parser.add_argument("--debug", action="store_true",
@@ -607,6 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
   rend.set_defaults(func=_cmd_render)
   _add_gait_commands(sub)
   _add_deploy_commands(sub)
+  _add_launch_command(sub)
   return parser
 
 
@@ -651,6 +674,24 @@ def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+  """Runs one command; returns its exit status. In a multi-process run (vqloco.distributed) a failing
+  process ends at once with its status: JAX's exit would wait for the other processes, which wait in turn
+  for this one inside a collective."""
+  from vqloco import distributed  # noqa: PLC0415
+
+  try:
+    code = _run(argv)
+  except BaseException:
+    if distributed.joined():
+      traceback.print_exc()
+      distributed.exit_now(1)
+    raise
+  if code and distributed.joined():
+    distributed.exit_now(code)
+  return code
+
+
+def _run(argv: list[str] | None) -> int:
   try:
     args = build_parser().parse_args(argv)
   except KeyboardInterrupt:
@@ -665,6 +706,10 @@ def main(argv: list[str] | None = None) -> int:
         from vqloco import _runtime  # noqa: PLC0415
 
         _runtime.set_cpu_devices(args.cpu_devices)
+      if args.command != "launch":  # a launched process joins its run before the first JAX computation
+        from vqloco import distributed  # noqa: PLC0415
+
+        distributed.initialize_from_env()
       return int(args.func(args) or 0)
   except KeyboardInterrupt as err:
     return _interrupted(args, err)

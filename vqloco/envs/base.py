@@ -68,6 +68,13 @@ class Physics:
     return data.qvel[..., self.robot.joint_qvel_adr]
 
 
+def local_device() -> "jax.Device":
+  """This process's first device, where MJX models and data templates go. MJX's own default is
+  ``jax.devices()[0]``, which in a multi-process run (vqloco.distributed) belongs to process 0, and the
+  other processes cannot place arrays there."""
+  return jax.local_devices()[0]
+
+
 def make_physics(
     pd: robot_lib.PDConfig | None = None, model: mujoco.MjModel | None = None,
     robot: robots.RobotSpec | str = robots.DEFAULT_ROBOT,
@@ -79,7 +86,8 @@ def make_physics(
   model = model if model is not None else robot_lib.load_model(spec=spec)
   robot = robot_lib.make_robot(model, spec)
   return Physics(
-      robot=robot, mjx_model=mjx.put_model(model), pd=pd, n_substeps=robot.substeps(pd.control_dt)
+      robot=robot, mjx_model=mjx.put_model(model, device=local_device()), pd=pd,
+      n_substeps=robot.substeps(pd.control_dt),
   )
 
 
@@ -100,7 +108,7 @@ def physics_for(config, physics: Physics | None = None) -> Physics:
 
 def make_data(physics: Physics, qpos: jnp.ndarray, qvel: jnp.ndarray | None = None) -> "mjx.Data":
   """MJX data at state (qpos [nq], qvel [nv]) with kinematics computed. vmap it for a batch."""
-  data = mjx.make_data(physics.mjx_model)
+  data = mjx.make_data(physics.mjx_model, device=local_device())
   qvel = jnp.zeros(physics.mjx_model.nv) if qvel is None else qvel
   # float time avoids a weakly-typed scalar that would make mjx.step compile twice.
   data = data.replace(qpos=qpos, qvel=qvel, time=jnp.zeros((), dtype=jnp.float32))

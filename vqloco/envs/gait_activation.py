@@ -277,7 +277,8 @@ class GaitActivationEnv(base.RobotEnv):
     self._boxes = np.concatenate([[robot.trunk_geom_id], robot.thigh_geom_ids])
     self._box_half = jnp.asarray(robot.model.geom_size[self._boxes], jnp.float32)
     self._nominal_friction = float(robot.model.geom_friction[robot.floor_geom_id, 0])
-    self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
+    template = mjx.make_data(physics.mjx_model, device=base.local_device())
+    self._template = template.replace(time=jnp.zeros((), jnp.float32))
     self._home_qpos = jnp.asarray(robot.home_qpos, jnp.float32)
     dt = physics.control_dt
     self._interval_steps = tuple(max(1, int(round(s / dt))) for s in config.targets.resample_interval_s)

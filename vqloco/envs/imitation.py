@@ -242,7 +242,8 @@ class ImitationEnv(base.RobotEnv):
     self._nominal_friction = float(robot.model.geom_friction[robot.floor_geom_id, 0])
     heights = obstacles_lib.reference_box_heights(library, robot, self._boxes[:5])
     self._ref_box_low = jnp.asarray(heights, jnp.float32)  # [N, 5] trunk and thighs
-    self._template = mjx.make_data(physics.mjx_model).replace(time=jnp.zeros((), jnp.float32))
+    template = mjx.make_data(physics.mjx_model, device=base.local_device())
+    self._template = template.replace(time=jnp.zeros((), jnp.float32))
     self._offsets = jnp.asarray((0.0,) + tuple(config.future_offsets_s), jnp.float32)
     self._reward_table = rewards.imitation_reward_table(config.reward, config.foot_slip)
     self._max_imitation_reward = float(sum(t.scale for t in self._reward_table.values() if t.imitation))

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vqloco._runtime import import_mjx
+from vqloco.envs import base as env_base
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs.imitation import EpisodeStats
@@ -28,7 +29,7 @@ mjx = import_mjx()
 
 
 def _kinematics(env: Any):
-  template = mjx.make_data(env.physics.mjx_model)
+  template = mjx.make_data(env.physics.mjx_model, device=env_base.local_device())
 
   def run(qpos, qvel):
     return mjx.kinematics(env.physics.mjx_model, template.replace(qpos=qpos, qvel=qvel))

@@ -23,6 +23,11 @@ round-trip. Reading never deletes or modifies anything; a restore whose leaves d
 CRC-32, or whose files orbax cannot read, raises :class:`CorruptCheckpointError`. A resume
 (:func:`restore_newest_intact`) then falls back to the newest intact step and moves the damaged newer ones to
 ``run_dir/corrupt_checkpoints/``, saying so. Paths are local file-system paths.
+
+Several processes (vqloco.distributed) save and restore together: orbax writes each process's shards of
+the state and process 0 the JSON items, so the run folder must be on a file system every process sees. The
+CRC-32 of a leaf split over processes is taken over the whole array (gathered for it), so a checkpoint reads
+back the same on any process count.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from vqloco import distributed
 from vqloco.fileio import write_text_atomic
 
 CHECKPOINTS_DIR = "checkpoints"
@@ -374,7 +380,9 @@ def _decode_zero_size(restored: Any, zero_size: Mapping[str, Any], target: Any |
     if isinstance(like, np.ndarray):
       return zeros
     sharding = getattr(like, "sharding", None) or _default_sharding()
-    return jax.device_put(zeros, sharding)
+    if sharding.is_fully_addressable:
+      return jax.device_put(zeros, sharding)
+    return distributed.to_global(zeros, sharding)
 
   return jax.tree_util.tree_map_with_path(decode, restored)
 
@@ -424,7 +432,7 @@ def _leaf_checksums(tree: Any) -> dict[str, str]:
       leaf = jax.random.key_data(leaf)
     if not isinstance(leaf, (jax.Array, np.ndarray, np.generic)):
       continue
-    value = np.ascontiguousarray(jax.device_get(leaf))
+    value = np.ascontiguousarray(distributed.host_value(leaf))  # a leaf split over processes is gathered
     header = f"{value.dtype.str}{value.shape}".encode()
     out[_path_str(path)] = f"{zlib.crc32(value.tobytes(), zlib.crc32(header)):08x}"
   return out
@@ -604,9 +612,13 @@ def restore_newest_intact(
     listed = "; ".join(f"step {s}: {r}" for s, r in damaged[:_MAX_LISTED])
     raise CorruptCheckpointError(f"no intact checkpoint in {checkpoints_dir(run_dir)} to resume from ({listed})")
   for bad, reason in damaged:
+    if not distributed.is_primary():  # several processes: process 0 moves the folder and reports
+      continue
     dest = _move_aside(run_dir, folders[bad])
     report(f"checkpoint step {bad} of {run_dir} is damaged ({reason}); moved it to {dest} and resumed from the "
            f"newest intact step {step}")
+  if damaged:
+    distributed.barrier("vqloco_damaged_checkpoints_moved")
   return state, step, extra
 
 

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
 
-from vqloco import interrupt, paths
+from vqloco import distributed, interrupt, paths
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
@@ -216,8 +216,9 @@ def train_gait_activation(
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))  # checks devices
-  pairs = jax.device_put(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes))
-  start_step = checkpoint.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS,
+  pairs = distributed.replicate(make_demo_pairs(demo_data, config, Path(demos), stage1.nets.num_codes),
+                                trainer.mesh)
+  start_step = host_loop.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS,
                                           upgrade=policy_io.upgrade_run_config)
   state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
                                                 run.to_dict(), RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)

@@ -14,6 +14,12 @@ vqloco.training.gait_ppo):
 * an optional evaluation hook every ``eval_every`` iterations whose metrics are logged with the iteration's;
 * ``run_dir/summary.json`` at the end.
 
+Several processes (vqloco.distributed: ``vqloco launch`` or one process per host): every process runs the
+loop on its own env shards of the global mesh; process 0 alone writes the logs and the summary and runs the
+evaluations, every process writes its shards of the checkpoints (orbax), and the processes agree after every
+iteration on whether to go on (a time budget or a signal seen by one process stops all at the same
+iteration).
+
 A resumed run (:func:`initial_state` from the latest checkpoint) continues the logs and the wall-time count;
 the jitted step is a pure function of the state, so the result equals an uninterrupted run's (bitwise on CPU).
 """
@@ -29,7 +35,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from vqloco import fileio
+from vqloco import distributed, fileio
 from vqloco.training import checkpoint
 from vqloco.training import metrics_log
 
@@ -56,6 +62,49 @@ def budget(
 def scalars(metrics: Mapping[str, Any]) -> dict[str, float]:
   """Device metrics -> Python floats."""
   return {k: float(np.asarray(v)) for k, v in jax.device_get(dict(metrics)).items()}
+
+
+def prepare_run_dir(run_dir: Path, config: Mapping[str, Any], resume: bool, *args: Any, **kwargs: Any) -> int | None:
+  """vqloco.training.checkpoint.prepare_run_dir for one process or several: the callers have checked the
+  folder in every process; process 0 alone prepares it and the others take its answer (the step to resume
+  from, or None), so no process reads the folder while it is being written.
+
+  Raises:
+    what checkpoint.prepare_run_dir raises (in process 0); RuntimeError in the other processes when process
+    0 failed.
+  """
+  if distributed.process_count() == 1:
+    return checkpoint.prepare_run_dir(run_dir, config, resume, *args, **kwargs)
+  distributed.barrier("vqloco_run_dir_checked")  # every process checked the folder before it changes
+  failed, step = -2, -1
+  if distributed.is_primary():
+    try:
+      found = checkpoint.prepare_run_dir(run_dir, config, resume, *args, **kwargs)
+    except BaseException:
+      distributed.from_primary(failed)
+      raise
+    step = -1 if found is None else found
+  step = distributed.from_primary(step)
+  if step == failed:
+    raise RuntimeError(f"process 0 could not prepare the run directory {run_dir} (its error is above)")
+  return None if step < 0 else step
+
+
+def local_view(state: Any) -> Any:
+  """``state`` with its replicated leaves (parameters, normaliser, ...) as numpy arrays, so that a program
+  of one process (an evaluation) can read them; split leaves (the env shards) are left as they are."""
+  if distributed.process_count() == 1:
+    return state
+  return jax.tree.map(lambda x: jax.device_get(x) if isinstance(x, jax.Array) and x.is_fully_replicated else x,
+                      state)
+
+
+def lay_out_like(state: Any, reference: Any) -> Any:
+  """``state`` (same structure as ``reference``, e.g. a warm start read into one process) with every array
+  laid out as ``reference``'s over the global mesh when several processes run; unchanged with one."""
+  if distributed.process_count() == 1:
+    return state
+  return jax.tree.map(lambda x, like: distributed.to_global(x, like.sharding), state, reference)
 
 
 def initial_state(
@@ -119,10 +168,12 @@ class _Session:
     self.env_step_offset = int(extra.get("env_steps", start * cfg.steps_per_iteration)) - start * cfg.steps_per_iteration
     self.meter = metrics_log.ThroughputMeter(env_steps=self.env_steps(start),
                                              walltime_s=float(extra.get("walltime_s", 0.0)))
-    self.logger = metrics_log.MetricsLogger(cfg.run_dir, resume_from_step=start or None, overwrite=not start)
-    self.checkpointer = checkpoint.Checkpointer(cfg.run_dir)
+    self.primary = distributed.is_primary()  # the process that writes logs and runs evaluations
+    self.logger = (metrics_log.MetricsLogger(cfg.run_dir, resume_from_step=start or None, overwrite=not start)
+                   if self.primary else None)
+    self.checkpointer = checkpoint.Checkpointer(cfg.run_dir)  # every process writes its shards
     self.bar = metrics_log.ProgressBar(total, initial=0 if unit == "s" else start, keys=cfg.progress_keys,
-                                       unit=unit, disable=None if cfg.progress else True)
+                                       unit=unit, disable=None if cfg.progress and self.primary else True)
     self.last_eval: Evaluation | None = None
     self.saved_step: int | None = None
 
@@ -141,7 +192,8 @@ class _Session:
 
   def close(self) -> None:
     self.bar.close()
-    self.logger.close()
+    if self.logger is not None:
+      self.logger.close()
     self.checkpointer.close()
 
 
@@ -164,14 +216,15 @@ def run_training(
   total = int(seconds) if seconds is not None else iterations
   session = _Session(cfg, start, extra, total, "s" if seconds else "it")
   with_eval = evaluate is not None
+  runs_eval = with_eval and session.primary
   if resumed:
     session.saved_step = start
   try:
     t0, iteration, metrics = time.perf_counter(), start, {}
     session.meter.mark(session.env_steps(start))
     first = True
-    while not stop and (iterations is None or iteration < iterations) and (
-        seconds is None or time.perf_counter() - t0 < seconds):
+    while distributed.all_agree(not stop and (iterations is None or iteration < iterations) and (
+        seconds is None or time.perf_counter() - t0 < seconds)):
       state, raw = step(state)
       metrics = scalars(raw)
       iteration += 1
@@ -180,10 +233,11 @@ def run_training(
         del rate["train/env_steps_per_s"]
         first = False
       metrics.update(rate)
-      if with_eval and cfg.eval_every and iteration % cfg.eval_every == 0:
-        session.last_eval = evaluate(state)
+      if runs_eval and cfg.eval_every and iteration % cfg.eval_every == 0:
+        session.last_eval = evaluate(local_view(state))
         metrics.update(session.last_eval.metrics)
-      session.logger.log(iteration, metrics)
+      if session.logger is not None:
+        session.logger.log(iteration, metrics)
       if cfg.checkpoint_every and iteration % cfg.checkpoint_every == 0:
         session.save(state, iteration, metrics, with_eval)
       session.meter.mark(session.env_steps(iteration))  # evaluation and checkpoint time are not training time
@@ -199,6 +253,7 @@ def run_training(
   }
   if with_eval:
     summary["eval"] = None if session.last_eval is None else session.last_eval.metrics
-  text = json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n"
-  fileio.write_text_atomic(cfg.run_dir / SUMMARY_FILE, text)
+  if session.primary:
+    text = json.dumps(checkpoint.to_json_dict(summary), indent=2) + "\n"
+    fileio.write_text_atomic(cfg.run_dir / SUMMARY_FILE, text)
   return summary

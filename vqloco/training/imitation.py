@@ -226,7 +226,7 @@ def train_imitation(
   env_cfg = env_config or imitation_env.default_config()
   clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot, force)
   nets, run = make_run(config, env_cfg, clip_list, sources)
-  start_step = checkpoint.prepare_run_dir(
+  start_step = host_loop.prepare_run_dir(
       run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list),
       defaults=RUN_CONFIG_DEFAULTS, upgrade=policy_io.upgrade_run_config,
   )
@@ -234,7 +234,9 @@ def train_imitation(
   env = make_env(read_run_clips(run_dir), env_cfg)
   trainer = make_train(config, env, nets)
   if start_step is None and init_from is not None:
-    state, start, extra = warm_start(trainer.init(jax.random.PRNGKey(config.seed)), init_from)
+    fresh = trainer.init(jax.random.PRNGKey(config.seed))
+    state, start, extra = warm_start(fresh, init_from)
+    state = host_loop.lay_out_like(state, fresh)
   else:
     state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
                                                   run.to_dict(),
