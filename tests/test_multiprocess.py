@@ -140,6 +140,69 @@ def test_launched_processes_share_one_run_and_a_dead_one_stops_the_other(gloo, t
   assert not _alive(pids[0])  # blocked in a collective with a dead peer: the launcher stopped it
 
 
+# ------------------------------------------------------------- the stage-1 iteration on the toy env
+
+TOY = Path(__file__).resolve().parent / "multiprocess_toy_run.py"
+TOY_ITERATIONS = 4
+
+
+def _toy(run: Path, iterations: int, *flags: str, processes: int = 1, timeout: float = 600) -> str:
+  """tests/multiprocess_toy_run.py: 1 process x 2 forced devices, or ``processes`` launched x 1 device."""
+  argv = [sys.executable, str(TOY), str(run), str(iterations), *flags]
+  if processes == 1:
+    env = _env(XLA_FLAGS="--xla_force_host_platform_device_count=2 "
+                         "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+    result = subprocess.run(argv, env=env, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+  else:
+    code = ("import sys; from vqloco import launch; "
+            f"sys.exit(launch.launch([{argv!r}] * {processes}, launch.child_environments({processes}, "
+            "launch.free_port())))")
+    result = subprocess.run([sys.executable, "-c", code], env=_env(), cwd=ROOT, capture_output=True, text=True,
+                            timeout=timeout)
+  assert result.returncode == 0, result.stderr[-3000:]
+  return result.stdout
+
+
+@pytest.fixture(scope="module")
+def toy_runs(gloo, tmp_path_factory):
+  root = tmp_path_factory.mktemp("toy")
+  one, two = root / "one", root / "two"
+  out_one = _toy(one, TOY_ITERATIONS)
+  out_two = _toy(two, TOY_ITERATIONS, processes=2)
+  return one, two, out_one, out_two
+
+
+def _params(run: Path, step: int | None = None) -> list[np.ndarray]:
+  state, _ = checkpoint.load_checkpoint(run, step)
+  return [np.asarray(x) for x in jax.tree.leaves(state["learner"]["params"])]
+
+
+def test_toy_two_processes_match_two_devices_of_one_process(toy_runs):
+  one, two, out_one, out_two = toy_runs
+  assert "done process 0 of 1, 2 devices, iterations 4" in out_one
+  assert "[0] done process 0 of 2, 2 devices" in out_two and "[1] done process 1 of 2, 2 devices" in out_two
+  assert checkpoint.all_steps(one) == checkpoint.all_steps(two) == [2, 4]
+  for x, y in zip(_params(one), _params(two), strict=True):
+    np.testing.assert_allclose(y, x, atol=1e-5, rtol=0)
+  moved = max(float(np.max(np.abs(a - b))) for a, b in zip(_params(two, 2), _params(two)))
+  assert moved > 1e-3  # two iterations changed the parameters: the comparison is not of untrained nets
+  state_one, _ = checkpoint.load_checkpoint(one)
+  state_two, _ = checkpoint.load_checkpoint(two)
+  for x, y in zip(jax.tree.leaves(state_one["env_state"]), jax.tree.leaves(state_two["env_state"]), strict=True):
+    np.testing.assert_allclose(np.asarray(y), np.asarray(x), atol=1e-5, rtol=0)  # both processes' env shards
+  np.testing.assert_array_equal(metrics_log.read_metrics(two)["step"], [1, 2, 3, 4])  # process 0 logged once
+
+
+def test_toy_two_process_run_resumes_from_its_checkpoint(toy_runs, tmp_path):
+  _, two, _, _ = toy_runs
+  run = tmp_path / "resumed"
+  _toy(run, 2, processes=2)
+  _toy(run, TOY_ITERATIONS, "--resume", processes=2)
+  assert checkpoint.all_steps(run) == [2, 4]
+  for x, y in zip(_params(two), _params(run), strict=True):
+    np.testing.assert_array_equal(y, x)  # the resumed run equals the uninterrupted one
+
+
 # ------------------------------------------------------------------------------------ stage-1 training
 
 

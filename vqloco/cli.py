@@ -674,9 +674,10 @@ def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-  """Runs one command; returns its exit status. In a multi-process run (vqloco.distributed) a failing
-  process ends at once with its status: JAX's exit would wait for the other processes, which wait in turn
-  for this one inside a collective."""
+  """Runs one command; returns its exit status. In a multi-process run (vqloco.distributed) the process ends
+  here: a failing one at once with its status (JAX's exit would wait for the other processes, which wait in
+  turn for this one inside a collective), a successful one after every process finished its command (JAX's
+  own exit barrier timed out behind process 0's leftover threads)."""
   from vqloco import distributed  # noqa: PLC0415
 
   try:
@@ -686,7 +687,9 @@ def main(argv: list[str] | None = None) -> int:
       traceback.print_exc()
       distributed.exit_now(1)
     raise
-  if code and distributed.joined():
+  if distributed.joined():
+    if code == 0:
+      distributed.barrier("vqloco_command_done")
     distributed.exit_now(code)
   return code
 

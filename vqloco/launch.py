@@ -95,7 +95,7 @@ def _stop(children: Sequence[subprocess.Popen], grace_s: float, terminate: bool 
     if terminate and child.poll() is None:
       child.send_signal(signal.SIGTERM)
   deadline = time.monotonic() + grace_s
-  while time.monotonic() < deadline and any(c.poll() is None for c in children):
+  while time.monotonic() < deadline and None in [c.poll() for c in children]:
     time.sleep(POLL_S)
   for child in children:
     if child.poll() is None:
@@ -141,7 +141,7 @@ def launch(
         thread = threading.Thread(target=_stream, args=(source, prefix, sink, lock), daemon=True)
         thread.start()
         threads.append(thread)
-    while any(c.poll() is None for c in children):
+    while None in [c.poll() for c in children]:  # a list, not any(): every child is polled each round
       bad = [(i, c.returncode) for i, c in enumerate(children) if c.returncode not in (None, 0)]
       if bad:
         failed = bad[0]
