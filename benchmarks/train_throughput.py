@@ -47,6 +47,8 @@ def main() -> None:
   parser.add_argument("--config", default="stage1_cpu", help="JSON/TOML config file or a bundled config name")
   parser.add_argument("--variant", action="append", default=None, metavar="K=V[,K=V...]",
                       help="overrides of one variant (repeatable; \"\" = the config as is)")
+  parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a key of --config for every variant (num_envs=4096, num_minibatches=128)")
   parser.add_argument("--clips", default=BUILTIN_CLIPS)
   parser.add_argument("--rounds", type=int, default=6)
   parser.add_argument("--calls", type=int, default=3, help="timed calls per variant and round")
@@ -56,7 +58,7 @@ def main() -> None:
   if args.cpu_devices is not None:
     _runtime.set_cpu_devices(args.cpu_devices)
   variants = args.variant if args.variant is not None else [""]
-  base, env_config = imitation.load_configs(args.config, [])
+  base, env_config = imitation.load_configs(args.config, args.set)
   env = imitation.make_env(imitation.resolve_clips(args.clips)[0], env_config)
   steps_per_iteration = base.ppo.num_envs * base.ppo.unroll_length
   runners = {}
@@ -106,7 +108,7 @@ def main() -> None:
   print(f"native MuJoCo (mujoco.rollout, {os.cpu_count()} threads): {native:.0f} control steps/s "
         f"({native_physics:.0f} physics steps/s)")
   if args.json:
-    meta = dict(config=args.config, clips=args.clips, num_envs=base.ppo.num_envs,
+    meta = dict(config=args.config, overrides=args.set, clips=args.clips, num_envs=base.ppo.num_envs,
                 unroll_length=base.ppo.unroll_length, rounds=args.rounds, calls=args.calls,
                 devices=[str(d) for d in jax.devices()], cpu_count=os.cpu_count(), platform=platform.platform(),
                 jax=jax.__version__, xla_flags=os.environ.get("XLA_FLAGS"), substeps=substeps,

@@ -689,7 +689,7 @@ def main(argv: list[str] | None = None) -> int:
     raise
   if distributed.joined():
     if code == 0:
-      distributed.barrier("vqloco_command_done")
+      distributed.leave()
     distributed.exit_now(code)
   return code
 

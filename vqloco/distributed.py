@@ -89,6 +89,15 @@ def joined() -> bool:
   return bool(_JOINED)
 
 
+def leave() -> None:
+  """Waits for every process at a barrier, then leaves the run (``jax.distributed.shutdown``) from the caller's
+  thread, before any of the interpreter's exit steps."""
+  import jax  # noqa: PLC0415
+
+  barrier("vqloco_command_done")
+  jax.distributed.shutdown()
+
+
 def exit_now(code: int) -> None:
   """Ends the process at once with ``code`` after flushing stdout and stderr: a process that failed in a run
   of several must not wait in JAX's exit for the others (they wait for it inside a collective)."""
