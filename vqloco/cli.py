@@ -144,6 +144,14 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
   return 0
 
 
+def _reports() -> bool:
+  """Whether this process prints a training command's result: process 0 of a multi-process run (the others
+  trained the same parameters), or the only one."""
+  from vqloco import distributed  # noqa: PLC0415
+
+  return distributed.is_primary()
+
+
 def _cmd_train_imitation(args: argparse.Namespace) -> int:
 
   from vqloco.training import imitation, policy_io  # noqa: PLC0415
@@ -173,6 +181,8 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     )
   if stop:
     return _report_stop(args, summary, stop)
+  if not _reports():
+    return 0
   m = summary["metrics"]
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
@@ -265,6 +275,8 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
     )
   if stop:
     return _report_stop(args, summary, stop)
+  if not _reports():
+    return 0
   m, nan = summary["metrics"], float("nan")
   print(f"trained {summary['iterations']} iterations ({summary['env_steps']} env steps, "
         f"{summary['walltime_s']:.0f} s) -> {out}")
