@@ -25,7 +25,9 @@ split over devices; params, optimizer, normalizer and key are replicated and kep
 gradients and summing statistics over ``AXIS``. Randomness per env is keyed by the *global* env index, so
 the rollout does not depend on the device count; the minibatches are assigned from global env ids too
 (:func:`minibatch_labels`), so a run on D devices computes the same updates as on 1 device up to float
-summation order.
+summation order. Under ``jax.distributed`` (vqloco.distributed, ``vqloco launch``) ``jax.devices()`` lists
+every process's devices, so the same mesh spans processes or hosts: each process computes its own devices'
+env shards and the gradient average runs over Gloo (CPU) or NCCL (GPU) instead of inside one process.
 
 Forced CPU devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` plus vqloco's
 ``--xla_cpu_enable_concurrency_optimized_scheduler=false``), measured on the 2-core dev machine with the
@@ -89,7 +91,8 @@ class PPOConfig:
     normalize_advantage: standardize advantages per minibatch.
     normalize_observations: brax running-statistics observation normalisation.
     reward_scale: multiplies rewards before GAE.
-    num_devices: devices to split the envs over; 0 means all local devices.
+    num_devices: devices to split the envs over; 0 means all devices (of every process, under
+      ``jax.distributed``).
     teacher_coef: kickstarting weight (beyond the paper; 0: off), decayed linearly to 0 over
       ``teacher_iterations`` (:func:`teacher_weight`); ``adaptive_kl`` holds the rate at ``learning_rate``
       meanwhile (the term moves the policy on purpose). Stage 1 pulls the policy mean toward the env's
@@ -190,6 +193,9 @@ def select_devices(ppo: PPOConfig, devices: list | None = None) -> list:
     count = ppo.num_devices or jax.device_count()
     if count > jax.device_count():
       raise ValueError(f"config ppo.num_devices={count} but only {jax.device_count()} devices exist")
+    if jax.process_count() > 1 and count != jax.device_count():
+      raise ValueError(f"config ppo.num_devices={count}: a run of {jax.process_count()} processes trains on every "
+                       f"device (0 = all {jax.device_count()}), or a process would hold no env shard")
     devices = jax.devices()[:count]
   validate_devices(ppo, len(devices))
   return list(devices)
