@@ -193,6 +193,7 @@ def test_toy_two_processes_match_two_devices_of_one_process(toy_runs):
   np.testing.assert_array_equal(metrics_log.read_metrics(two)["step"], [1, 2, 3, 4])  # process 0 logged once
 
 
+@pytest.mark.slow  # two more launches; the MJX test below resumes too
 def test_toy_two_process_run_resumes_from_its_checkpoint(toy_runs, tmp_path):
   _, two, _, _ = toy_runs
   run = tmp_path / "resumed"
@@ -201,6 +202,34 @@ def test_toy_two_process_run_resumes_from_its_checkpoint(toy_runs, tmp_path):
   assert checkpoint.all_steps(run) == [2, 4]
   for x, y in zip(_params(two), _params(run), strict=True):
     np.testing.assert_array_equal(y, x)  # the resumed run equals the uninterrupted one
+
+
+def test_sigint_to_the_launcher_stops_every_process_after_the_same_iteration(gloo, tmp_path):
+  run = tmp_path / "stopped"
+  argv = [sys.executable, str(TOY), str(run), "100000"]
+  code = ("import sys; from vqloco import launch; "
+          f"sys.exit(launch.launch([{argv!r}] * 2, launch.child_environments(2, launch.free_port())))")
+  with open(tmp_path / "stderr.txt", "w") as stderr:
+    launcher = subprocess.Popen([sys.executable, "-c", code], env=_env(), cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=stderr, text=True)
+  try:
+    deadline = time.monotonic() + 300
+    while not ((run / "checkpoints").is_dir() and checkpoint.all_steps(run)):  # training is under way
+      assert launcher.poll() is None and time.monotonic() < deadline, (tmp_path / "stderr.txt").read_text()[-3000:]
+      time.sleep(0.5)
+    launcher.send_signal(signal.SIGINT)
+    out, _ = launcher.communicate(timeout=STOP_WITHIN_S)
+  finally:
+    if launcher.poll() is None:
+      launcher.kill()
+  assert launcher.returncode == 0, (tmp_path / "stderr.txt").read_text()[-3000:]
+  done = sorted(line.split("] ", 1)[1] for line in out.splitlines() if "done process" in line)
+  assert len(done) == 2 and all(line.endswith("stopped by SIGINT") for line in done), done
+  iterations = {line.split("iterations ")[1].split(",")[0] for line in done}
+  assert len(iterations) == 1  # both processes stopped after the same iteration
+  last = int(iterations.pop())
+  assert checkpoint.latest_step(run) == last > 2  # and saved it together
+  assert metrics_log.read_metrics(run)["step"][-1] == last
 
 
 # ------------------------------------------------------------------------------------ stage-1 training

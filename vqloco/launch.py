@@ -133,7 +133,10 @@ def launch(
   failed: tuple[int, int] | None = None
   try:
     for i, (argv, env) in enumerate(zip(argvs, environments, strict=True)):
+      # Own session: a terminal's Ctrl-C reaches the launcher alone, which passes it on once (a second
+      # SIGINT would stop a child at once instead of at the iteration boundary).
       child = subprocess.Popen(list(argv), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               start_new_session=True,
                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
       children.append(child)
       prefix = f"[{i}] ".encode()
