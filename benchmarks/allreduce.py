@@ -5,11 +5,10 @@ The PPO core averages the gradient of every parameter once per minibatch (vqloco
 .gradient_step: ``pmean(grads)``), so one iteration all-reduces parameter bytes x minibatches x epochs.
 This times exactly that collective on a pytree of the stage-1 networks' parameters (the config's sizes),
 inside ``shard_map`` as in training, plus the host loop's per-iteration stop agreement
-(vqloco.distributed.all_agree) where several processes run.
+(vqloco.distributed.all_agree) and an all-reduce of one float (the latency part of a call).
 
   python benchmarks/allreduce.py --cpu-devices 2 --json one_process.json
-  python -m vqloco.cli launch --processes 2 -- ... (see benchmarks/scaling.py, which runs both)
-  python benchmarks/allreduce.py --json two_processes.json     (under vqloco.launch)
+  2 processes: under vqloco.launch.launch (benchmarks/scaling.py runs both ways)
 """
 
 from __future__ import annotations
@@ -66,6 +65,9 @@ def main() -> None:
 
   timed(lambda: reduce(grads), 10)
   reduce_s = timed(lambda: reduce(grads), args.calls)
+  tiny = distributed.to_global(np.ones((1,), np.float32), replicated)  # one float: the latency of a call
+  timed(lambda: reduce(tiny), 10)
+  tiny_s = timed(lambda: reduce(tiny), args.calls)
   agree_s = timed(lambda: distributed.all_agree(True), min(args.calls, 50))
   ppo = config.ppo
   per_iteration = ppo.num_minibatches * ppo.update_epochs
@@ -75,6 +77,7 @@ def main() -> None:
       bytes_per_iteration=param_bytes * per_iteration,
       allreduce_s_median=float(np.median(reduce_s)), allreduce_s_p90=float(np.percentile(reduce_s, 90)),
       allreduce_s_per_iteration=float(np.median(reduce_s)) * per_iteration,
+      one_float_allreduce_s_median=float(np.median(tiny_s)),
       stop_agreement_s_median=float(np.median(agree_s)),
   )
   if distributed.is_primary():
