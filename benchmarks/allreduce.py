@@ -4,7 +4,7 @@
 The PPO core averages the gradient of every parameter once per minibatch (vqloco.learning.sharded_ppo
 .gradient_step: ``pmean(grads)``), so one iteration all-reduces parameter bytes x minibatches x epochs.
 This times exactly that collective on a pytree of the stage-1 networks' parameters (the config's sizes),
-inside ``shard_map`` as in training, plus the host loop's per-iteration stop agreement
+inside ``shard_map`` as in training, plus the same bytes as one flat array, the host loop's per-iteration stop agreement
 (vqloco.distributed.all_agree) and an all-reduce of one float (the latency part of a call).
 
   python benchmarks/allreduce.py --cpu-devices 2 --json one_process.json
@@ -65,6 +65,9 @@ def main() -> None:
 
   timed(lambda: reduce(grads), 10)
   reduce_s = timed(lambda: reduce(grads), args.calls)
+  flat = distributed.to_global(np.ones((param_bytes // 4,), np.float32), replicated)  # the same bytes, one array
+  timed(lambda: reduce(flat), 10)
+  flat_s = timed(lambda: reduce(flat), args.calls)
   tiny = distributed.to_global(np.ones((1,), np.float32), replicated)  # one float: the latency of a call
   timed(lambda: reduce(tiny), 10)
   tiny_s = timed(lambda: reduce(tiny), args.calls)
@@ -77,6 +80,7 @@ def main() -> None:
       bytes_per_iteration=param_bytes * per_iteration,
       allreduce_s_median=float(np.median(reduce_s)), allreduce_s_p90=float(np.percentile(reduce_s, 90)),
       allreduce_s_per_iteration=float(np.median(reduce_s)) * per_iteration,
+      one_array_allreduce_s_median=float(np.median(flat_s)),
       one_float_allreduce_s_median=float(np.median(tiny_s)),
       stop_agreement_s_median=float(np.median(agree_s)),
   )
