@@ -70,8 +70,8 @@ def prepare_run_dir(run_dir: Path, config: Mapping[str, Any], resume: bool, *arg
   from, or None), so no process reads the folder while it is being written.
 
   Raises:
-    what checkpoint.prepare_run_dir raises (in process 0); RuntimeError in the other processes when process
-    0 failed.
+    RuntimeError: in the other processes, when process 0 failed (process 0 raises what
+      checkpoint.prepare_run_dir raises).
   """
   if distributed.process_count() == 1:
     return checkpoint.prepare_run_dir(run_dir, config, resume, *args, **kwargs)
