@@ -128,7 +128,6 @@ def write_stage2(
   Raises:
     FileNotFoundError / ValueError: as vqloco.training.gait.load_gait_policy.
   """
-
   run_dir = Path(run_dir)
   policy = gait.load_gait_policy(run_dir, step)
 
