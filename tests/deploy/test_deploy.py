@@ -56,11 +56,12 @@ def test_numpy_rotations_match_the_jax_kinematics():
 
 
 def test_layout_is_the_training_envs():
-  assert layout.PROPRIO_SIZE == observations.PROPRIO_SIZE == 126
-  assert layout.PROPRIO_STATE_SIZE == observations.PROPRIO_STATE_SIZE
-  assert layout.FUTURE_TARGET_SIZE == observations.FUTURE_TARGET_SIZE and layout.CONTEXT_SIZE == gait_activation.CONTEXT_SIZE
+  env_layout = observations.ObservationLayout(layout.NUM_JOINTS, len(observations.FUTURE_OFFSETS_S))
+  assert layout.PROPRIO_SIZE == env_layout.proprio_size == 126
+  assert layout.PROPRIO_STATE_SIZE == env_layout.proprio_state_size
+  assert layout.FUTURE_TARGET_SIZE == env_layout.future_target_size and layout.CONTEXT_SIZE == gait_activation.CONTEXT_SIZE
   s1, s2 = layout.stage1_layout(observations.FUTURE_OFFSETS_S), layout.stage2_layout()
-  layout.check_contiguous(s1, observations.policy_obs_size(), "stage 1")
+  layout.check_contiguous(s1, env_layout.policy_size, "stage 1")
   layout.check_contiguous(s2, layout.PROPRIO_SIZE + gait_activation.CONTEXT_SIZE, "stage 2")
   names = [s.name for s in s1]
   assert len(set(names)) == len(names) and names[0] == "proprio[t-2].q" and names[8] == "proprio[t].q"
@@ -121,7 +122,7 @@ def paper_policies():
   normaliser, and a stage-2 policy (context encoder 2x256) over it."""
   from brax.training.acme import running_statistics
 
-  nets = networks.make_vq_policy_networks(126, 84, 257, decoder_output_scale=1.0, codebook_init_scale=1.0)
+  nets = networks.make_vq_policy_networks(126, 84, 257, 12, decoder_output_scale=1.0, codebook_init_scale=1.0)
   params = nets.init(jax.random.PRNGKey(1))
   norm1 = _random_normalizer(running_statistics.init_state(
       networks.Observation(jnp.zeros(126), jnp.zeros(84), jnp.zeros(257))), jax.random.PRNGKey(2))

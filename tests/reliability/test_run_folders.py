@@ -392,8 +392,8 @@ def test_pretrained_names_are_checked_before_working(tmp_path, capsys):
       (["render", "pretrained:max", "--clip", "moonwalk", "--out", tmp_path / "v.mp4"], ARGS,
        r"has no clip 'moonwalk'; its clips are \["),
       (["record-demos", "pretrained:max", "--out", tmp_path], OUTPUTS, r"demos file .* is a directory"),
-      (["stick", "pretrained:max", "--path", "square", "--out", tmp_path / "o"], RUNS,
-       r"pretrained:max: the shipped skill set 'max' has no stage2 policy"),
+      (["stick", "pretrained:nope", "--path", "square", "--out", tmp_path / "o"], RUNS,
+       r"pretrained:nope: no such pretrained skill set"),
       (["train-gait", "--stage1", "pretrained:nope", "--demos", tmp_path / "d.npz", "--out", tmp_path / "g"], RUNS,
        r"pretrained:nope: no such pretrained skill set"),
   ]

@@ -47,12 +47,13 @@ def make_imitation_scorer(env: imitation_env.ImitationEnv):
   def transition(qpos0, qvel0, qpos1, qvel1, clip_id, k):
     previous, data = kinematics(qpos0, qvel0), kinematics(qpos1, qvel1)
     episode = EpisodeStats(imitation_return=jnp.zeros(()), length=k, clip_steps=jnp.asarray(2**30, jnp.int32))
-    scaled, flags, _, _, (_, slip) = env._score(previous, data, clip_id, (k + 1) * dt, episode)  # noqa: SLF001
+    score = env._score(previous, data, clip_id, (k + 1) * dt, episode)  # noqa: SLF001
     ref = sample_reference(env.library, clip_id, k * dt)  # the state leaving the step, as evaluate counts it
     joint_sq = jnp.mean((qpos0[robot.joint_qpos_adr] - ref.joint_pos) ** 2)
     root_err = jnp.linalg.norm(qpos0[r : r + 3] - ref.root_pos)
-    reasons = jnp.stack([flags[x] for x in imitation_env.TERMINATION_REASONS])
-    return sum(scaled.values()), reasons, slip, joint_sq, root_err, ref.gait, ref.root_pos[2]
+    reasons = jnp.stack([score.terminations[x] for x in imitation_env.TERMINATION_REASONS])
+    return (score.imitation_reward, reasons, score.stance_slip_speed, joint_sq, root_err, ref.gait,
+            ref.root_pos[2])
 
   per_env = jax.vmap(transition, in_axes=(0, 0, 0, 0, 0, None))
 
