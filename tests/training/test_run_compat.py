@@ -1,6 +1,7 @@
-"""Runs saved by the code before the robot-spec refactor (run config format 1) keep loading and resuming:
-the committed long-run snapshot (benchmarks/long_run/state, a whole orbax TrainState) and the shipped
-policy-only skills (pretrained:max)."""
+"""Runs saved by the code before the robot-spec refactor (run config format 1) keep loading and resuming,
+and so do the format-2 runs after it: the committed long-run snapshot (benchmarks/long_run/state, a whole
+orbax TrainState; format 2 since the run was branched onto a new recipe) and the shipped policy-only stage 1
+(pretrained:max, format 1)."""
 
 from __future__ import annotations
 
@@ -26,10 +27,13 @@ def _needs(path: Path) -> Path:
 
 
 @pytest.mark.parametrize("run_dir", [SNAPSHOT, "pretrained:max"])
-def test_format_1_runs_load_as_policies(run_dir):
+def test_saved_runs_load_as_policies(run_dir):
   run_dir = _needs(SNAPSHOT) if run_dir == SNAPSHOT else run_dir
   saved = checkpoint.read_run_config(paths.resolve_run_dir(run_dir))
-  assert saved["format"] == 1 and saved["train"]["action_space"] == "delta_qdot" and "robot" not in saved["env"]
+  if saved["format"] == 1:  # the action space sat in the training config; no robot key
+    assert saved["train"]["action_space"] == "delta_qdot" and "robot" not in saved["env"]
+  else:
+    assert saved["format"] == policy_io.RUN_FORMAT and saved["env"]["robot"] == "max"
   policy = policy_io.load_policy(run_dir)
   assert policy.run.env.robot == "max" and policy.run.env.action_space is robot_lib.ActionSpace.DELTA_QDOT
   p, f, c = policy.nets.observation_sizes
