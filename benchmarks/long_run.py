@@ -62,20 +62,22 @@ def _max_clips() -> str:
   return str(data / "lifelike_max_motions")
 
 
-def _train_command(run_dir: Path, resume: bool) -> list[str]:
+def _train_command(run_dir: Path, resume: bool, init_from: Path | None = None) -> list[str]:
+  """The training command: a resume, a new run on the recipe's clips, or (``init_from``: branch) a new run
+  on that run's clips starting from its newest checkpoint."""
   cmd = [sys.executable, "-m", "vqloco.cli", "--cpu-devices", CPU_DEVICES, "train-imitation", "--out", str(run_dir),
          "--minutes", "100000"] + EVAL
   if resume:
     return cmd + ["--resume"]
+  if init_from is not None:
+    return cmd + RECIPE + ["--clips", str(init_from / "clips.npz"), "--init-from", str(init_from)]
   return cmd + RECIPE + ["--clips"] + [_max_clips() if c == "MAX_CLIPS" else c for c in CLIPS]
 
 
 def _launch(run_dir: Path, resume: bool, init_from: Path | None = None) -> None:
   log = run_dir.parent / "stdout.log"
   run_dir.parent.mkdir(parents=True, exist_ok=True)
-  cmd = _train_command(run_dir, resume)
-  if init_from is not None:  # branch: the earlier run's clips and state
-    cmd = cmd[:cmd.index("--clips")] + ["--clips", str(init_from / "clips.npz"), "--init-from", str(init_from)]
+  cmd = _train_command(run_dir, resume, init_from)
   with open(log, "a") as f:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
   (run_dir.parent / "pid").write_text(f"{proc.pid}\n")

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                 "train_walltime_h": float(extra.get("walltime_s", 0.0)) / 3600, "stage1": run.stage1,
                 "shipped": time.strftime("%Y-%m-%d"), "recipe": args.recipe}
   folder = pretrained.ship_stage2(run_dir, args.name, provenance=provenance, evaluation=result)
-  export_dir = paths.pretrained_root() / args.name / "export_stage2"
+  export_dir = paths.pretrained_export_dir(args.name, 2)
   info = export_lib.export_policy(f"pretrained:{args.name}", export_dir, stage=2)
   print(f"exported -> {export_dir}: {', '.join(info['files'])}")
   summary = {k: v for k, v in result.items() if k != "grid"}

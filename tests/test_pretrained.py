@@ -63,4 +63,9 @@ def test_shipped_stage2_loads_over_its_own_stage1(name):
   if shipped is not None:  # play's prebuilt export is the shipped stage-2 policy's
     spec = spec_lib.read_spec(shipped)
     assert spec.stage == 2 and spec.sections["source"]["step"] == skills.stage2.step
+    assert spec.sections["source"]["run_dir"] == f"pretrained:{name}"  # valid wherever vqloco is installed
     assert play.resolve_export(f"pretrained:{name}", 2) == shipped
+    from vqloco.deploy import load_exported  # noqa: PLC0415
+    from vqloco.sim2sim import compare  # noqa: PLC0415
+
+    assert compare.source_run(load_exported(shipped), None) == paths.resolve_run_dir(f"pretrained:{name}", "stage2")

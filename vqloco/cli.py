@@ -199,7 +199,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
 def _cmd_evaluate_imitation(args: argparse.Namespace) -> int:
   from vqloco.training import evaluate  # noqa: PLC0415
 
-  settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
+  settings = [r == "on" for r in args.randomization]
   result = evaluate.evaluate_imitation(
       args.run_dir, clips=args.clips, episodes=args.episodes, randomization=settings, json_path=args.json,
       friction=args.friction, force=args.force,
@@ -285,6 +285,11 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
   return 0
 
 
+def _or_na(value: float | None, spec: str, unit: str = "") -> str:
+  """``value`` formatted with ``spec`` and ``unit``, or ``n/a`` when it was not measured (None)."""
+  return "n/a" if value is None else f"{value:{spec}}{unit}"
+
+
 def _format_heights(per_target: dict) -> str:
   """'0.1 m -> 0.250 m, ...' for a target-height -> root-height map (None: every run fell)."""
   return ", ".join(f"{k} m -> {'fell' if v is None else f'{v:.3f} m'}" for k, v in per_target.items())
@@ -297,7 +302,7 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   config = gait_eval.GaitEvalConfig(seconds=args.seconds, switch_s=args.seconds / 2,
                                     settle_s=min(1.0, args.seconds / 4), episodes=args.episodes,
                                     stick_path=stick_path)
-  settings = tuple(dict.fromkeys(r == "on" for r in args.randomization))
+  settings = [r == "on" for r in args.randomization]
   result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config,
                                    randomization=settings)
   blocks = [(f"randomized as trained ({config.episodes} episodes)", result)] if result["meta"]["randomization"] \
@@ -307,16 +312,15 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   for label, block in blocks:
     slow = block["mean_velocity_tracking_reward_le_1_5"]
     print(f"{label}: velocity tracking reward {block['mean_velocity_tracking_reward']:.3f} over "
-          f"{len(block['grid'])} cells ({'n/a' if slow is None else f'{slow:.3f}'} at <= 1.5 m/s), context reward "
+          f"{len(block['grid'])} cells ({_or_na(slow, '.3f')} at <= 1.5 m/s), context reward "
           f"{block['mean_context_reward']:.3f}, falls {block['fall_fraction']:.2f}")
     heights, apex = _format_heights(block["height"]), _format_heights(block["height_apex"])
     print(f"  root height per target: {heights}; apex {apex}; separated: {block['height_separated']}")
-    switches = ", ".join(f"{k} {'n/a' if v is None else f'{v:.2f} s'}" for k, v in block["switch_times"].items())
+    switches = ", ".join(f"{k} {_or_na(v, '.2f', ' s')}" for k, v in block["switch_times"].items())
     print(f"  gait switches: {switches}")
     for name, stick in block.get("stick", {}).items():
-      fmt = lambda x, unit: "n/a" if x is None else f"{x:.2f}{unit}"  # noqa: E731
-      print(f"  stick {name}: speed error {fmt(stick['speed_error_m_s'], ' m/s')}, heading error "
-            f"{fmt(stick['heading_error_deg'], ' deg')}, longest stall {stick['stalled_s']:.2f} s, "
+      print(f"  stick {name}: speed error {_or_na(stick['speed_error_m_s'], '.2f', ' m/s')}, heading error "
+            f"{_or_na(stick['heading_error_deg'], '.2f', ' deg')}, longest stall {stick['stalled_s']:.2f} s, "
             f"fell: {stick['fell']}")
   print(f"wrote {args.json}")
   return 0
@@ -345,9 +349,9 @@ def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
   info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed, force=args.force)
-  fmt = lambda x, unit: "n/a" if x is None else f"{x:.3f}{unit}"  # noqa: E731
-  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, speed error {fmt(info['speed_error_m_s'], ' m/s')}, "
-        f"heading error {fmt(info['heading_error_deg'], ' deg')}, longest stall {info['stalled_s']:.2f} s -> "
+  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, speed error "
+        f"{_or_na(info['speed_error_m_s'], '.3f', ' m/s')}, "
+        f"heading error {_or_na(info['heading_error_deg'], '.3f', ' deg')}, longest stall {info['stalled_s']:.2f} s -> "
         f"{info['csv']}, {info['png']}, {info['summary']}")
   return 0
 

@@ -84,6 +84,12 @@ def pretrained_root() -> Path:
   return Path(__file__).resolve().parent / "pretrained"
 
 
+def pretrained_export_dir(name: str, stage: int) -> Path:
+  """The folder of skill set ``name``'s shipped export of its stage-``stage`` policy
+  (``vqloco/pretrained/<name>/export_stage<stage>``, what ``vqloco play pretrained:<name>`` runs)."""
+  return pretrained_root() / name / f"export_stage{stage}"
+
+
 def pretrained_names() -> list[str]:
   """Names of the shipped pretrained skill sets (folders holding at least a stage-1 policy)."""
   root = pretrained_root()

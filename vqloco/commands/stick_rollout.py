@@ -162,15 +162,14 @@ def run_stick(
   png = plot_rollout(columns, out / "stick_rollout.png", f"stick: {Path(str(source)).name}")
   alive = columns["alive"] > 0
   fell = np.nonzero(~alive)[0]
-  mean = lambda x: float(np.mean(x[alive])) if alive.any() else None  # noqa: E731
+  velocity = np.stack([columns["vx"], columns["vy"]], axis=-1)
+  tracking = gait_eval.stick_tracking_metrics(columns["cmd_direction_rad"], columns["cmd_speed"], velocity, alive,
+                                              policy.run.env.pd.control_dt)  # the command's step (rollout_stick)
   summary = {"csv": str(out / "stick_rollout.csv"), "png": str(png), "summary": str(out / "summary.json"),
              "run_dir": str(run_dir), "step": policy.step, "path": str(source), "steps": int(len(alive)),
              "fell_at_s": float(columns["time_s"][fell[0]]) if len(fell) else None,
-             "mean_speed_error": mean(np.abs(columns["speed"] - columns["cmd_speed"])),
-             "mean_height_error": mean(np.abs(columns["height"] - columns["cmd_height"]))}
-  velocity = np.stack([columns["vx"], columns["vy"]], axis=-1)
-  summary.update(gait_eval.stick_tracking_metrics(columns["cmd_direction_rad"], columns["cmd_speed"], velocity,
-                                                  alive, float(np.median(np.diff(columns["time_s"])))
-                                                  if len(alive) > 1 else 0.0))
+             "mean_speed_error": tracking["speed_error_m_s"],
+             "mean_height_error": float(np.mean(np.abs(columns["height"] - columns["cmd_height"])[alive]))
+             if alive.any() else None, **tracking}
   fileio.write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
   return summary

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vqloco import fileio, networks
+from vqloco import fileio, networks, paths
 from vqloco import robot as robot_lib
 from vqloco.deploy import OnnxPolicy, forward, layout
 from vqloco.deploy import spec as spec_lib
@@ -30,9 +30,6 @@ from vqloco.export import graph, weights as weights_lib
 KIND_STAGE1, KIND_STAGE2 = "imitation", "gait_activation"
 EXPORT_FILES = (spec_lib.SPEC_FILE, spec_lib.ONNX_FILE, spec_lib.WEIGHTS_FILE, spec_lib.REFERENCE_FILE)
 CHECK_SAMPLES = 256
-PRETRAINED_PREFIX = "pretrained:"
-
-
 def resolve_target(target: str | Path, stage: int = 1) -> Path:
   """The run directory of ``target``: a path, or ``pretrained:NAME`` (the ``stage`` policy of a skill set
   shipped with vqloco, vqloco.paths.resolve_run_dir).
@@ -41,13 +38,8 @@ def resolve_target(target: str | Path, stage: int = 1) -> Path:
     FileNotFoundError: no such run directory, or no shipped policy of that name and stage.
   """
   text = str(target)
-  if text.startswith(PRETRAINED_PREFIX):
-    from vqloco import paths  # noqa: PLC0415
-
-    resolver = getattr(paths, "resolve_run_dir", None)
-    if resolver is None:
-      raise FileNotFoundError(f"{text}: this vqloco ships no pretrained policies")
-    return Path(resolver(text, stage=f"stage{stage}"))
+  if text.startswith(paths.PRETRAINED_PREFIX):
+    return paths.resolve_run_dir(text, stage=f"stage{stage}")
   path = Path(text)
   if not path.is_dir():
     raise FileNotFoundError(f"run directory not found: {path}")
@@ -115,8 +107,9 @@ def policy_arrays(kind: str, policy: Any, where: str) -> tuple[dict[str, np.ndar
 
 
 def make_spec(kind: str, policy: Any, run_dir: Path, arrays: dict[str, np.ndarray], selection: str,
-              activation: str) -> spec_lib.PolicySpec:
-  """The policy.json of a loaded policy (vqloco.deploy.spec)."""
+              activation: str, source: str | None = None) -> spec_lib.PolicySpec:
+  """The policy.json of a loaded policy (vqloco.deploy.spec); ``source`` is the run it records
+  (default: ``run_dir`` resolved; ``pretrained:NAME`` for a shipped skill, valid on any install)."""
   env = policy.run.env
   robot = robot_lib.make_robot(spec=env.robot)
   sign = robot.spec.source_joint_sign
@@ -154,7 +147,7 @@ def make_spec(kind: str, policy: Any, run_dir: Path, arrays: dict[str, np.ndarra
       "network": {"selection": selection, "activation": activation,
                   "num_codes": int(arrays["codebook"].shape[0]), "latent_size": int(arrays["codebook"].shape[1]),
                   "proprio_size": layout.PROPRIO_SIZE},
-      "source": {"kind": kind, "run_dir": str(Path(run_dir).resolve()), "step": int(policy.step)},
+      "source": {"kind": kind, "run_dir": source or str(Path(run_dir).resolve()), "step": int(policy.step)},
   }
   if stage == 1:
     sections["stage1"] = {"future_offsets_s": list(env.future_offsets_s), "reference_file": spec_lib.REFERENCE_FILE,
@@ -230,7 +223,8 @@ def export_policy(target: str | Path, out_dir: str | Path, check_samples: int = 
   run_dir, out_dir = resolve_target(target, stage), Path(out_dir)
   kind, policy = load_run_policy(run_dir)
   arrays, selection, activation = policy_arrays(kind, policy, str(run_dir))
-  spec = make_spec(kind, policy, run_dir, arrays, selection, activation)
+  shipped = str(target) if str(target).startswith(paths.PRETRAINED_PREFIX) else None
+  spec = make_spec(kind, policy, run_dir, arrays, selection, activation, source=shipped)
   _prepare_out_dir(out_dir)
   model = graph.build_onnx_model(arrays, selection, activation,
                                  doc=f"vqloco stage-{spec.stage} policy of {run_dir}; inputs in policy.json")

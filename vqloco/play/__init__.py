@@ -59,7 +59,7 @@ def shipped_export(target: str, stage: int) -> Path | None:
 
   if not target.startswith(paths.PRETRAINED_PREFIX):
     return None
-  folder = paths.pretrained_root() / target[len(paths.PRETRAINED_PREFIX):] / f"export_stage{stage}"
+  folder = paths.pretrained_export_dir(target[len(paths.PRETRAINED_PREFIX):], stage)
   return folder if (folder / spec_lib.SPEC_FILE).is_file() else None
 
 

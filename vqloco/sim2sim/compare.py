@@ -30,23 +30,18 @@ SCALARS = ("normalized_return", "success_rate", "joint_rmse_rad", "root_pos_erro
 
 
 def source_run(exported: Any, run_dir: str | Path | None) -> Path:
-  """The training run of an export (``policy.json`` source, or ``run_dir``: a path or ``pretrained:NAME``),
-  which the MJX side needs. A shipped export (``vqloco/pretrained/NAME/export_stage<N>``) finds its run
-  beside it (``stage<N>``) wherever vqloco is installed.
+  """The training run of an export (``run_dir``, else ``policy.json``'s source; either a path or
+  ``pretrained:NAME``, as an export of a shipped skill records it), which the MJX side needs.
 
   Raises:
     FileNotFoundError: it is gone (the message says how to point at it).
   """
   from vqloco import paths  # noqa: PLC0415
 
-  stage = f"stage{exported.spec.stage}"
-  if run_dir is not None and str(run_dir).startswith(paths.PRETRAINED_PREFIX):
-    return paths.resolve_run_dir(run_dir, stage)
-  beside = Path(exported.directory).parent / stage
-  path = Path(run_dir or exported.spec.sections["source"]["run_dir"])
-  if run_dir is None and not (path / "config.json").is_file() and Path(exported.directory).name == f"export_{stage}" \
-      and (beside / "config.json").is_file():
-    path = beside
+  text = str(run_dir or exported.spec.sections["source"]["run_dir"])
+  if text.startswith(paths.PRETRAINED_PREFIX):
+    return paths.resolve_run_dir(text, f"stage{exported.spec.stage}")
+  path = Path(text)
   if not (path / "config.json").is_file():
     raise FileNotFoundError(f"the source run {path} of {exported.directory} is missing; sim2sim scores the "
                             "native episodes with its env and runs its MJX policy (pass --run RUN_DIR)")

@@ -415,6 +415,18 @@ def make_evaluator(
   return Evaluator(env=env, clip_ids=clip_ids, rollout=rollout, seed=seed)
 
 
+def randomization_settings(randomization: Sequence[bool]) -> tuple[bool, ...]:
+  """The distinct settings of ``randomization`` in order (True: randomized, False: nominal).
+
+  Raises:
+    ValueError: none given.
+  """
+  settings = tuple(dict.fromkeys(bool(r) for r in randomization))
+  if not settings:
+    raise ValueError("randomization must name at least one setting (True and/or False)")
+  return settings
+
+
 def evaluate_imitation(
     run_dir: str | Path,
     *,
@@ -458,9 +470,7 @@ def evaluate_imitation(
     ValueError: an empty ``randomization``, bad ``episodes``, or a ``friction`` below the feet's (MuJoCo
       takes the larger of floor and foot friction, so a lower floor value would not act).
   """
-  settings = tuple(dict.fromkeys(bool(r) for r in randomization))
-  if not settings:
-    raise ValueError("randomization must name at least one setting (True and/or False)")
+  settings = randomization_settings(randomization)
   if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= MAX_EPISODES:
     raise ValueError(f"episodes must be an int in [1, {MAX_EPISODES}], got {episodes!r}")
   if json_path is not None:

@@ -276,12 +276,7 @@ def load_gait_policy(run_dir: str | Path, step: int | None = None) -> LoadedGait
   run_dir = paths.resolve_run_dir(run_dir, "stage2")
   run = load_gait_run_config(run_dir)
   nets, _ = make_networks(run)
-  if policy_io.is_policy_only(run_dir):
-    if step is not None:
-      raise ValueError(f"{run_dir} is a policy-only run directory ({policy_io.POLICY_FILE}); it has no step {step}")
-    state = policy_io.read_policy_file(run_dir / policy_io.POLICY_FILE)
-  else:
-    state, _ = checkpoint.load_checkpoint(run_dir, step)
+  state = policy_io.load_policy_state(run_dir, step)
   if "learner" not in state or "frozen" not in state:
     raise ValueError(f"checkpoint of {run_dir} is not a stage-2 training state (no learner / frozen)")
   learner = state["learner"]

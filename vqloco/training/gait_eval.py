@@ -45,6 +45,7 @@ from vqloco.commands import stick as stick_lib
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
+from vqloco.training import evaluate
 from vqloco.training import gait as gait_lib
 from vqloco.validate import outputs, run_dirs
 
@@ -463,9 +464,7 @@ def evaluate_gait(
       cannot be written (all checked before any rollout).
   """
   config = config or GaitEvalConfig()
-  settings = tuple(dict.fromkeys(bool(r) for r in randomization))
-  if not settings:
-    raise ValueError("randomization must name at least one setting (True and/or False)")
+  settings = evaluate.randomization_settings(randomization)
   if json_path is not None:
     outputs.check_output_file(json_path, "evaluation JSON", (".json",))
   if out_dir is not None:

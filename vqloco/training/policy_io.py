@@ -323,6 +323,21 @@ def is_policy_only(run_dir: Path) -> bool:
   return (run_dir / POLICY_FILE).is_file() and not (run_dir / checkpoint.CHECKPOINTS_DIR).is_dir()
 
 
+def load_policy_state(run_dir: Path, step: int | None = None) -> dict[str, Any]:
+  """The untyped saved state of either stage's run: its latest (or ``step``) checkpoint, or the
+  :data:`POLICY_FILE` of a policy-only run directory (:func:`read_policy_file`).
+
+  Raises:
+    FileNotFoundError: no complete checkpoint.
+    ValueError: a ``step`` asked of a policy-only run directory, or an unreadable policy file.
+  """
+  if is_policy_only(run_dir):
+    if step is not None:
+      raise ValueError(f"{run_dir} is a policy-only run directory ({POLICY_FILE}); it has no step {step}")
+    return read_policy_file(run_dir / POLICY_FILE)
+  return checkpoint.load_checkpoint(run_dir, step)[0]
+
+
 def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
   """Rebuilds a run's policy from ``run_dir/config.json`` and its latest (or ``step``) checkpoint, or from
   ``run_dir/policy.npz`` in a policy-only run directory (the shipped skills: ``pretrained:NAME``).
@@ -334,12 +349,7 @@ def load_policy(run_dir: PathLike, step: int | None = None) -> LoadedPolicy:
   run_dir = paths.resolve_run_dir(run_dir)
   run = load_run_config(run_dir)
   nets = networks_from_kwargs(run.network_kwargs)
-  if is_policy_only(run_dir):
-    if step is not None:
-      raise ValueError(f"{run_dir} is a policy-only run directory ({POLICY_FILE}); it has no step {step}")
-    state = read_policy_file(run_dir / POLICY_FILE)
-  else:
-    state, _ = checkpoint.load_checkpoint(run_dir, step)
+  state = load_policy_state(run_dir, step)
   if "learner" not in state:
     raise ValueError(f"checkpoint of {run_dir} holds no 'learner' (not a stage-1 training state)")
   learner = state["learner"]
