@@ -27,7 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 MODES = {
     "1 process x 2 devices": ["--cpu-devices", "2"],
     "2 processes x 1 device": ["launch", "--processes", "2", "--", "--cpu-devices", "1"],
+    "2 processes x 1 device, unpinned": ["launch", "--processes", "2", "--no-pin", "--", "--cpu-devices", "1"],
 }
+BASELINE, PINNED = list(MODES)[:2]  # two_over_one: pinned 2 processes over 1 process x 2 devices
 
 
 def _env() -> dict[str, str]:
@@ -79,7 +81,7 @@ def main() -> None:
   args = parser.parse_args()
   work = Path(args.work)
   work.mkdir(parents=True, exist_ok=True)
-  for i, mode in enumerate(MODES):  # compile both into the persistent cache
+  for i, mode in enumerate(MODES):  # compile every mode into the persistent cache
     t0 = time.perf_counter()
     train(mode, work / f"warmup{i}", argparse.Namespace(**{**vars(args), "iterations": 2}))
     print(f"warm-up {mode}: {time.perf_counter() - t0:.0f} s", flush=True)
@@ -93,8 +95,9 @@ def main() -> None:
       row[mode] = float(np.median(got))
     per_round.append(row)
     print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{m} {v:.0f}" for m, v in row.items()), flush=True)
-  comm = {mode: allreduce(mode, work / f"allreduce{i}.json", args.config) for i, mode in enumerate(MODES)}
-  one, two = (float(np.median(rates[m])) for m in MODES)
+  comm = {mode: allreduce(mode, work / f"allreduce{i}.json", args.config) for i, mode in enumerate(MODES)
+          if mode in (BASELINE, PINNED)}
+  one, two = (float(np.median(rates[m])) for m in (BASELINE, PINNED))
   result = dict(config=args.config, clips=args.clips, rounds=args.rounds, iterations=args.iterations,
                 skip=args.skip, median_env_steps_per_s={m: float(np.median(v)) for m, v in rates.items()},
                 samples=rates, per_round=per_round, two_over_one=two / one, allreduce=comm,

@@ -82,6 +82,30 @@ def test_child_environments_number_the_processes():
     launch.child_environments(0, 4567)
 
 
+def test_core_shares_are_equal_disjoint_and_none_when_too_few():
+  assert launch.core_shares(2, [0, 1]) == [[0], [1]]
+  assert launch.core_shares(2, [4, 0, 1, 2, 3]) == [[0, 1], [2, 3]]  # sorted, the remainder left out
+  assert launch.core_shares(3, [0, 1]) is None
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="pinning needs Linux and at least 2 CPUs")
+def test_launched_processes_run_on_their_own_cores_unless_told_not_to():
+  import io  # noqa: PLC0415
+
+  cpus = sorted(os.sched_getaffinity(0))
+  argv = [sys.executable, "-c", "import os; print(sorted(os.sched_getaffinity(0)))"]
+  seen = {}
+  for pin in (True, False):
+    out = io.BytesIO()
+    assert launch.launch([argv] * 2, launch.child_environments(2, launch.free_port()), stdout=out,
+                         stderr=io.BytesIO(), pin=pin) == 0
+    seen[pin] = sorted(out.getvalue().decode().splitlines())
+  shares = launch.core_shares(2, cpus)
+  assert seen[True] == sorted([f"[0] {shares[0]}", f"[1] {shares[1]}"])
+  assert seen[False] == [f"[0] {cpus}", f"[1] {cpus}"]
+
+
 def test_launch_without_a_command_is_a_clear_error(capsys):
   assert cli.main(["launch", "--processes", "2"]) == 2
   err = capsys.readouterr().err.strip()

@@ -549,7 +549,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
   from vqloco import launch  # noqa: PLC0415
 
   command = args.launched[1:] if args.launched[:1] == ["--"] else args.launched
-  return launch.launch_command(command, args.processes, args.port)
+  return launch.launch_command(command, args.processes, args.port, pin=not args.no_pin)
 
 
 def _add_launch_command(sub) -> None:
@@ -560,6 +560,9 @@ def _add_launch_command(sub) -> None:
                           "VQLOCO_COORDINATOR, VQLOCO_NUM_PROCESSES and VQLOCO_PROCESS_ID instead (README).")
   launch.add_argument("--processes", type=int, required=True, metavar="N", help="processes to start")
   launch.add_argument("--port", type=int, default=None, help="the coordinator's port (default: a free one)")
+  launch.add_argument("--no-pin", action="store_true",
+                      help="do not pin each process to its share of the CPUs (default: pinned when there are at "
+                           "least N CPUs)")
   launch.add_argument("launched", nargs=argparse.REMAINDER, metavar="-- COMMAND ...",
                       help="the vqloco command every process runs, after '--'")
   launch.set_defaults(func=_cmd_launch)

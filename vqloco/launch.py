@@ -11,8 +11,11 @@ child's stdout and stderr line by line with a ``[i]`` prefix, and watches them:
 * SIGINT / SIGTERM to the launcher are passed on to every child, which stop together at the next iteration
   boundary (vqloco.distributed.all_agree) and save a checkpoint; the launcher exits with their status.
 
-On Linux each child also gets SIGKILL when the launcher itself dies, so no orphan keeps a port or a core.
-Imports no JAX.
+On Linux each child also gets SIGKILL when the launcher itself dies, so no orphan keeps a port or a core,
+and, when the launcher may run on at least N CPUs, child i is pinned to the i-th of N equal, disjoint shares
+of them (:func:`core_shares`): unpinned, every process's XLA thread pool spans every core, so N processes
+oversubscribe the machine N times over and wait for each other at every collective (benchmarks/RESULTS.md
+E26). Imports no JAX.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import IO, Sequence
+from typing import IO, Callable, Sequence
 
 from vqloco import distributed
 
@@ -58,11 +61,34 @@ def child_environments(processes: int, port: int, base: dict[str, str] | None = 
            distributed.PROCESS_ID_VAR: str(i), "PYTHONUNBUFFERED": "1"} for i in range(processes)]
 
 
+def core_shares(processes: int, cpus: Sequence[int] | None = None) -> list[list[int]] | None:
+  """``processes`` equal, disjoint, contiguous shares of ``cpus`` (default: the CPUs this process may run on),
+  the remainder left out; None when there are fewer CPUs than processes (then nobody is pinned)."""
+  if cpus is None:
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+  cpus = sorted(cpus)
+  per = len(cpus) // processes if processes > 0 else 0
+  if per == 0:
+    return None
+  return [cpus[i * per : (i + 1) * per] for i in range(processes)]
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
   try:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
   except (OSError, AttributeError):
     pass
+
+
+def _child_setup(cpus: Sequence[int] | None) -> Callable[[], None]:
+  """The ``preexec_fn`` of a child: dies with the launcher, runs on ``cpus`` (None: wherever it may)."""
+
+  def setup() -> None:  # pragma: no cover - runs in the child between fork and exec
+    _die_with_parent()
+    if cpus:
+      os.sched_setaffinity(0, cpus)
+
+  return setup
 
 
 def _stream(source: IO[bytes], prefix: bytes, sink: IO[bytes], lock: threading.Lock) -> None:
@@ -106,9 +132,10 @@ def _stop(children: Sequence[subprocess.Popen], grace_s: float, terminate: bool 
 
 def launch(
     argvs: Sequence[Sequence[str]], environments: Sequence[dict[str, str]], *, grace_s: float = GRACE_S,
-    stdout: IO[bytes] | None = None, stderr: IO[bytes] | None = None,
+    stdout: IO[bytes] | None = None, stderr: IO[bytes] | None = None, pin: bool = True,
 ) -> int:
-  """Runs one process per ``argvs[i]`` with ``environments[i]`` and watches them (module docstring).
+  """Runs one process per ``argvs[i]`` with ``environments[i]`` and watches them (module docstring);
+  ``pin``: each on its share of the CPUs (:func:`core_shares`, Linux).
 
   Returns:
     0 when every process exited 0, else the exit status of the first one that failed.
@@ -131,13 +158,15 @@ def launch(
   for s in previous:
     signal.signal(s, forward)
   failed: tuple[int, int] | None = None
+  linux = sys.platform == "linux"
+  shares = core_shares(len(argvs)) if pin and linux else None
   try:
     for i, (argv, env) in enumerate(zip(argvs, environments, strict=True)):
       # Own session: a terminal's Ctrl-C reaches the launcher alone, which passes it on once (a second
       # SIGINT would stop a child at once instead of at the iteration boundary).
       child = subprocess.Popen(list(argv), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                start_new_session=True,
-                               preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                               preexec_fn=_child_setup(shares and shares[i]) if linux else None)
       children.append(child)
       prefix = f"[{i}] ".encode()
       for source, sink in ((child.stdout, stdout), (child.stderr, stderr)):
@@ -175,9 +204,9 @@ def launch(
 
 
 def launch_command(command: Sequence[str], processes: int, port: int | None = None, *,
-                   grace_s: float = GRACE_S) -> int:
+                   grace_s: float = GRACE_S, pin: bool = True) -> int:
   """``launch`` of ``python -m vqloco.cli COMMAND ...`` on ``processes`` local processes (``port``: the
-  coordinator's, default a free one).
+  coordinator's, default a free one; ``pin``: each on its share of the CPUs).
 
   Raises:
     ValueError: no command, or bad ``processes`` / ``port``.
@@ -188,4 +217,4 @@ def launch_command(command: Sequence[str], processes: int, port: int | None = No
     raise ValueError("the command after '--' cannot be launch itself")
   environments = child_environments(processes, free_port() if port is None else port)
   argv = [sys.executable, "-m", "vqloco.cli", *command]
-  return launch([argv] * processes, environments, grace_s=grace_s)
+  return launch([argv] * processes, environments, grace_s=grace_s, pin=pin)

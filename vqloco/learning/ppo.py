@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from vqloco import collectives
 from vqloco.learning import vq_loss
 from vqloco.networks import policy as policy_lib
 
@@ -70,7 +71,7 @@ def normalize_advantages(advantages: jnp.ndarray, axis_name: str | None = None) 
   mean = jnp.mean(advantages)
   mean_sq = jnp.mean(jnp.square(advantages))
   if axis_name is not None:
-    mean, mean_sq = jax.lax.pmean((mean, mean_sq), axis_name)
+    mean, mean_sq = collectives.pmean((mean, mean_sq), axis_name)
   std = jnp.sqrt(jnp.maximum(mean_sq - mean * mean, 0.0))
   return (advantages - mean) / (std + 1e-8)
 

@@ -53,6 +53,7 @@ from brax.training.acme import running_statistics
 from jax.sharding import NamedSharding, PartitionSpec as P
 
 from vqloco.configs.engine import require
+from vqloco import collectives
 from vqloco.learning import ppo as ppo_lib
 from vqloco.networks import vq
 
@@ -347,21 +348,22 @@ def rollout(
 def rollout_metrics(data: Transition) -> dict[str, jnp.ndarray]:
   """Episode statistics (finished episodes, over all devices) and rollout means of the env metrics."""
   done = data.termination + data.truncation
-  num_done = jax.lax.psum(jnp.sum(done), AXIS)
-  per_episode = lambda x: jax.lax.psum(jnp.sum(done * x), AXIS) / jnp.maximum(num_done, 1.0)  # noqa: E731
-  metrics = {
-      "train/episodes": num_done,
-      "train/episode_return": per_episode(data.episode_return),
-      "train/episode_length": per_episode(data.episode_length),
-      "train/termination_fraction": per_episode(data.termination),
-      "train/step_reward": jax.lax.pmean(jnp.mean(data.reward), AXIS),
-  }
+  episode_sums = {"train/episode_return": data.episode_return, "train/episode_length": data.episode_length,
+                  "train/termination_fraction": data.termination}
+  step_means = {"train/step_reward": data.reward}
   for name, value in data.env_metrics.items():
     value = value.astype(jnp.float32)
     if name.startswith("episode/"):  # per-episode values, set at the step an episode ends
-      metrics[name] = per_episode(value)
+      episode_sums[name] = value
     else:
-      metrics[name if "/" in name else f"env/{name}"] = jax.lax.pmean(jnp.mean(value), AXIS)
+      step_means[name if "/" in name else f"env/{name}"] = value
+  # One all-reduce for every statistic: sums over finished episodes, and step means (summed, / devices).
+  local = ({k: jnp.sum(done * v) for k, v in episode_sums.items()}, {k: jnp.mean(v) for k, v in step_means.items()},
+           jnp.sum(done))
+  sums, means, num_done = collectives.psum(local, AXIS)
+  devices = jax.lax.psum(1, AXIS)
+  metrics = {"train/episodes": num_done, **{k: v / jnp.maximum(num_done, 1.0) for k, v in sums.items()},
+             **{k: v / devices for k, v in means.items()}}
   return metrics
 
 
@@ -453,7 +455,7 @@ def gradient_step(
   ``train/kl`` metric, except where ``hold_rate`` (bool []) is true: kickstarting moves the policy on
   purpose, so the rate stays at ``learning_rate`` until it ends."""
   grads, metrics = jax.grad(loss_fn, has_aux=True)(learner.params)
-  grads, metrics = jax.lax.pmean((grads, metrics), AXIS)
+  grads, metrics = collectives.pmean((grads, metrics), AXIS)  # one all-reduce, not one per leaf
   opt_state = learner.opt_state
   if ppo.lr_schedule == "adaptive_kl":
     lr = adapt_learning_rate(ppo, opt_state.hyperparams["learning_rate"], metrics["train/kl"])

@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from vqloco import collectives
+
 
 def init_codebook(
     key: jax.Array, num_codes: int, code_size: int, scale: float | None = None
@@ -167,7 +169,7 @@ def ema_update(
   one_hot = jax.nn.one_hot(index.reshape(-1), num_codes, dtype=z.dtype)
   counts, sums = jnp.sum(one_hot, axis=0), one_hot.T @ z
   if axis_name is not None:
-    counts, sums = jax.lax.psum((counts, sums), axis_name)
+    counts, sums = collectives.psum((counts, sums), axis_name)
   cluster_size = decay * state.cluster_size + (1.0 - decay) * counts
   embed_sum = decay * state.embed_sum + (1.0 - decay) * sums
   total = jnp.sum(cluster_size)

@@ -33,6 +33,7 @@ from brax.training.acme import running_statistics
 from flax import struct
 
 from vqloco.learning import amp as amp_lib
+from vqloco import collectives
 from vqloco.learning import sharded_ppo as core
 from vqloco.learning.context_ppo import GaitBatch, KickstartBatch, compute_gait_ppo_loss
 from vqloco.learning.sharded_ppo import AXIS, Transition
@@ -160,7 +161,7 @@ def _disc_minibatch(
   grad_fn = jax.grad(amp_lib.compute_discriminator_loss, has_aux=True)
   grads, metrics = grad_fn(disc.params, disc.normalizer, batch, nets=model.disc_nets,
                            config=model.config.amp.loss_config())
-  grads, metrics = jax.lax.pmean((grads, metrics), AXIS)
+  grads, metrics = collectives.pmean((grads, metrics), AXIS)  # one all-reduce, not one per leaf
   updates, opt_state = make_disc_optimizer(model.config).update(grads, disc.opt_state, disc.params)
   return disc.replace(params=optax.apply_updates(disc.params, updates), opt_state=opt_state), metrics
 
