@@ -268,10 +268,19 @@ def _cmd_train_gait(args: argparse.Namespace) -> int:
   else:
     stage1_env = policy_io.load_run_config(args.stage1).env
     config, env_config = gait_config.load_gait_configs(args.config, args.set, stage1_env)
+  if args.eval_every < 0 or args.eval_episodes < 1:
+    raise ValueError(f"--eval-every must be >= 0 and --eval-episodes >= 1, got {args.eval_every} and "
+                     f"{args.eval_episodes}")
+  evaluate = None
+  if args.eval_every:
+    from vqloco.training import gait_eval  # noqa: PLC0415
+
+    evaluate = gait_eval.PeriodicEvaluator(episodes=args.eval_episodes)
   with interrupt.stop_on_signals() as stop:
     summary = gait.train_gait_activation(
         config, args.stage1, demos=args.demos, run_dir=out, iterations=args.iterations, minutes=args.minutes,
-        resume=args.resume, env_config=env_config, stop=stop,
+        resume=args.resume, env_config=env_config, stop=stop, eval_every=args.eval_every, evaluate=evaluate,
+        init_from=args.init_from,
     )
   if stop:
     return _report_stop(args, summary, stop)
@@ -391,6 +400,14 @@ def _add_gait_commands(sub) -> None:
   budget.add_argument("--minutes", type=float, default=None, help="wall-time budget")
   budget.add_argument("--iterations", type=int, default=None, help="total iterations (default ppo.num_iterations)")
   train.add_argument("--resume", action="store_true", help="continue the run in --out")
+  train.add_argument("--eval-every", type=int, default=0, metavar="N",
+                     help="evaluate every N iterations under the randomization as trained (Fig. 9 grid every "
+                          "45 deg, heights, switches, the stick square), logged as eval/* (default 0: never)")
+  train.add_argument("--eval-episodes", type=int, default=2, metavar="E",
+                     help="randomized episodes per command of the periodic evaluation (default 2)")
+  train.add_argument("--init-from", default=None, metavar="RUN_DIR",
+                     help="start a new run from another stage-2 run's latest checkpoint over the same stage 1 "
+                          "(learner, discriminator, iteration; fresh envs): branch an A/B")
   train.set_defaults(func=_cmd_train_gait)
 
   ev = sub.add_parser("evaluate-gait", help="Fig. 9 velocity-tracking grid, heights and gait-switch times")

@@ -174,3 +174,62 @@ def test_gait_eval_config_checks_episodes_and_stick_path():
   with pytest.raises(ValueError, match="stick_path"):
     gait_eval.GaitEvalConfig(stick_path="zigzag")
   assert gait_eval.GaitEvalConfig(stick_path=None).stick_path is None
+
+
+def test_periodic_evaluation_and_warm_start_of_a_stage2_run(tmp_path):
+  """train-gait --init-from --eval-every: the new run continues the source's iteration count from its
+  learner and discriminator, and logs the periodic evaluation's eval/* metrics; the evaluator's compiled
+  rollouts give what a fresh evaluate_setting gives."""
+  import dataclasses  # noqa: PLC0415
+
+  import jax  # noqa: PLC0415
+
+  from vqloco.training import checkpoint, gait, metrics_log  # noqa: PLC0415
+
+  a = helpers.gait_runs()[0]
+  evaluator = gait_eval.PeriodicEvaluator(config=TINY)
+  run = tmp_path / "branch"
+  summary = gait.train_gait_activation(helpers.gait_config_tiny(), helpers.stage1_run(), demos=helpers.demos_file(),
+                                       run_dir=run, iterations=helpers.GAIT_ITERATIONS + 2, progress=False,
+                                       eval_every=2, evaluate=evaluator, init_from=a)
+  assert (summary["start_iteration"], summary["iterations"]) == (helpers.GAIT_ITERATIONS, helpers.GAIT_ITERATIONS + 2)
+  metrics = metrics_log.read_metrics(run)
+  np.testing.assert_array_equal(metrics["step"], [5, 6])
+  tracking = metrics["eval/velocity_tracking"]
+  assert np.isnan(tracking[0]) and 0.0 <= tracking[1] <= 1.0
+  for key in ("eval/velocity_tracking_le_1_5", "eval/height_walk", "eval/apex_jump", "eval/fall_fraction",
+              "eval/jump_speed_error_m_s", "eval/switch_walk_to_run_s"):
+    assert key in metrics, key
+  assert 0.1 < metrics["eval/height_walk"][1] < 0.6
+  # The warm start took the source's optimizers: their step counts went on from the source's.
+  source, _ = checkpoint.load_checkpoint(a)
+  branch, _ = checkpoint.load_checkpoint(run)
+  earlier, _ = checkpoint.load_checkpoint(a, step=2)
+
+  def counts(state):
+    return [int(np.asarray(x)) for p, x in jax.tree_util.tree_leaves_with_path(state)
+            if "count" in jax.tree_util.keystr(p)]
+
+  per_two = [s - e for s, e in zip(counts(source), counts(earlier))]
+  assert counts(source) and all(d > 0 for d in per_two)
+  assert counts(branch) == [s + d for s, d in zip(counts(source), per_two)]
+  policy = gait.load_gait_policy(a)
+  again = evaluator(policy).metrics
+  fresh = gait_eval.periodic_metrics(gait_eval.evaluate_setting(policy, TINY, randomization=True))
+  assert again.keys() == fresh.keys()
+  for key in fresh:
+    np.testing.assert_allclose(again[key], fresh[key], err_msg=key)
+  assert int(np.asarray(source["iteration"])) == helpers.GAIT_ITERATIONS
+  # Another stage-1 checkpoint under the same networks is refused by name.
+  other = gait.load_gait_run_config(a)
+  other = dataclasses.replace(other, stage1={**other.stage1, "step": 999})
+  with pytest.raises(ValueError, match="step 999.*same decoder"):
+    gait.warm_start(None, a, other)
+
+
+def test_train_gait_rejects_bad_eval_options(tmp_path, capsys):
+  argv = ["train-gait", "--stage1", str(helpers.stage1_run()), "--demos", str(helpers.demos_file()), "--out",
+          str(tmp_path / "r"), "--iterations", "1", "--eval-every", "2", "--eval-episodes", "0"]
+  assert cli.main(argv) == 2
+  assert "--eval-episodes" in capsys.readouterr().err
+  assert not (tmp_path / "r").exists()

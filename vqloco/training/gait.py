@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -179,6 +179,9 @@ def train_gait_activation(
     progress: bool = True,
     env_config: gait_env.GaitActivationEnvConfig | None = None,
     stop: interrupt.StopRequest | None = None,
+    eval_every: int = 0,
+    evaluate: Callable[["LoadedGaitPolicy"], host_loop.Evaluation] | None = None,
+    init_from: str | Path | None = None,
 ) -> dict[str, Any]:
   """Trains the stage-2 context encoder (module docstring) and returns a run summary. The run directory,
   the stage-1 run, the demos and the device split are checked before anything is written.
@@ -193,6 +196,11 @@ def train_gait_activation(
     progress: show the progress bar.
     env_config: gait env settings (default: the paper's with the stage-1 run's actuation and randomization).
     stop: when set (vqloco.interrupt), training ends at the next iteration boundary and saves.
+    eval_every: iterations between calls of ``evaluate`` (0: never); evaluate: the evaluation hook, called
+      with the state's policy (e.g. vqloco.training.gait_eval.PeriodicEvaluator); its ``eval/*`` metrics are
+      logged with the iteration's.
+    init_from: a new run starts from this stage-2 run's latest checkpoint (:func:`warm_start`), which must
+      be over the same stage-1 checkpoint.
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step", "metrics",
@@ -204,9 +212,15 @@ def train_gait_activation(
     ValueError: bad budget, config, demos, or a resume with a different config.
   """
   iterations, seconds = host_loop.budget(config.ppo.num_iterations, iterations, minutes)
+  if isinstance(eval_every, bool) or not isinstance(eval_every, int) or eval_every < 0:
+    raise ValueError(f"eval_every must be an int >= 0, got {eval_every!r}")
+  if eval_every and evaluate is None:
+    raise ValueError("eval_every > 0 needs an evaluate hook (e.g. vqloco.training.gait_eval.PeriodicEvaluator())")
   run_dir = Path(run_dir)
   run_dirs.check_training_run_dir(run_dir, resume, run_dirs.STAGE2)
   run_dirs.check_trained_run(stage1_run, run_dirs.STAGE1, "stage-1 run")
+  if init_from is not None:
+    run_dirs.check_trained_run(init_from, run_dirs.STAGE2, "--init-from")
   stage1 = _Stage1(stage1_run, policy_io.load_policy(stage1_run))
   env_cfg = env_config or gait_env_config_from_stage1(stage1.policy.run.env)
   check_env_matches_stage1(env_cfg, stage1.policy.run.env)
@@ -220,14 +234,57 @@ def train_gait_activation(
                                 trainer.mesh)
   start_step = host_loop.prepare_run_dir(run_dir, run.to_dict(), resume, defaults=RUN_CONFIG_DEFAULTS,
                                           upgrade=policy_io.upgrade_run_config)
-  state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
-                                                run.to_dict(), RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
+  if start_step is None and init_from is not None:
+    fresh = trainer.init(jax.random.PRNGKey(config.seed))
+    state, start, extra = warm_start(fresh, init_from, run)
+    state = host_loop.lay_out_like(state, fresh)
+  else:
+    state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
+                                                  run.to_dict(), RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
   loop = host_loop.LoopConfig(
       run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
-      checkpoint_every=config.checkpoint_every, progress_keys=PROGRESS_KEYS, progress=progress,
+      checkpoint_every=config.checkpoint_every, eval_every=eval_every, progress_keys=PROGRESS_KEYS,
+      progress=progress,
   )
+  hook = None
+  if evaluate is not None:
+    hook = lambda s: evaluate(policy_of_state(run, nets, s))  # noqa: E731
   return host_loop.run_training(loop, lambda s: trainer.step(s, pairs), state, start, extra, iterations, seconds,
-                                stop=stop, resumed=start_step is not None)
+                                hook, stop=stop, resumed=start_step is not None)
+
+
+def policy_of_state(run: GaitRunConfig, nets: context_lib.ContextPolicyNetworks, state: Any) -> "LoadedGaitPolicy":
+  """The policy of a (process-local) training state, as :func:`load_gait_policy` would load it."""
+  normalizer = state.learner.normalizer if run.train.ppo.normalize_observations else None
+  return LoadedGaitPolicy(run=run, step=int(np.asarray(jax.device_get(state.iteration))), nets=nets,
+                          params=state.learner.params, normalizer=normalizer, frozen=state.frozen)
+
+
+def warm_start(fresh: Any, source_run: str | Path, run: GaitRunConfig) -> tuple[Any, int, dict[str, Any]]:
+  """``fresh`` (a new run's initial state) with the context encoder / value learner (parameters, optimizer,
+  normaliser, key), the discriminator and the iteration of ``source_run``'s latest checkpoint; the envs and
+  episode counters stay ``fresh``'s, and so does the frozen decoder, which must be the same stage-1 checkpoint.
+  Returns (state, iteration, the source's extra JSON with its wall time and env steps).
+
+  Raises:
+    FileNotFoundError: no such run or checkpoint.
+    ValueError: the source is over another stage-1 checkpoint, or its networks differ (shapes named).
+  """
+  source_run = Path(source_run)
+  source = load_gait_run_config(source_run)
+  mine, theirs = run.stage1, source.stage1
+  if (str(mine["run_dir"]), int(mine["step"])) != (str(theirs["run_dir"]), int(theirs["step"])):
+    raise ValueError(f"--init-from {source_run}: trained over stage 1 {theirs['run_dir']} step {theirs['step']}, "
+                     f"this run is over {mine['run_dir']} step {mine['step']}; warm starts need the same decoder")
+  saved, _ = checkpoint.load_checkpoint(source_run)
+  step = checkpoint.latest_step(source_run)
+  learner = policy_io.fill_like(fresh.learner, saved["learner"], f"{source_run} learner")
+  disc = policy_io.fill_like(fresh.disc, saved["disc"], f"{source_run} discriminator")
+  iteration = int(np.asarray(saved["iteration"]))
+  state = fresh.replace(learner=learner, disc=disc, iteration=jnp.asarray(iteration, fresh.iteration.dtype))
+  extra = checkpoint.load_extra_json(source_run, step) or {}
+  return state, iteration, {"walltime_s": float(extra.get("walltime_s", 0.0)),
+                            "env_steps": int(extra.get("env_steps", 0)), "warm_start": str(source_run)}
 
 
 # --------------------------------------------------------------------------------------------- loading

@@ -45,7 +45,7 @@ from vqloco.commands import stick as stick_lib
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
-from vqloco.training import evaluate
+from vqloco.training import evaluate, host_loop
 from vqloco.training import gait as gait_lib
 from vqloco.validate import outputs, run_dirs
 
@@ -94,6 +94,18 @@ def make_command_rollout(
 ) -> Callable[[jnp.ndarray, jnp.ndarray, jax.Array], StepRecord]:
   """Jitted ``(commands [T, B, 3], headings [B] rad, key) -> StepRecord``: B envs start at rest facing
   ``headings`` and follow the per-step commands (direction rad, speed m/s, height m)."""
+  jitted = command_rollout_fn(policy.nets, env, num_steps)
+  return lambda commands, headings, key: jitted(policy.params, policy.normalizer, policy.frozen,
+                                                jnp.asarray(commands, jnp.float32),
+                                                jnp.asarray(headings, jnp.float32), key)
+
+
+def command_rollout_fn(
+    nets: context_lib.ContextPolicyNetworks, env: gait_env.GaitActivationEnv, num_steps: int
+) -> Callable[..., StepRecord]:
+  """:func:`make_command_rollout` with the policy's parts as arguments: jitted ``(params, normalizer, frozen,
+  commands [T, B, 3], headings [B], key) -> StepRecord``, so one compiled rollout serves every checkpoint of a
+  run (the periodic evaluation)."""
   robot = env.physics.robot
   r, v = robot.root_qpos_adr, robot.root_qvel_adr
 
@@ -105,7 +117,7 @@ def make_command_rollout(
       state, alive = carry
       state = jax.vmap(env.set_targets)(state, command)
       obs = context_lib.make_gait_observation(state.obs)
-      sample = context_lib.sample_codes(policy.nets, params, normalizer, frozen, obs, key, deterministic=True)
+      sample = context_lib.sample_codes(nets, params, normalizer, frozen, obs, key, deterministic=True)
       nxt = jax.vmap(env.step)(state, sample.action)
       alive = alive & ~((nxt.done > 0) & ~(nxt.truncation > 0))
       qpos, qvel = nxt.pipeline_state.qpos, nxt.pipeline_state.qvel
@@ -120,10 +132,7 @@ def make_command_rollout(
     _, records = jax.lax.scan(step, (state, jnp.ones(headings.shape, bool)), commands[:num_steps])
     return records
 
-  jitted = jax.jit(run)
-  return lambda commands, headings, key: jitted(policy.params, policy.normalizer, policy.frozen,
-                                                jnp.asarray(commands, jnp.float32),
-                                                jnp.asarray(headings, jnp.float32), key)
+  return jax.jit(run)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -407,29 +416,83 @@ def write_grid_csv(rows: Sequence[dict[str, float]], path: str | Path) -> None:
 
 
 def evaluate_setting(
-    policy: gait_lib.LoadedGaitPolicy, config: GaitEvalConfig, randomization: bool
+    policy: gait_lib.LoadedGaitPolicy, config: GaitEvalConfig, randomization: bool,
+    compiled: dict | None = None,
 ) -> dict[str, Any]:
   """The result block (module docstring) of one setting: ``randomization`` as trained over
   ``config.episodes`` domain draws per command (averaged, :func:`average_episodes`), or off (one episode);
-  with ``"stick"`` when ``config.stick_path`` is set and ``"num_envs"`` (the grid rollout's batch)."""
+  with ``"stick"`` when ``config.stick_path`` is set and ``"num_envs"`` (the grid rollout's batch).
+  ``compiled``: a dict kept between calls on policies of the same run (networks and env), holding the
+  compiled rollouts, so a periodic evaluation compiles them once."""
+  compiled = {} if compiled is None else compiled
   commands, headings, columns = build_commands(config, policy.run.env.pd.control_dt)
   episodes, width = (config.episodes if randomization else 1), commands.shape[1]
-  env = make_eval_env(policy, commands.shape[0], randomization)
-  rollout = make_command_rollout(policy, env, commands.shape[0])
+
+  def rollout(kind: str, num_steps: int) -> Callable[..., StepRecord]:
+    key = (kind, num_steps, randomization)
+    if key not in compiled:
+      compiled[key] = command_rollout_fn(policy.nets, make_eval_env(policy, num_steps, randomization), num_steps)
+    fn = compiled[key]
+    return lambda c, h, k: fn(policy.params, policy.normalizer, policy.frozen, jnp.asarray(c, jnp.float32),
+                              jnp.asarray(h, jnp.float32), k)
+
   key = jax.random.PRNGKey(config.seed)
-  records = jax.device_get(rollout(np.tile(commands, (1, episodes, 1)), np.tile(headings, episodes), key))
+  dt = policy.run.env.pd.control_dt
+  records = jax.device_get(rollout("grid", commands.shape[0])(np.tile(commands, (1, episodes, 1)),
+                                                              np.tile(headings, episodes), key))
   per_episode = [summarize(jax.tree.map(lambda x, e=e: np.asarray(x)[:, e * width:(e + 1) * width], records),
-                           config, columns, env.dt) for e in range(episodes)]
+                           config, columns, dt) for e in range(episodes)]
   result = per_episode[0] if episodes == 1 else average_episodes(per_episode)
   if config.stick_path is not None:
-    stick = stick_lib.load_stick_commands(config.stick_path, stick_lib.StickConfig(control_dt=env.dt)).as_array()
-    stick_env = make_eval_env(policy, len(stick), randomization)
-    stick_rollout = make_command_rollout(policy, stick_env, len(stick))
-    stick_records = jax.device_get(stick_rollout(np.repeat(stick[:, None], episodes, axis=1),
-                                                 np.full(episodes, stick[0, 0]), key))
-    result["stick"] = {config.stick_path: _stick_block(stick_records, stick, env.dt)}
+    stick = stick_lib.load_stick_commands(config.stick_path, stick_lib.StickConfig(control_dt=dt)).as_array()
+    stick_records = jax.device_get(rollout("stick", len(stick))(np.repeat(stick[:, None], episodes, axis=1),
+                                                                np.full(episodes, stick[0, 0]), key))
+    result["stick"] = {config.stick_path: _stick_block(stick_records, stick, dt)}
   result["num_envs"] = int(width * episodes)
   return result
+
+
+PERIODIC_DIRECTIONS_DEG: tuple[float, ...] = tuple(45.0 * i for i in range(8))
+PERIODIC_EPISODES = 2
+
+
+def periodic_metrics(result: Mapping[str, Any]) -> dict[str, float]:
+  """The ``eval/*`` scalars of one :func:`evaluate_setting` block (None -> NaN): velocity tracking over the
+  grid and at <= 1.5 m/s, falls, the mean root height per target class (sit, walk, jump) and the walk and
+  jump apexes, the four switch times and the stick square's errors."""
+  nan = float("nan")
+  value = lambda v: nan if v is None else float(v)  # noqa: E731
+  keys = sorted(result["height"], key=float)
+  sit, walk, jump = keys[0], keys[len(keys) // 2], keys[-1]
+  out = {"eval/velocity_tracking": value(result["mean_velocity_tracking_reward"]),
+         "eval/velocity_tracking_le_1_5": value(result["mean_velocity_tracking_reward_le_1_5"]),
+         "eval/fall_fraction": value(result["fall_fraction"]),
+         "eval/height_sit": value(result["height"][sit]), "eval/height_walk": value(result["height"][walk]),
+         "eval/apex_walk": value(result["height_apex"][walk]), "eval/apex_jump": value(result["height_apex"][jump])}
+  out.update({f"eval/switch_{name}_s": value(t) for name, t in result["switch_times"].items()})
+  for path, block in result.get("stick", {}).items():
+    out[f"eval/{path}_speed_error_m_s"] = value(block["speed_error_m_s"])
+    out[f"eval/{path}_heading_error_deg"] = value(block["heading_error_deg"])
+    out[f"eval/{path}_stalled_s"] = value(block["stalled_s"])
+  return out
+
+
+class PeriodicEvaluator:
+  """The evaluation hook of ``train-gait --eval-every``: :func:`evaluate_setting` under the run's
+  randomization as trained (``episodes`` draws per command) on a coarser grid (every 45 deg; the speeds, the
+  height test, the switches and the stick square as in the full evaluation), its rollouts compiled once for
+  the run. Called with the state's policy (vqloco.training.gait.LoadedGaitPolicy); returns the
+  :class:`~vqloco.training.host_loop.Evaluation` of :func:`periodic_metrics` (the block is the record)."""
+
+  def __init__(self, episodes: int = PERIODIC_EPISODES, seed: int = 0, config: GaitEvalConfig | None = None):
+    self.config = config or GaitEvalConfig(directions_deg=PERIODIC_DIRECTIONS_DEG, episodes=episodes, seed=seed)
+    self._compiled: dict = {}
+
+  def __call__(self, policy: gait_lib.LoadedGaitPolicy) -> host_loop.Evaluation:
+    block = evaluate_setting(policy, self.config, randomization=True, compiled=self._compiled)
+    metrics = periodic_metrics(block)
+    return host_loop.Evaluation(metrics, {"metrics": metrics, "grid": block["grid"], "height": block["height"],
+                                          "height_apex": block["height_apex"], "stick": block.get("stick")})
 
 
 def evaluate_gait(

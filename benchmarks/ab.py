@@ -1,0 +1,180 @@
+"""Side-by-side A/B of stage-1 or stage-2 settings, ranked by window means of the periodic evaluations.
+
+Every arm is warm-started from the same trained checkpoint (``--init-from``; stage 1: by default the
+committed long-run state; stage 2: a train-gait run, whose stage 1 and demos the arms reuse), so an A/B tests
+what a setting does to a policy that already does the easy part, at the source's cost per iteration; each arm
+runs ``--seeds`` seeds (the seed changes the fresh envs' resets, clips or targets, domain draws and pushes)
+for ``--iterations`` iterations with evaluations every ``--eval-every`` iterations (stage 1: nominal and the
+evaluation protocol's randomized block; stage 2: ``train-gait --eval-every``, under the randomization as
+trained: velocity tracking, heights, the stick square). The table ranks the arms by the mean, over seeds, of
+each seed's mean over its evaluations in the last ``--window`` iterations; the spread is the range over
+seeds. One final deterministic evaluation cannot rank settings that differ by < 0.1.
+
+  python benchmarks/ab.py --arm control= --arm lr_floor_1e-5=ppo.min_learning_rate=1e-5 \\
+      --seeds 1 2 --iterations 600 --parallel 2 --out benchmarks/results/ab_lr_floor
+  python benchmarks/ab.py --stage 2 --init-from runs/stage2_max/gait --arm control= \\
+      --arm height5=env.reward.coef_height=5 --iterations 200 --eval-every 25 --window 100 \\
+      --out benchmarks/results/ab_stage2_height5
+
+``--arm NAME=KEY=VALUE[,KEY=VALUE...]`` (``NAME=`` alone: the source run's own settings). Runs go to
+``--runs-dir`` (git-ignored); the table (``ab.md``), the per-run window means (``ab.json``) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+GAITS = ("stand", "walk", "run", "jump", "sit")
+# (key, column title) of the table; the first key ranks the arms.
+STAGE1_KEYS = [("eval_randomized/normalized_return", "randomized all")] + [
+    (f"eval_randomized/normalized_return_{g}", g) for g in GAITS] + [("eval/normalized_return", "nominal all")]
+STAGE2_KEYS = [("eval/velocity_tracking", "Fig. 9 all"), ("eval/velocity_tracking_le_1_5", "Fig. 9 <= 1.5"),
+               ("eval/height_sit", "sit height m"), ("eval/height_walk", "walk height m"),
+               ("eval/apex_walk", "walk apex m"), ("eval/apex_jump", "jump apex m"),
+               ("eval/square_heading_error_deg", "square heading deg"),
+               ("eval/square_speed_error_m_s", "square speed m/s"), ("eval/fall_fraction", "falls")]
+
+
+def parse_arm(text: str) -> tuple[str, list[str]]:
+  """``NAME=KEY=VALUE,KEY=VALUE`` -> (NAME, ["KEY=VALUE", ...])."""
+  if "=" not in text:
+    raise SystemExit(f"--arm {text!r}: expected NAME= or NAME=KEY=VALUE[,KEY=VALUE...]")
+  name, rest = text.split("=", 1)
+  items, depth, current = [], 0, ""
+  for ch in rest:  # commas inside brackets belong to a value: env.targets.sit_speed_range=[0.0,0.0]
+    depth += (ch in "[(") - (ch in "])")
+    if ch == "," and depth == 0:
+      items.append(current)
+      current = ""
+    else:
+      current += ch
+  return name, [s for s in items + [current] if s]
+
+
+def source_config_file(source: Path, path: Path, stage: int = 1) -> Path:
+  """The source run's training + env config as a config file train-imitation / train-gait reads
+  (``--config``)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import gait, policy_io  # noqa: PLC0415
+
+  run = policy_io.load_run_config(source) if stage == 1 else gait.load_gait_run_config(source)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  path.write_text(json.dumps({**run.train.to_dict(), "env": policy_io.env_config_to_dict(run.env)}, indent=2))
+  return path
+
+
+def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, iterations: int,
+                eval_every: int, episodes: int, devices: int, stage: int = 1) -> list[str]:
+  """The ``vqloco`` command line of one arm's seed (``episodes``: randomized evaluation episodes)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import checkpoint, gait  # noqa: PLC0415
+
+  start = checkpoint.latest_step(source)
+  config = source_config_file(source, run_dir.parent / "source_config.json", stage)
+  head = [sys.executable, "-m", "vqloco.cli", "--cpu-devices", str(devices)]
+  common = ["--out", str(run_dir), "--init-from", str(source), "--config", str(config),
+            "--iterations", str(start + iterations), "--eval-every", str(eval_every), "--set", f"seed={seed}"]
+  if stage == 1:
+    cmd = head + ["train-imitation", *common, "--clips", str(source / "clips.npz"),
+                  "--eval-randomized-episodes", str(episodes)]
+  else:
+    run = gait.load_gait_run_config(source)
+    cmd = head + ["train-gait", *common, "--stage1", str(run.stage1["run_dir"]), "--demos", str(run.demos["path"]),
+                  "--eval-episodes", str(episodes)]
+  for o in overrides:
+    cmd += ["--set", o]
+  return cmd
+
+
+def window_mean(run_dir: Path, window: int, key: str) -> float:
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
+
+  m = logging_lib.read_metrics(run_dir)
+  if key not in m:
+    return float("nan")
+  ok = np.isfinite(m[key])
+  steps, values = m["step"][ok], m[key][ok]
+  sel = steps > steps.max() - window if len(steps) else ok[:0]
+  return float(np.mean(values[sel])) if sel.any() else float("nan")
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--arm", action="append", required=True, help="NAME=KEY=VALUE[,KEY=VALUE...]")
+  parser.add_argument("--stage", type=int, choices=[1, 2], default=1)
+  parser.add_argument("--init-from", default=None,
+                      help="the source run (stage 1 default: the committed long-run state; stage 2: required)")
+  parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+  parser.add_argument("--iterations", type=int, default=600)
+  parser.add_argument("--eval-every", type=int, default=100)
+  parser.add_argument("--episodes", type=int, default=None,
+                      help="randomized evaluation episodes per clip / command (default: 4 stage 1, 2 stage 2)")
+  parser.add_argument("--window", type=int, default=300, help="iterations of the ranking window (the last ones)")
+  parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each on one CPU device)")
+  parser.add_argument("--out", required=True)
+  parser.add_argument("--runs-dir", default=str(REPO / "runs" / "ab"))
+  args = parser.parse_args(argv)
+  if args.init_from is None:
+    if args.stage == 2:
+      parser.error("--stage 2 needs --init-from (a train-gait run)")
+    args.init_from = str(REPO / "benchmarks" / "long_run" / "state")
+  episodes = args.episodes or (4 if args.stage == 1 else 2)
+  source, out, runs = Path(args.init_from), Path(args.out), Path(args.runs_dir) / Path(args.out).name
+  arms = dict(parse_arm(a) for a in args.arm)
+  jobs = [(name, seed, runs / f"{name}_s{seed}") for name in arms for seed in args.seeds]
+  pending, active, t0 = list(jobs), [], time.time()
+  while pending or active:
+    while pending and len(active) < args.parallel:
+      name, seed, run_dir = pending.pop(0)
+      if (run_dir / "summary.json").is_file():
+        continue
+      run_dir.parent.mkdir(parents=True, exist_ok=True)
+      cmd = run_command(source, run_dir, arms[name], seed, args.iterations, args.eval_every, episodes, 1,
+                        args.stage)
+      log = open(run_dir.with_suffix(".log"), "w")
+      active.append((subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT), run_dir))
+      print(f"[{(time.time() - t0) / 60:5.1f} min] started {run_dir.name}", flush=True)
+    time.sleep(10)
+    for proc, run_dir in list(active):
+      if proc.poll() is not None:
+        active.remove((proc, run_dir))
+        print(f"[{(time.time() - t0) / 60:5.1f} min] {run_dir.name} ended with {proc.returncode}", flush=True)
+  rows = []
+  columns = STAGE1_KEYS if args.stage == 1 else STAGE2_KEYS
+  keys = [k for k, _ in columns]
+  for name in arms:
+    per_seed = {seed: {k: window_mean(runs / f"{name}_s{seed}", args.window, k) for k in keys} for seed in args.seeds}
+    row = {"arm": name, "overrides": arms[name], "seeds": per_seed}
+    for k in keys:
+      vals = np.array([per_seed[s][k] for s in args.seeds])
+      row[k] = {"mean": float(np.nanmean(vals)), "min": float(np.nanmin(vals)), "max": float(np.nanmax(vals))}
+    rows.append(row)
+  rows.sort(key=lambda r: -r[keys[0]]["mean"])
+  out.mkdir(parents=True, exist_ok=True)
+  (out / "ab.json").write_text(json.dumps({"stage": args.stage, "source": str(source), "iterations": args.iterations,
+                                           "window": args.window, "seeds": args.seeds, "arms": rows}, indent=2))
+  lines = [f"A/B (stage {args.stage}) from `{source}` + {args.iterations} iterations, seeds {args.seeds}; window "
+           f"means of the last {args.window} iterations' evaluations (mean over seeds, [min, max] for the first "
+           f"and last columns)", "",
+           "| arm | overrides | " + " | ".join(title for _, title in columns) + " |",
+           "| --- | --- | " + " | ".join("---" for _ in columns) + " |"]
+  for r in rows:
+    cell = lambda k: f"{r[k]['mean']:.3f} [{r[k]['min']:.3f}, {r[k]['max']:.3f}]"  # noqa: E731
+    lines.append(f"| {r['arm']} | `{' '.join(r['overrides']) or '(source)'}` | {cell(keys[0])} | "
+                 + " | ".join(f"{r[k]['mean']:.3f}" for k in keys[1:-1]) + f" | {cell(keys[-1])} |")
+  (out / "ab.md").write_text("\n".join(lines) + "\n")
+  print("\n".join(lines))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,54 @@
+"""benchmarks/ab.py: arm parsing, the window means it ranks by, and the command lines of both stages."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.training import gait_helpers as helpers
+from vqloco.training import metrics_log
+
+AB_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "ab.py"
+
+
+@pytest.fixture(scope="module")
+def ab():
+  spec = importlib.util.spec_from_file_location("ab_benchmark", AB_PATH)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+def test_arms_split_on_top_level_commas_only(ab):
+  assert ab.parse_arm("control=") == ("control", [])
+  assert ab.parse_arm("x=env.targets.sit_speed_range=[0.0,0.0],env.reward.coef_height=5") == (
+      "x", ["env.targets.sit_speed_range=[0.0,0.0]", "env.reward.coef_height=5"])
+  with pytest.raises(SystemExit, match="expected NAME="):
+    ab.parse_arm("no_equals")
+
+
+def test_window_mean_averages_the_evaluations_of_the_last_iterations(ab, tmp_path):
+  logger = metrics_log.MetricsLogger(tmp_path, tensorboard=False)
+  for step in range(1, 11):
+    values = {"train/x": 1.0}
+    if step % 2 == 0:
+      values["eval/velocity_tracking"] = float(step)
+    logger.log(step, values)
+  logger.close()
+  # iterations 7-10 hold the evaluations of 8 and 10
+  assert ab.window_mean(tmp_path, 4, "eval/velocity_tracking") == pytest.approx(9.0)
+  assert np.isnan(ab.window_mean(tmp_path, 4, "eval/missing"))
+
+
+def test_stage2_command_branches_the_source_over_its_stage1_and_demos(ab, tmp_path):
+  source = helpers.gait_runs()[0]
+  cmd = ab.run_command(source, tmp_path / "arm_s1", ["env.reward.coef_height=5"], 1, 10, 5, 2, 1, stage=2)
+  text = " ".join(cmd)
+  assert "train-gait" in cmd and f"--init-from {source}" in text
+  assert f"--stage1 {Path(helpers.stage1_run()).resolve()}" in text and f"--demos {helpers.demos_file().resolve()}" in text
+  assert f"--iterations {helpers.GAIT_ITERATIONS + 10}" in text and "--eval-every 5" in text
+  assert "--eval-episodes 2" in text and "--set seed=1" in text and "--set env.reward.coef_height=5" in text
+  assert (tmp_path / "source_config.json").is_file()
