@@ -208,7 +208,7 @@ def test_periodic_evaluation_and_warm_start_of_a_stage2_run(tmp_path):
 
   def counts(state):
     return [int(np.asarray(x)) for p, x in jax.tree_util.tree_leaves_with_path(state)
-            if "count" in jax.tree_util.keystr(p)]
+            if "opt_state" in jax.tree_util.keystr(p) and "count" in jax.tree_util.keystr(p)]
 
   per_two = [s - e for s, e in zip(counts(source), counts(earlier))]
   assert counts(source) and all(d > 0 for d in per_two)
