@@ -3,7 +3,7 @@
 XLA:CPU issues one all-reduce per leaf of a ``jax.lax.psum`` / ``pmean`` over a pytree, and across processes
 (Gloo) each is a round trip every process waits for: the 20-leaf parameter tree took 3.2 ms per mean against
 1.5 ms for the same bytes as one array, and fusing the per-minibatch means lifted 2 processes x 1 device from
-0.59 to 0.83-0.86 of 1 process x 2 devices (benchmarks/RESULTS.md E26). The leaves are raveled into one vector
+0.59 to 0.86-0.90 of 1 process x 2 devices with pinned processes (benchmarks/RESULTS.md E26b). The leaves are raveled into one vector
 of their common dtype, reduced, and unraveled; ``pmean`` is ``psum / axis size`` either way, so the results
 are bitwise those of the per-leaf collectives.
 """

@@ -30,6 +30,8 @@ from vqloco.export import graph, weights as weights_lib
 KIND_STAGE1, KIND_STAGE2 = "imitation", "gait_activation"
 EXPORT_FILES = (spec_lib.SPEC_FILE, spec_lib.ONNX_FILE, spec_lib.WEIGHTS_FILE, spec_lib.REFERENCE_FILE)
 CHECK_SAMPLES = 256
+
+
 def resolve_target(target: str | Path, stage: int = 1) -> Path:
   """The run directory of ``target``: a path, or ``pretrained:NAME`` (the ``stage`` policy of a skill set
   shipped with vqloco, vqloco.paths.resolve_run_dir).

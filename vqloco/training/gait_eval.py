@@ -247,13 +247,18 @@ def summarize(records: StepRecord, config: GaitEvalConfig, columns: dict[str, sl
           "switch_times": {k: v["seconds"] for k, v in switch.items()}}
 
 
+def height_class_keys(height: Mapping[str, Any]) -> tuple[str, str, str]:
+  """The (sit, walk/run, jump) keys of a target-height map: its lowest, middle and highest target."""
+  keys = sorted(height, key=float)
+  return keys[0], keys[len(keys) // 2], keys[-1]
+
+
 def height_separation(height: Mapping[str, float | None], apex: Mapping[str, float | None]) -> bool | None:
   """sit mean < walk/run mean and jump apex > walk/run apex, keyed by the lowest / middle / highest target
   (None when one of them has no value, e.g. every run of a target fell)."""
-  keys = sorted(height, key=float)
-  if len(keys) < 3:
+  if len(height) < 3:
     return None
-  sit, walk, jump = keys[0], keys[len(keys) // 2], keys[-1]
+  sit, walk, jump = height_class_keys(height)
   values = (height[sit], height[walk], apex[walk], apex[jump])
   if any(v is None for v in values):
     return None
@@ -462,8 +467,7 @@ def periodic_metrics(result: Mapping[str, Any]) -> dict[str, float]:
   jump apexes, the four switch times and the stick square's errors."""
   nan = float("nan")
   value = lambda v: nan if v is None else float(v)  # noqa: E731
-  keys = sorted(result["height"], key=float)
-  sit, walk, jump = keys[0], keys[len(keys) // 2], keys[-1]
+  sit, walk, jump = height_class_keys(result["height"])
   out = {"eval/velocity_tracking": value(result["mean_velocity_tracking_reward"]),
          "eval/velocity_tracking_le_1_5": value(result["mean_velocity_tracking_reward_le_1_5"]),
          "eval/fall_fraction": value(result["fall_fraction"]),
