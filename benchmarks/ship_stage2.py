@@ -11,7 +11,9 @@
 4. ``vqloco export pretrained:<name> --stage 2`` into ``vqloco/pretrained/<name>/export_stage2`` (what
    ``vqloco play pretrained:<name>`` runs, so a fresh install does not export first).
 
-The stage-2 run must have been trained over the shipped stage 1 (``train-gait --stage1 pretrained:NAME``).
+The stage-2 run must have been trained over the shipped stage 1: ``train-gait --stage1 pretrained:NAME``, or
+``--stage1`` the stage-1 run directory shipped as it (its frozen decoder is compared bitwise with the shipped
+stage 1's before anything is evaluated; the shipped config then names ``pretrained:NAME``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("run_dir", help="the stage-2 run directory (train-gait --stage1 pretrained:NAME)")
+  parser.add_argument("run_dir", help="the stage-2 run directory (trained over the shipped stage 1 of pretrained:NAME)")
   parser.add_argument("--name", default="max", help="the skill set (pretrained:NAME)")
   parser.add_argument("--out", default=None, help="results folder (default benchmarks/results/stage2_NAME)")
   parser.add_argument("--episodes", type=int, default=4, help="randomized episodes per command")
@@ -40,14 +42,18 @@ def main(argv: list[str] | None = None) -> int:
   from vqloco import paths, pretrained  # noqa: PLC0415
   from vqloco.export import export as export_lib  # noqa: PLC0415
   from vqloco.commands import stick_rollout  # noqa: PLC0415
-  from vqloco.training import checkpoint, gait, gait_eval  # noqa: PLC0415
+  from vqloco.training import checkpoint, gait, gait_eval, policy_io  # noqa: PLC0415
 
   run_dir = Path(args.run_dir)
   out = Path(args.out or REPO / "benchmarks" / "results" / f"stage2_{args.name}")
   run = gait.load_gait_run_config(run_dir)
-  if run.stage1["run_dir"] != f"pretrained:{args.name}":
-    raise SystemExit(f"ship_stage2: {run_dir} trained over {run.stage1['run_dir']!r}, not pretrained:{args.name}")
   step = checkpoint.latest_step(run_dir)
+  try:  # before the evaluation: a run trained over another stage 1 is refused in seconds, not after minutes
+    pretrained.check_trained_over(gait.load_gait_policy(run_dir, step),
+                                  policy_io.load_policy(paths.resolve_run_dir(f"pretrained:{args.name}", "stage1")),
+                                  str(run_dir))
+  except ValueError as e:
+    raise SystemExit(f"ship_stage2: {e}") from None
   extra = checkpoint.load_extra_json(run_dir, step) or {}
   t0 = time.time()
   if args.eval_json is not None:

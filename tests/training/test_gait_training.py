@@ -86,7 +86,11 @@ def test_policy_only_stage2_directory_loads_the_same_policy_and_ships(runs, tmp_
   assert record["stage2"] == {"provenance": {"iteration": 4}, "evaluation": {
       "mean_velocity_tracking_reward": 0.5, "nominal": {"mean_velocity_tracking_reward": 0.4}}}
   original, shipped = gait.load_gait_policy(a), gait.load_gait_policy(folder)
-  assert shipped.step == original.step == 4 and shipped.run.to_dict() == original.run.to_dict()
+  assert shipped.step == original.step == 4
+  # The shipped config names the skill set's stage 1 by name (the run named its training run directory).
+  assert original.run.stage1["run_dir"] != "pretrained:toy" and shipped.run.stage1["run_dir"] == "pretrained:toy"
+  assert shipped.run.to_dict() == {**original.run.to_dict(),
+                                   "stage1": {**original.run.to_dict()["stage1"], "run_dir": "pretrained:toy"}}
   for tree in ("params", "normalizer", "frozen"):
     left, right = jax.tree.leaves(getattr(original, tree)), jax.tree.leaves(getattr(shipped, tree))
     assert len(left) == len(right) > 0, tree
@@ -94,6 +98,14 @@ def test_policy_only_stage2_directory_loads_the_same_policy_and_ships(runs, tmp_
       np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
   with pytest.raises(ValueError, match="policy-only run directory"):
     gait.load_gait_policy(folder, step=2)
+  # A skill set whose stage 1 is not the one the run was trained over (its codebook changed) is refused, and
+  # what was shipped stays.
+  other = policy_io.load_policy(tmp_path / "toy" / "stage1")
+  other = dataclasses.replace(other, params={**other.params, "codebook": other.params["codebook"] + 1e-3})
+  policy_io.save_policy_file(other, tmp_path / "toy" / "stage1" / policy_io.POLICY_FILE)
+  with pytest.raises(ValueError, match=r"frozen stage-1 decoder .* is not that of the stage 1 it would ship with"):
+    pretrained.ship_stage2(a, "toy", root=tmp_path)
+  assert gait.load_gait_policy(folder).step == 4
 
 
 def test_gait_run_directory_is_self_describing(runs):

@@ -26,6 +26,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import jax
+
 from vqloco import paths
 from vqloco.training import checkpoint, gait, policy_io
 
@@ -121,9 +123,11 @@ def write_stage1(
 
 def write_stage2(
     run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, step: int | None = None,
+    stage1_run_dir: str | None = None,
 ) -> Path:
   """Writes the policy-only stage-2 run directory (config.json + policy.npz with the frozen decoder) of
-  ``run_dir``'s latest (or ``step``) checkpoint to ``out_dir`` (replaced atomically).
+  ``run_dir``'s latest (or ``step``) checkpoint to ``out_dir`` (replaced atomically). ``stage1_run_dir``
+  replaces the stage-1 run its config names (``stage1.run_dir``), e.g. by ``pretrained:NAME``.
 
   Raises:
     FileNotFoundError / ValueError: as vqloco.training.gait.load_gait_policy.
@@ -132,27 +136,55 @@ def write_stage2(
   policy = gait.load_gait_policy(run_dir, step)
 
   def write(folder: Path) -> None:
-    shutil.copy2(run_dir / checkpoint.RUN_CONFIG_FILE, folder / checkpoint.RUN_CONFIG_FILE)
+    config = json.loads((run_dir / checkpoint.RUN_CONFIG_FILE).read_text())
+    if stage1_run_dir is not None:
+      config["stage1"]["run_dir"] = stage1_run_dir
+    (folder / checkpoint.RUN_CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
     gait.save_gait_policy_file(policy, folder / policy_io.POLICY_FILE)
 
   return _write_policy_only(Path(out_dir), write)
+
+
+def check_trained_over(policy: Any, stage1: policy_io.LoadedPolicy, where: str) -> None:
+  """Raises ValueError unless stage-2 ``policy``'s frozen decoder (codebook, decoder, log-std, proprio
+  statistics) is bitwise ``stage1``'s: the stage-2 run was trained over that stage-1 policy."""
+  import numpy as np  # noqa: PLC0415
+
+  expected = gait.frozen_from_policy(stage1)
+  ours, theirs = jax.tree.leaves(policy.frozen), jax.tree.leaves(expected)
+  same = len(ours) == len(theirs) and all(
+      np.shape(x) == np.shape(y) and np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(ours, theirs))
+  if not same:
+    raise ValueError(
+        f"{where}: its frozen stage-1 decoder (stage 1 {policy.run.stage1['run_dir']!r}, step "
+        f"{policy.run.stage1['step']}) is not that of the stage 1 it would ship with (step {stage1.step}); "
+        f"train it with --stage1 over that stage 1")
 
 
 def ship_stage2(
     run_dir: str | os.PathLike, name: str, *, step: int | None = None, provenance: dict[str, Any] | None = None,
     evaluation: dict[str, Any] | None = None, root: str | os.PathLike | None = None,
 ) -> Path:
-  """Ships ``run_dir``'s latest (or ``step``) stage-2 policy into skill set ``name`` (which must hold the
-  stage-1 policy it was trained on): writes ``<root>/<name>/stage2`` (:func:`write_stage2`) and adds
+  """Ships ``run_dir``'s latest (or ``step``) stage-2 policy into skill set ``name``, which must hold the
+  stage-1 policy it was trained on (checked bitwise: :func:`check_trained_over`; the run may name it by a
+  run directory, e.g. the training run shipped as that stage 1): writes ``<root>/<name>/stage2``
+  (:func:`write_stage2`, its config naming ``pretrained:NAME`` as its stage 1) and adds
   ``"stage2": {"provenance", "evaluation"}`` (an evaluate_gait result without its per-cell grid) to its
-  ``record.json``."""
+  ``record.json``.
+
+  Raises:
+    FileNotFoundError: no shipped stage 1 of skill set ``name``.
+    ValueError: the run was trained over another stage 1.
+  """
   from vqloco import fileio  # noqa: PLC0415
 
   folder = Path(root or paths.pretrained_root()) / name
   record_path = folder / RECORD_FILE
-  if not record_path.is_file():
+  if not record_path.is_file() or not (folder / "stage1" / checkpoint.RUN_CONFIG_FILE).is_file():
     raise FileNotFoundError(f"{folder}: no shipped skill set {name!r} ({RECORD_FILE}); ship its stage 1 first")
-  stage2 = write_stage2(run_dir, folder / "stage2", step=step)
+  check_trained_over(gait.load_gait_policy(run_dir, step), policy_io.load_policy(folder / "stage1"),
+                     str(run_dir))
+  stage2 = write_stage2(run_dir, folder / "stage2", step=step, stage1_run_dir=paths.PRETRAINED_PREFIX + name)
   record = json.loads(record_path.read_text())
   entry: dict[str, Any] = {"provenance": provenance or {}}
   if evaluation is not None:
