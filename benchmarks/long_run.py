@@ -224,10 +224,12 @@ def eval_table(run_dir: Path, step: int) -> str:
   return "\n".join(lines) + "\n"
 
 
-def ship(run_dir: Path, name: str) -> Path:
+def ship(run_dir: Path, name: str, eval_json: Path | None = None) -> Path:
   """Evaluates the newest complete checkpoint under the evaluation protocol (randomized and nominal, 4
   episodes per clip) into ``benchmarks/long_run/eval_<iteration>.json`` and ships it as ``pretrained:<name>``
-  (vqloco.pretrained.ship_stage1) with its provenance and that evaluation."""
+  (vqloco.pretrained.ship_stage1) with its provenance and that evaluation. ``eval_json``: that checkpoint's
+  protocol evaluation made beforehand (``vqloco evaluate-imitation RUN --json``, the defaults), shipped
+  instead of evaluating again (and copied to ``eval_<iteration>.json``)."""
   sys.path.insert(0, str(REPO))
   from vqloco import pretrained  # noqa: PLC0415
   from vqloco.training import evaluate  # noqa: PLC0415
@@ -235,8 +237,18 @@ def ship(run_dir: Path, name: str) -> Path:
   step = _complete_steps(run_dir)[-1]
   extra = json.loads((run_dir / "checkpoints" / f"{step:012d}" / "extra" / "extra.json").read_text())
   t0 = time.time()
-  result = evaluate.evaluate_imitation(run_dir, step=step, json_path=OUT_DIR / f"eval_{step}.json")
-  print(f"evaluated checkpoint {step} in {time.time() - t0:.0f} s")
+  if eval_json is not None:
+    result = json.loads(eval_json.read_text())
+    meta = result.get("meta", {})
+    if (meta.get("step") != step or "randomized" not in result or "nominal" not in result
+        or meta.get("episodes_randomized", 0) < evaluate.DEFAULT_EPISODES):
+      raise SystemExit(f"long_run ship: {eval_json} is not the protocol evaluation (randomized + nominal, >= "
+                       f"{evaluate.DEFAULT_EPISODES} episodes per clip) of checkpoint {step}")
+    if eval_json.resolve() != (OUT_DIR / f"eval_{step}.json").resolve():
+      shutil.copy2(eval_json, OUT_DIR / f"eval_{step}.json")
+  else:
+    result = evaluate.evaluate_imitation(run_dir, step=step, json_path=OUT_DIR / f"eval_{step}.json")
+    print(f"evaluated checkpoint {step} in {time.time() - t0:.0f} s")
   print(evaluate.format_protocol_table(result))
   provenance = {"run": "benchmarks/long_run (python benchmarks/long_run.py start)", "iteration": step,
                 "env_steps": int(extra["env_steps"]), "train_walltime_h": extra["walltime_s"] / 3600,
@@ -261,6 +273,9 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--name", default="max", help="ship: the skill set's name (pretrained:NAME)")
   parser.add_argument("--run-dir", default=str(RUN_DIR))
   parser.add_argument("--state-dir", default=str(STATE_DIR))
+  parser.add_argument("--eval-json", default=None,
+                      help="ship: the newest checkpoint's protocol evaluation made beforehand (evaluate-imitation "
+                           "--json), instead of evaluating again")
   args = parser.parse_args(argv)
   run_dir, state_dir = Path(args.run_dir), Path(args.state_dir)
   if args.action == "start":
@@ -282,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"snapshot of checkpoint {step} -> {state_dir} ({time.time() - t0:.1f} s); newest eval: "
           f"{json.dumps({k: round(v, 3) for k, v in last.items()})}")
   elif args.action == "ship":
-    print(f"shipped -> {ship(run_dir, args.name)}")
+    print(f"shipped -> {ship(run_dir, args.name, Path(args.eval_json) if args.eval_json else None)}")
   elif args.action == "branch":
     pid_file = run_dir.parent / "pid"
     if pid_file.is_file() and Path(f"/proc/{pid_file.read_text().strip()}").exists():
