@@ -122,6 +122,33 @@ def test_sit_targets_can_have_their_own_speed_range(physics):
     ga.TargetConfig(sit_speed_range=(-0.5, 0.2))
 
 
+def test_turn_range_draws_directions_around_the_robots_heading(physics):
+  """``turn_range``: the first target of an episode (reset) and every re-sample (step) lie within the range
+  of the robot's facing direction at the draw; without a heading it is one clear error."""
+  turn = (-0.5, 0.5)
+  env = ga.GaitActivationEnv(ga.GaitActivationEnvConfig(targets=ga.TargetConfig(turn_range=turn)), physics=physics)
+
+  def wrapped(angle):
+    return (np.asarray(angle) + math.pi) % (2 * math.pi) - math.pi
+
+  first = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 16))
+  relative = wrapped(np.asarray(first.targets.direction) - _yaw(first))
+  assert np.all((relative >= turn[0] - 1e-5) & (relative <= turn[1] + 1e-5)) and np.ptp(relative) > 0.5
+  assert np.ptp(_yaw(first)) > 3.0  # the headings themselves stay U(0, 2π)
+  # Every target due at the next step: the re-sample is around the heading after that step.
+  due = first.replace(targets=first.targets.replace(steps_left=jnp.ones_like(first.targets.steps_left)))
+  stepped = jax.jit(jax.vmap(env.step))(due, jnp.zeros((16, 12)))
+  fresh = np.asarray(stepped.done) == 0
+  assert np.all(np.asarray(stepped.metrics["targets/resampled"])[fresh] == 1) and fresh.sum() >= 12
+  relative = wrapped(np.asarray(stepped.targets.direction) - _yaw(stepped))[fresh]
+  assert np.all((relative >= turn[0] - 1e-3) & (relative <= turn[1] + 1e-3))
+  with pytest.raises(ValueError, match="pass heading"):
+    env.sample_targets(jax.random.PRNGKey(0))
+  for bad in ((0.5, -0.5), (-4.0, 0.0), (0.0, 4.0), (0.1,)):
+    with pytest.raises(ValueError, match="turn_range"):
+      ga.TargetConfig(turn_range=bad)
+
+
 def _stand_action(obs: dict, home: jnp.ndarray) -> jnp.ndarray:
   """Δq̇ that makes the PD controller pull towards the home pose: q̇* = (q_home − q) / Δt."""
   q, qd = obs["state"][:, 60:72], obs["state"][:, 72:84]  # the latest proprio state's q, q̇

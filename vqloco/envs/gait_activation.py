@@ -2,7 +2,8 @@
 history and domain randomization, no reference clip; the robot is asked to follow context targets.
 
 Targets (world frame): direction θᵈ ~ U(0, 2π) rad, horizontal speed vᵈ ~ U(0, 3) m/s, height hᵈ drawn from
-{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`; optionally a separate speed range for sits).
+{0.1 m sit, 0.3 m walk/run, 0.5 m jump} (:class:`TargetConfig`; optionally a separate speed range for sits,
+and directions drawn as bounded turns from the robot's facing direction).
 Each target holds for U(1.5, 4) s and is then re-sampled inside the episode, so the policy learns transitions, not only steady states. An
 *external* target (:meth:`GaitActivationEnv.set_targets`, :meth:`GaitActivationEnv.reset_external`) is never
 re-sampled: a stick or scripted command (vqloco.commands) drives it, one [3] command (θᵈ rad, vᵈ m/s, hᵈ m)
@@ -84,6 +85,11 @@ class TargetConfig:
       None = the paper (one speed range for every class). Beyond the paper: with vᵈ ~ U(0, 3) a sit target
       usually pays more for walking on (exp(−|v − vᵈ|) exp(−0.2)) than for sitting (exp(−vᵈ)), so sitting
       is rarely learned; a dog sits still.
+    turn_range: every target's direction is the robot's facing direction at the draw plus U(lo, hi) rad
+      (a commanded turn of bounded size, also while moving, as the stick's corners are), instead of
+      θᵈ ~ ``direction_range`` in the world frame; None = the paper. Beyond the paper: under the uniform
+      world-frame draw the mean commanded turn is 90 deg and the learned policies do not turn (RESULTS E23,
+      E27: the square's heading error 55-75 deg).
   """
 
   direction_range: tuple[float, float] = (0.0, 2.0 * math.pi)
@@ -93,17 +99,23 @@ class TargetConfig:
   resample_interval_s: tuple[float, float] = (1.5, 4.0)
   random_initial_heading: bool = True
   sit_speed_range: tuple[float, float] | None = None
+  turn_range: tuple[float, float] | None = None
 
   def __post_init__(self):
     ranges = [("direction_range", -math.inf), ("speed_range", 0.0), ("resample_interval_s", 1e-9)]
     if self.sit_speed_range is not None:
       ranges.append(("sit_speed_range", 0.0))
+    if self.turn_range is not None:
+      ranges.append(("turn_range", -math.pi))
     for name, low in ranges:
       if len(getattr(self, name)) != 2:
         raise ValueError(f"TargetConfig.{name} must be (lo, hi), got {getattr(self, name)}")
       lo, hi = getattr(self, name)
       if not low <= lo <= hi:
         raise ValueError(f"TargetConfig.{name} must be (lo, hi) with {low} <= lo <= hi, got {(lo, hi)}")
+    if self.turn_range is not None and self.turn_range[1] > math.pi:
+      raise ValueError(
+          f"TargetConfig.turn_range must be (lo, hi) with -pi <= lo <= hi <= pi rad, got {self.turn_range}")
     probs = np.asarray(self.height_probabilities, dtype=np.float64)
     if len(probs) != len(self.heights) or len(probs) == 0 or np.any(probs < 0) or abs(probs.sum() - 1) > 1e-6:
       raise ValueError(
@@ -299,9 +311,16 @@ class GaitActivationEnv(base.RobotEnv):
 
   # ----------------------------------------------------------------------------------------- targets
 
-  def sample_targets(self, key: jax.Array) -> Targets:
-    """Fresh training targets (:class:`TargetConfig`) with a random hold time."""
+  def sample_targets(self, key: jax.Array, heading: jnp.ndarray | None = None) -> Targets:
+    """Fresh training targets (:class:`TargetConfig`) with a random hold time; ``heading`` [] (rad) is the
+    robot's facing direction, which ``turn_range`` draws the direction around (required then).
+
+    Raises:
+      ValueError: ``turn_range`` is set and no ``heading`` is given.
+    """
     cfg = self._config.targets
+    if cfg.turn_range is not None and heading is None:
+      raise ValueError("TargetConfig.turn_range draws directions around the robot's heading; pass heading")
     key_dir, key_speed, key_height, key_hold = jax.random.split(key, 4)
     height_id = jax.random.choice(key_height, len(cfg.heights), p=jnp.asarray(cfg.height_probabilities))
     (dir_lo, dir_hi), (speed_lo, speed_hi) = cfg.direction_range, cfg.speed_range
@@ -309,8 +328,13 @@ class GaitActivationEnv(base.RobotEnv):
       sit = jnp.asarray(cfg.heights)[height_id] < self._config.termination.sit_height_threshold
       speed_lo = jnp.where(sit, cfg.sit_speed_range[0], speed_lo)
       speed_hi = jnp.where(sit, cfg.sit_speed_range[1], speed_hi)
+    if cfg.turn_range is None:
+      direction = jax.random.uniform(key_dir, (), minval=dir_lo, maxval=dir_hi)
+    else:
+      turn = jax.random.uniform(key_dir, (), minval=cfg.turn_range[0], maxval=cfg.turn_range[1])
+      direction = jnp.mod(jnp.asarray(heading, jnp.float32) + turn, 2.0 * math.pi)
     return Targets(
-        direction=jax.random.uniform(key_dir, (), minval=dir_lo, maxval=dir_hi),
+        direction=direction,
         speed=jax.random.uniform(key_speed, (), minval=speed_lo, maxval=speed_hi),
         height=jnp.asarray(cfg.heights, jnp.float32)[height_id],
         steps_left=jax.random.randint(key_hold, (), self._interval_steps[0], self._interval_steps[1] + 1),
@@ -339,11 +363,14 @@ class GaitActivationEnv(base.RobotEnv):
     obs = self._observe(data, targets, history, state.action_history, state.domain)
     return state.replace(targets=targets, obs=obs, final_obs=obs)
 
-  def _update_targets(self, targets: Targets, key: jax.Array) -> tuple[Targets, jnp.ndarray]:
-    """Counts the hold time down and re-samples due, non-external targets; returns (targets, resampled)."""
+  def _update_targets(
+      self, targets: Targets, key: jax.Array, heading: jnp.ndarray
+  ) -> tuple[Targets, jnp.ndarray]:
+    """Counts the hold time down and re-samples due, non-external targets (around the robot's ``heading``
+    [] rad under ``turn_range``); returns (targets, resampled)."""
     counted = targets.replace(steps_left=targets.steps_left - jnp.where(targets.external, 0, 1))
     due = (counted.steps_left <= 0) & ~targets.external
-    return _select(due, self.sample_targets(key), counted), due
+    return _select(due, self.sample_targets(key, heading), counted), due
 
   def _target_clock(self, targets: Targets) -> jnp.ndarray:
     """[] time left until the next re-sample / the longest hold, in [0, 1] (1 under external targets)."""
@@ -433,7 +460,8 @@ class GaitActivationEnv(base.RobotEnv):
   def reset(self, rng: jax.Array) -> GaitActivationState:
     """A first episode with training targets for one env (vmap over keys for a batch)."""
     key_targets, key_yaw, key_episode = jax.random.split(rng, 3)
-    return self._new_episode(key_episode, self.sample_targets(key_targets), self._random_yaw(key_yaw))
+    yaw = self._random_yaw(key_yaw)
+    return self._new_episode(key_episode, self.sample_targets(key_targets, yaw), yaw)
 
   def reset_external(
       self, rng: jax.Array, command: jnp.ndarray, heading: jnp.ndarray | None = None
@@ -475,7 +503,8 @@ class GaitActivationEnv(base.RobotEnv):
     terminated = jnp.any(jnp.stack(list(flags.values())))
     truncated = (episode.length >= self._config.max_episode_steps) & ~terminated
     done = terminated | truncated
-    targets, resampled = self._update_targets(state.targets, key_targets)
+    r = self._robot.root_qpos_adr
+    targets, resampled = self._update_targets(state.targets, key_targets, kin.yaw_of_quat(data.qpos[r + 3 : r + 7]))
     action_history = observations.push_history(state.action_history, action)
     proprio = observations.push_history(
         state.proprio_history, observations.proprio_from_state(self._robot, data.qpos, data.qvel)
@@ -502,7 +531,8 @@ class GaitActivationEnv(base.RobotEnv):
     """The fresh episode of a done env: new training targets and a random heading, or, under external
     targets, the same command facing its direction."""
     key_targets, key_yaw, key_episode = jax.random.split(key, 3)
-    sampled = self.sample_targets(key_targets)
+    random_yaw = self._random_yaw(key_yaw)
+    sampled = self.sample_targets(key_targets, random_yaw)
     new_targets = _select(targets.external, targets, sampled)
-    yaw = jnp.where(targets.external, targets.direction, self._random_yaw(key_yaw))
+    yaw = jnp.where(targets.external, targets.direction, random_yaw)
     return self._new_episode(key_episode, new_targets, yaw)
