@@ -45,6 +45,9 @@ OUT_DIR = REPO / "benchmarks" / "long_run"
 # randomized over 2 seeds; the 1e-4 floor held the KL at 0.35 against its 0.1 target).
 RECIPE = ["--config", "stage1_cpu", "--set", "env.randomization.friction_power=1", "--set", "checkpoint_every=100",
           "--set", "ppo.min_learning_rate=1e-5"]
+# What the run trained under before the current RECIPE (its branches), for a shipped checkpoint's provenance.
+RECIPE_HISTORY = ("iterations 1-5205 without the learning-rate floor (ppo.min_learning_rate 1e-4, the config's); "
+                  "branched at 5205 onto the RECIPE (RESULTS.md L1, E24)")
 BEFORE_METRICS = "metrics_before.csv"  # a branched run's earlier part (see the module docstring)
 CLIPS = ["builtin", "MAX_CLIPS"]  # MAX_CLIPS: the shared data's lifelike_max_motions folder
 EVAL = ["--eval-every", "400", "--eval-randomized-episodes", "4"]
@@ -253,7 +256,7 @@ def ship(run_dir: Path, name: str, eval_json: Path | None = None) -> Path:
   provenance = {"run": "benchmarks/long_run (python benchmarks/long_run.py start)", "iteration": step,
                 "env_steps": int(extra["env_steps"]), "train_walltime_h": extra["walltime_s"] / 3600,
                 "cpu_hours_2core_host": 2 * extra["walltime_s"] / 3600,
-                "shipped": time.strftime("%Y-%m-%d"), "recipe": " ".join(RECIPE)}
+                "shipped": time.strftime("%Y-%m-%d"), "recipe": " ".join(RECIPE), "recipe_history": RECIPE_HISTORY}
   return pretrained.ship_stage1(run_dir, name, step=step, provenance=provenance, evaluation=result)
 
 

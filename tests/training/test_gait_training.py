@@ -106,6 +106,13 @@ def test_policy_only_stage2_directory_loads_the_same_policy_and_ships(runs, tmp_
   with pytest.raises(ValueError, match=r"frozen stage-1 decoder .* is not that of the stage 1 it would ship with"):
     pretrained.ship_stage2(a, "toy", root=tmp_path)
   assert gait.load_gait_policy(folder).step == 4
+  # Shipping a stage 1 keeps a stage 2 trained over it and removes one that was not (with its export).
+  assert not pretrained.drop_stale_stage2(tmp_path / "toy", policy_io.load_policy(helpers.stage1_run()))
+  assert (folder / "config.json").is_file()
+  (tmp_path / "toy" / "export_stage2").mkdir()
+  assert pretrained.drop_stale_stage2(tmp_path / "toy", other)
+  assert not folder.exists() and not (tmp_path / "toy" / "export_stage2").exists()
+  assert not pretrained.drop_stale_stage2(tmp_path / "toy", other)  # nothing left to drop
 
 
 def test_gait_run_directory_is_self_describing(runs):

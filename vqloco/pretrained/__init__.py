@@ -161,6 +161,23 @@ def check_trained_over(policy: Any, stage1: policy_io.LoadedPolicy, where: str) 
         f"train it with --stage1 over that stage 1")
 
 
+def drop_stale_stage2(folder: str | os.PathLike, stage1: policy_io.LoadedPolicy) -> bool:
+  """Removes skill-set ``folder``'s shipped stage 2 (``stage2/`` and ``export_stage2/``) when it was not
+  trained over ``stage1`` (:func:`check_trained_over`): it would drive a decoder it was not trained with.
+  Returns whether it removed one."""
+  folder = Path(folder)
+  stage2_dir = folder / "stage2"
+  if not (stage2_dir / checkpoint.RUN_CONFIG_FILE).is_file():
+    return False
+  try:
+    check_trained_over(gait.load_gait_policy(stage2_dir), stage1, str(stage2_dir))
+    return False
+  except ValueError:
+    for stale in (stage2_dir, folder / "export_stage2"):
+      shutil.rmtree(stale, ignore_errors=True)
+    return True
+
+
 def ship_stage2(
     run_dir: str | os.PathLike, name: str, *, step: int | None = None, provenance: dict[str, Any] | None = None,
     evaluation: dict[str, Any] | None = None, root: str | os.PathLike | None = None,
@@ -220,9 +237,12 @@ def ship_stage1(
   """Ships ``run_dir``'s latest (or ``step``) stage-1 policy as skill set ``name``: writes
   ``<root>/<name>/stage1`` (:func:`write_stage1`; root: the package's ``vqloco/pretrained``) and its
   ``record.json`` with ``provenance``, the protocol ``evaluation`` (an evaluate_imitation result; its
-  ``randomized`` / ``nominal`` blocks and per-clip numbers are kept) and :func:`check_evaluation`."""
+  ``randomized`` / ``nominal`` blocks and per-clip numbers are kept) and :func:`check_evaluation`. A shipped
+  stage 2 that was not trained over the new stage 1 is removed with its ``record.json`` entry
+  (:func:`drop_stale_stage2`): ship one trained over it (:func:`ship_stage2`)."""
   folder = Path(root or paths.pretrained_root()) / name
   stage1 = write_stage1(run_dir, folder / "stage1", step=step)
+  drop_stale_stage2(folder, policy_io.load_policy(stage1))
   record: dict[str, Any] = {"name": name, "provenance": provenance or {},
                             "check": {"episodes": CHECK_EPISODES, "seed": 0, "clips": check_evaluation(stage1)}}
   if evaluation is not None:
