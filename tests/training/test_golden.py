@@ -14,8 +14,9 @@ learners' and the discriminator's parameters and statistics and the demo pairs. 
 per pytest process and shared with the other stage-2 tests, so the check costs nothing extra.
 
 Measured on the 2-core x86-64 dev machine (XLA:CPU), the refactored code reproduces both files bitwise; the
-tests allow 1e-6 relative (1e-7 absolute) so that another CPU's last-bit differences (other SIMD widths
-change float summation order) do not fail them. Re-record (``python tests/training/test_golden.py``) only
+toy runs are compared to 1e-6 relative (1e-7 absolute) so that another CPU's last-bit differences (other SIMD
+widths change float summation order) do not fail them, the MJX runs to 1e-2 of each array's largest magnitude
+(``MJX_SCALE_TOL``: contact physics amplify those differences, measured on a second host). Re-record (``python tests/training/test_golden.py``) only
 for an intended change of behaviour.
 """
 
@@ -41,6 +42,12 @@ DATA = Path(__file__).resolve().parent / "data"
 TOY_FILE, MJX_FILE = DATA / "golden_toy.npz", DATA / "golden_mjx.npz"
 ITERATIONS = 3
 RTOL, ATOL = 1e-6, 1e-7
+# The MJX runs on another x86-64 host (2026-12-21, a fresh machine): contact physics amplify last-bit
+# differences, so after 2 stage-1 and 4 stage-2 iterations 14 of 63 arrays stayed bitwise and the others moved by
+# at most 3e-3 of their array's largest magnitude (the stage-2 encoder's first kernel: 4.4e-4 of 0.159), up to 4 %
+# elementwise on near-zero entries. Those arrays are compared to 1e-2 of their largest magnitude; integer arrays
+# (codes, clip ids, gait classes, the iteration) exactly. A behaviour change moves them by O(1) of it.
+MJX_SCALE_TOL = 1e-2
 KEPT = ("params", "normalizer", "ema", "iteration", "metrics")  # opt state and env states follow from these
 
 
@@ -124,14 +131,25 @@ def mjx_runs() -> dict[str, np.ndarray]:
   return out
 
 
-def _assert_matches(reference_file: Path, values: dict[str, np.ndarray], prefix: str = "") -> None:
+def _assert_matches(
+    reference_file: Path, values: dict[str, np.ndarray], prefix: str = "", scale_tol: float | None = None
+) -> None:
+  """Every array of ``reference_file`` under ``prefix`` equals ``values``'s to RTOL / ATOL, or, with
+  ``scale_tol``, floats to ``scale_tol`` of the array's largest magnitude (integers exactly)."""
   reference = np.load(reference_file)
   names = [k for k in reference.files if k.startswith(prefix)]
   assert names and set(names) == {k for k in values if k.startswith(prefix)}
   exact = 0
   for name in names:
-    np.testing.assert_allclose(values[name], reference[name], rtol=RTOL, atol=ATOL, err_msg=name)
-    exact += int(np.array_equal(values[name], reference[name]))
+    ref = reference[name]
+    if scale_tol is None:
+      np.testing.assert_allclose(values[name], ref, rtol=RTOL, atol=ATOL, err_msg=name)
+    elif np.issubdtype(ref.dtype, np.floating):
+      scale = float(np.abs(ref).max()) if ref.size else 0.0
+      np.testing.assert_allclose(values[name], ref, rtol=0, atol=scale_tol * scale + ATOL, err_msg=name)
+    else:
+      np.testing.assert_array_equal(values[name], ref, err_msg=name)
+    exact += int(np.array_equal(values[name], ref))
   print(f"{reference_file.name} {prefix or 'all'}: {len(names)} arrays match, {exact} bitwise")
 
 
@@ -149,7 +167,7 @@ def test_mjx_runs_reproduce_the_golden_values():
   helpers' tiny MJX runs (real env, CLI path) equal the pre-refactor code's."""
   values = mjx_runs()
   assert int(values["gait/['iteration']"]) == helpers.GAIT_ITERATIONS
-  _assert_matches(MJX_FILE, values)
+  _assert_matches(MJX_FILE, values, scale_tol=MJX_SCALE_TOL)
 
 
 if __name__ == "__main__":  # re-record the references with the current code
