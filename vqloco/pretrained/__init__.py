@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 
 from vqloco import paths
 from vqloco.training import checkpoint, gait, policy_io
@@ -145,16 +146,17 @@ def write_stage2(
   return _write_policy_only(Path(out_dir), write)
 
 
-def check_trained_over(policy: Any, stage1: policy_io.LoadedPolicy, where: str) -> None:
-  """Raises ValueError unless stage-2 ``policy``'s frozen decoder (codebook, decoder, log-std, proprio
-  statistics) is bitwise ``stage1``'s: the stage-2 run was trained over that stage-1 policy."""
-  import numpy as np  # noqa: PLC0415
-
-  expected = gait.frozen_from_policy(stage1)
-  ours, theirs = jax.tree.leaves(policy.frozen), jax.tree.leaves(expected)
-  same = len(ours) == len(theirs) and all(
+def trained_over(policy: Any, stage1: policy_io.LoadedPolicy) -> bool:
+  """Whether stage-2 ``policy``'s frozen decoder (codebook, decoder, log-std, proprio statistics) is bitwise
+  ``stage1``'s: the stage-2 run was trained over that stage-1 policy."""
+  ours, theirs = jax.tree.leaves(policy.frozen), jax.tree.leaves(gait.frozen_from_policy(stage1))
+  return len(ours) == len(theirs) and all(
       np.shape(x) == np.shape(y) and np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(ours, theirs))
-  if not same:
+
+
+def check_trained_over(policy: Any, stage1: policy_io.LoadedPolicy, where: str) -> None:
+  """Raises ValueError unless :func:`trained_over` (``where`` names the stage-2 run in the message)."""
+  if not trained_over(policy, stage1):
     raise ValueError(
         f"{where}: its frozen stage-1 decoder (stage 1 {policy.run.stage1['run_dir']!r}, step "
         f"{policy.run.stage1['step']}) is not that of the stage 1 it would ship with (step {stage1.step}); "
@@ -163,19 +165,17 @@ def check_trained_over(policy: Any, stage1: policy_io.LoadedPolicy, where: str) 
 
 def drop_stale_stage2(folder: str | os.PathLike, stage1: policy_io.LoadedPolicy) -> bool:
   """Removes skill-set ``folder``'s shipped stage 2 (``stage2/`` and ``export_stage2/``) when it was not
-  trained over ``stage1`` (:func:`check_trained_over`): it would drive a decoder it was not trained with.
+  trained over ``stage1`` (:func:`trained_over`): it would drive a decoder it was not trained with.
   Returns whether it removed one."""
   folder = Path(folder)
   stage2_dir = folder / "stage2"
   if not (stage2_dir / checkpoint.RUN_CONFIG_FILE).is_file():
     return False
-  try:
-    check_trained_over(gait.load_gait_policy(stage2_dir), stage1, str(stage2_dir))
+  if trained_over(gait.load_gait_policy(stage2_dir), stage1):
     return False
-  except ValueError:
-    for stale in (stage2_dir, folder / "export_stage2"):
-      shutil.rmtree(stale, ignore_errors=True)
-    return True
+  for stale in (stage2_dir, folder / "export_stage2"):
+    shutil.rmtree(stale, ignore_errors=True)
+  return True
 
 
 def ship_stage2(
