@@ -43,14 +43,19 @@ OUT_DIR = REPO / "benchmarks" / "long_run"
 # The recipe: the bundled CPU config with the paper's uniform friction draw (the evaluation protocol's), and
 # from iteration 5200 on a learning-rate floor of 1e-5 (A/B E24 in RESULTS.md: window means 0.363 vs 0.342
 # randomized over 2 seeds; the 1e-4 floor held the KL at 0.35 against its 0.1 target).
+# From iteration 14307 on 512 envs per iteration instead of 128 (16,384 samples; A/B E30: window means 0.452 vs
+# 0.446 at equal env steps and wall clock, 2 seeds each, the seeds' ranges apart).
 RECIPE = ["--config", "stage1_cpu", "--set", "env.randomization.friction_power=1", "--set", "checkpoint_every=100",
-          "--set", "ppo.min_learning_rate=1e-5"]
+          "--set", "ppo.min_learning_rate=1e-5", "--set", "ppo.num_envs=512"]
 # What the run trained under before the current RECIPE (its branches), for a shipped checkpoint's provenance.
 RECIPE_HISTORY = ("iterations 1-5205 without the learning-rate floor (ppo.min_learning_rate 1e-4, the config's); "
-                  "branched at 5205 onto the RECIPE (RESULTS.md L1, E24)")
+                  "branched at 5205 onto the floor 1e-5 (RESULTS.md L1, E24); iterations 5206-14307 with 128 envs "
+                  "(the config's ppo.num_envs); branched at 14307 onto 512 envs (E30)")
 BEFORE_METRICS = "metrics_before.csv"  # a branched run's earlier part (see the module docstring)
 CLIPS = ["builtin", "MAX_CLIPS"]  # MAX_CLIPS: the shared data's lifelike_max_motions folder
-EVAL = ["--eval-every", "400", "--eval-randomized-episodes", "4"]
+# An evaluation every 100 iterations = 1.64 M env steps at 512 envs (every 400 at 128 envs before E30).
+EVAL = ["--eval-every", "100", "--eval-randomized-episodes", "4"]
+STATUS_WINDOW = 250  # iterations per window mean in ``status`` (4.1 M env steps at 512 envs)
 CPU_DEVICES = os.environ.get("LONG_RUN_CPU_DEVICES", "2")
 GAITS = ("stand", "walk", "run", "jump", "sit")
 
@@ -85,6 +90,29 @@ def _launch(run_dir: Path, resume: bool, init_from: Path | None = None) -> None:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
   (run_dir.parent / "pid").write_text(f"{proc.pid}\n")
   print(f"started pid {proc.pid}: {' '.join(cmd)}\nlog: {log}")
+
+
+def concat_metrics(parts: list[Path], out: Path) -> int:
+  """Writes the rows of the metrics CSVs ``parts`` (missing ones skipped), in order, as one CSV ``out`` whose
+  header is the union of theirs (``step`` first; empty cells where a part had no such column), so a run
+  branched twice keeps every earlier part in ``metrics_before.csv``. Returns the number of rows."""
+  header, rows = ["step"], []
+  for part in parts:
+    if not part.is_file():
+      continue
+    with open(part, newline="") as f:
+      reader = csv.DictReader(f)
+      if not reader.fieldnames or reader.fieldnames[0] != "step":
+        raise SystemExit(f"long_run: {part}: expected a metrics CSV whose first column is 'step'")
+      header += [k for k in reader.fieldnames if k not in header]
+      rows += list(reader)
+  tmp = out.with_name(out.name + ".tmp")
+  with open(tmp, "w", newline="") as f:
+    writer = csv.DictWriter(f, fieldnames=header, restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+  tmp.replace(out)
+  return len(rows)
 
 
 def _complete_steps(run_dir: Path) -> list[int]:
@@ -266,7 +294,7 @@ def status(run_dir: Path) -> None:
   print(f"iteration {int(m['step'][i])}, {m['train/env_steps'][i] / 1e6:.1f} M env steps, "
         f"{m['train/walltime_s'][i] / 3600:.2f} h training, {np.nanmedian(m['train/env_steps_per_s'][-200:]):.0f} "
         f"env steps/s (median of the last 200)")
-  for row in window_means(run_dir, 1000)[-6:]:
+  for row in window_means(run_dir, STATUS_WINDOW)[-6:]:
     print("  ", row)
 
 
@@ -310,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     old = run_dir.with_name(f"{run_dir.name}_until_{step}")
     run_dir.rename(old)
     run_dir.mkdir()
-    shutil.copy2(old / "metrics.csv", run_dir / BEFORE_METRICS)
+    concat_metrics([old / BEFORE_METRICS, old / "metrics.csv"], run_dir / BEFORE_METRICS)
     _launch(run_dir, resume=False, init_from=old)
   elif args.action == "curves":
     print(curves(run_dir, OUT_DIR))

@@ -49,7 +49,8 @@ def test_the_long_run_snapshot_restores_as_a_typed_train_state_and_would_resume(
   step = checkpoint.latest_step(run_dir)
   state = policy_io.load_training_state(run_dir)
   assert isinstance(state, imitation_ppo.TrainState) and int(state.iteration) == step
-  assert state.env_state.obs["state"].shape == (128, 210)
+  num_envs = json.loads((run_dir / "config.json").read_text())["train"]["ppo"]["num_envs"]
+  assert state.env_state.obs["state"].shape == (num_envs, 210)
   untyped, _ = checkpoint.load_checkpoint(run_dir)
   np.testing.assert_array_equal(np.asarray(state.learner.params["codebook"]),
                                 np.asarray(untyped["learner"]["params"]["codebook"]))

@@ -1,0 +1,54 @@
+"""benchmarks/long_run.py: a branch keeps every earlier part's metrics (``concat_metrics``), and the recipe's
+training command carries the recipe."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from vqloco.training import metrics_log
+
+LONG_RUN_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "long_run.py"
+
+
+@pytest.fixture(scope="module")
+def long_run():
+  spec = importlib.util.spec_from_file_location("long_run_benchmark", LONG_RUN_PATH)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+def _write(path: Path, header: list[str], rows: list[list]) -> Path:
+  with open(path, "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(header)
+    w.writerows(rows)
+  return path
+
+
+def test_a_second_branch_keeps_the_first_parts_metrics_with_the_union_of_columns(long_run, tmp_path):
+  first = _write(tmp_path / "metrics_before.csv", ["step", "train/a"], [[1, 0.5], [2, 0.25]])
+  second = _write(tmp_path / "metrics.csv", ["step", "train/b", "train/a"], [[3, 7.0, 0.125]])
+  out = tmp_path / "out.csv"
+  assert long_run.concat_metrics([first, second, tmp_path / "missing.csv"], out) == 3
+  m = metrics_log.read_metrics(out)
+  assert m["step"].tolist() == [1, 2, 3]
+  assert m["train/a"].tolist() == [0.5, 0.25, 0.125]
+  assert m["train/b"][2] == 7.0 and all(v != v for v in m["train/b"][:2])  # NaN where the part had no column
+
+
+def test_a_metrics_file_without_a_step_column_is_named_in_the_error(long_run, tmp_path):
+  bad = _write(tmp_path / "bad.csv", ["iteration", "x"], [[1, 2]])
+  with pytest.raises(SystemExit, match="bad.csv.*'step'"):
+    long_run.concat_metrics([bad], tmp_path / "out.csv")
+
+
+def test_the_branch_command_carries_the_recipe_and_the_evaluation_protocol(long_run, tmp_path):
+  cmd = long_run._train_command(tmp_path / "run", resume=False, init_from=tmp_path / "old")
+  assert cmd[cmd.index("--init-from") + 1] == str(tmp_path / "old")
+  assert "ppo.num_envs=512" in cmd and "ppo.min_learning_rate=1e-5" in cmd
+  assert cmd[cmd.index("--eval-randomized-episodes") + 1] == "4"  # the protocol's >= 4 episodes per clip
