@@ -130,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
   episodes = args.episodes or (4 if args.stage == 1 else 2)
   source, out, runs = Path(args.init_from), Path(args.out), Path(args.runs_dir) / Path(args.out).name
   arms = dict(parse_arm(a) for a in args.arm)
-  jobs = [(name, seed, runs / f"{name}_s{seed}") for name in arms for seed in args.seeds]
+  # Seed-major order: an A/B stopped part-way has whole seeds of every arm, not every seed of the first arms.
+  jobs = [(name, seed, runs / f"{name}_s{seed}") for seed in args.seeds for name in arms]
   pending, active, t0 = list(jobs), [], time.time()
   while pending or active:
     while pending and len(active) < args.parallel:
