@@ -158,10 +158,22 @@ def _copy_metrics_up_to(src: Path, dst: Path, step: int) -> None:
 
 
 def _read(run_dir: Path) -> dict[str, np.ndarray]:
+  """The whole run's metrics: a branched run's earlier parts (``metrics_before.csv``, the rows before the
+  branch's first step) followed by its own ``metrics.csv``; NaN where a part did not log a key."""
   sys.path.insert(0, str(REPO))
   from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
 
-  return logging_lib.read_metrics(run_dir)
+  m = logging_lib.read_metrics(run_dir)
+  if not (run_dir / BEFORE_METRICS).is_file():
+    return m
+  b = logging_lib.read_metrics(run_dir / BEFORE_METRICS)
+  keep = b["step"] < (m["step"].min() if len(m["step"]) else np.inf)
+  n_before, n = int(keep.sum()), len(m["step"])
+  out = {"step": np.concatenate([b["step"][keep], m["step"]])}
+  for k in (set(b) | set(m)) - {"step"}:
+    out[k] = np.concatenate([b[k][keep] if k in b else np.full(n_before, np.nan),
+                             m[k] if k in m else np.full(n, np.nan)])
+  return out
 
 
 def curves(run_dir: Path, out_dir: Path) -> dict[str, float]:
@@ -226,8 +238,9 @@ def window_means(run_dir: Path, window_iterations: int) -> list[dict[str, float]
         row = {"block": prefix, "iterations": f"{lo + 1}-{lo + window_iterations}", "evals": int(sel.sum())}
         for g in ("",) + tuple(f"_{x}" for x in GAITS):
           key = f"{prefix}/normalized_return{g}"
-          if key in m:
-            row[g.strip("_") or "all"] = float(np.nanmean(m[key][ok][sel]))
+          vals = m[key][ok][sel] if key in m else np.array([])
+          if np.isfinite(vals).any():  # a gait class an earlier part did not evaluate has no entry
+            row[g.strip("_") or "all"] = float(np.nanmean(vals))
         out.append(row)
   return out
 

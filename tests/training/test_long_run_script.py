@@ -52,3 +52,17 @@ def test_the_branch_command_carries_the_recipe_and_the_evaluation_protocol(long_
   assert cmd[cmd.index("--init-from") + 1] == str(tmp_path / "old")
   assert "ppo.num_envs=512" in cmd and "ppo.min_learning_rate=1e-5" in cmd
   assert cmd[cmd.index("--eval-randomized-episodes") + 1] == "4"  # the protocol's >= 4 episodes per clip
+
+
+def test_the_curves_and_window_means_cover_the_earlier_parts_of_a_branched_run(long_run, tmp_path):
+  """``_read`` puts ``metrics_before.csv`` (its rows before the branch) in front of the branch's own metrics."""
+  header = ["step", "train/env_steps", "eval_randomized/normalized_return"]
+  _write(tmp_path / "metrics_before.csv", header, [[1, 10, 0.1], [2, 20, ""], [3, 30, 0.3]])
+  _write(tmp_path / "metrics.csv", header[:2] + ["train/new"], [[3, 31, 1.0], [4, 40, 2.0]])
+  m = long_run._read(tmp_path)
+  assert m["step"].tolist() == [1, 2, 3, 4]  # the branch's own step 3 wins over the earlier part's
+  assert m["train/env_steps"].tolist() == [10, 20, 31, 40]
+  ev = m["eval_randomized/normalized_return"]
+  assert ev[0] == 0.1 and all(v != v for v in ev[1:])
+  rows = long_run.window_means(tmp_path, 2)
+  assert [(r["iterations"], r["all"]) for r in rows] == [("1-2", 0.1)]
