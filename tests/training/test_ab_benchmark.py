@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.training import benchmark_scripts
 from tests.training import gait_helpers as helpers
 from vqloco.training import metrics_log
-
-AB_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "ab.py"
 
 
 @pytest.fixture(scope="module")
 def ab():
-  spec = importlib.util.spec_from_file_location("ab_benchmark", AB_PATH)
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module
+  return benchmark_scripts.load("ab")
 
 
 def test_arms_split_on_top_level_commas_only(ab):

@@ -4,22 +4,17 @@ training command carries the recipe."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import pytest
 
+from tests.training import benchmark_scripts
 from vqloco.training import metrics_log
-
-LONG_RUN_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "long_run.py"
 
 
 @pytest.fixture(scope="module")
 def long_run():
-  spec = importlib.util.spec_from_file_location("long_run_benchmark", LONG_RUN_PATH)
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module
+  return benchmark_scripts.load("long_run")
 
 
 def _write(path: Path, header: list[str], rows: list[list]) -> Path:
