@@ -513,3 +513,31 @@ def test_obstacles_end_episodes_only_near_their_apex(env, time, expected):
   flags = env.compute_tracking(data, ref, env.active_obstacles(clip, t), env.reference_ground_heights(clip, t))[1]
   assert bool(flags["obstacle"]) == expected
   assert bool(env.obstacles_at(clip, t).valid[0])  # the obstacle itself is always placed
+
+
+def test_start_time_bins_record_where_each_episode_started(env):
+  """With ``sampler.start_bins`` = 4, an episode that ends is tallied in the bin of its start time, and the
+  update gives each (clip, bin) the mean R̄ of the episodes that started there."""
+  config = dataclasses.replace(env.config, sampler=dataclasses.replace(env.config.sampler, start_bins=4))
+  binned = imitation.ImitationEnv(env.library, config)
+  n = 16
+  first = jax.jit(jax.vmap(binned.reset))(jax.random.split(jax.random.PRNGKey(3), n))
+  assert first.sampler.bin_return.shape == (n, 3, 4) and first.tally.bin_count.shape == (n, 3, 4)
+  data = first.pipeline_state
+  moved = first.replace(pipeline_state=data.replace(qpos=data.qpos.at[:, 0].add(1.5)))
+  failed = jax.jit(jax.vmap(binned.step))(moved, jnp.zeros((n, 12)))
+  assert np.all(np.asarray(failed.done) == 1.0)
+  lib = binned.library
+  clip, start = np.asarray(first.clip_id), np.asarray(first.clip_time)
+  span = np.where(np.asarray(lib.loop)[clip], np.asarray(lib.duration)[clip],
+                  np.maximum(np.asarray(lib.duration)[clip] - binned.dt, 0.0))
+  bins = np.minimum((start / span * 4).astype(int), 3)
+  expected = np.zeros((3, 4))
+  np.add.at(expected, (clip, bins), 1.0)
+  np.testing.assert_array_equal(np.asarray(failed.tally.bin_count).sum(axis=0), expected)
+  updated = jax.jit(binned.update_sampler)(failed)
+  ret = np.asarray(failed.metrics["episode/normalized_return"])
+  for c, b in zip(*np.nonzero(expected)):
+    np.testing.assert_allclose(updated.sampler.bin_return[0, c, b], ret[(clip == c) & (bins == b)].mean(),
+                               rtol=1e-5)
+  assert np.all(np.asarray(updated.sampler.bin_return)[0][expected == 0] == 0.0)

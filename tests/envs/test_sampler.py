@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import vqloco  # noqa: F401
 import jax
 import jax.numpy as jnp
@@ -111,3 +113,75 @@ def test_bad_config_raises():
     sampler_lib.SamplerConfig(mode="greedy")
   with pytest.raises(ValueError, match="clip_weights"):
     sampler_lib.make_sampler_state(jnp.zeros(3))
+
+
+# ------------------------------------------------------------------------------------ start-time bins
+
+
+def test_start_bins_is_checked():
+  for bad in (0, 65, 2.0, True):
+    with pytest.raises(ValueError, match="start_bins"):
+      sampler_lib.SamplerConfig(start_bins=bad)
+
+
+def test_one_start_bin_keeps_the_state_of_older_checkpoints():
+  """With one bin the sampler state and tally have exactly the leaves they had before bins existed."""
+  state, tally = sampler_lib.make_sampler_state(jnp.ones(3)), sampler_lib.make_tally(3)
+  assert type(state) is sampler_lib.SamplerState and type(tally) is sampler_lib.EpisodeTally
+  assert not sampler_lib.has_bins(state) and not sampler_lib.has_bins(tally)
+  assert [f.name for f in dataclasses.fields(state)] == ["normalized_return", "mean_reward", "episodes",
+                                                         "clip_weights"]
+  assert [f.name for f in dataclasses.fields(tally)] == ["normalized_return", "mean_reward", "count"]
+  binned = sampler_lib.make_sampler_state(jnp.ones(3), start_bins=5)
+  assert sampler_lib.has_bins(binned) and binned.bin_return.shape == (3, 5) and len(jax.tree.leaves(binned)) == 6
+  assert sampler_lib.has_bins(sampler_lib.make_tally(3, 5))
+
+
+def test_start_bin_of_a_time():
+  span = jnp.asarray(10.0)
+  bins = sampler_lib.start_bin(jnp.asarray([0.0, 2.49, 2.5, 9.99, 10.0, -1e-5]), span, 4)
+  np.testing.assert_array_equal(np.asarray(bins), [0, 0, 1, 3, 3, 0])
+  np.testing.assert_allclose(sampler_lib.start_span(jnp.asarray(3.0), jnp.asarray(False), 0.1), 2.9)
+  np.testing.assert_allclose(sampler_lib.start_span(jnp.asarray(3.0), jnp.asarray(True), 0.1), 3.0)
+
+
+def test_binned_tally_and_update():
+  config = sampler_lib.SamplerConfig(smoothing=0.5, start_bins=3)
+  tally = sampler_lib.make_tally(2, 3)
+  tally = sampler_lib.record_episode(tally, 1, 0.4, 0.5, jnp.array(True), jnp.asarray(2))
+  tally = sampler_lib.record_episode(tally, 1, 0.8, 0.9, jnp.array(True), jnp.asarray(2))
+  tally = sampler_lib.record_episode(tally, 1, 0.1, 0.2, jnp.array(True), jnp.asarray(0))
+  tally = sampler_lib.record_episode(tally, 0, 0.9, 0.9, jnp.array(False), jnp.asarray(1))  # not finished
+  np.testing.assert_array_equal(np.asarray(tally.bin_count), [[0, 0, 0], [1, 0, 2]])
+  state = sampler_lib.update_sampler(config, sampler_lib.make_sampler_state(jnp.ones(2), 3), tally)
+  np.testing.assert_allclose(np.asarray(state.bin_return), [[0, 0, 0], [0.1, 0, 0.6]], rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(state.normalized_return), [0.0, (0.4 + 0.8 + 0.1) / 3], rtol=1e-6)
+  # the second batch blends with the smoothing, per bin
+  tally2 = sampler_lib.record_episode(sampler_lib.make_tally(2, 3), 1, 1.0, 1.0, jnp.array(True), jnp.asarray(2))
+  state = sampler_lib.update_sampler(config, state, tally2)
+  np.testing.assert_allclose(np.asarray(state.bin_return)[1], [0.1, 0.0, 0.8], rtol=1e-6)
+  np.testing.assert_array_equal(np.asarray(state.bin_episodes)[1], [1, 0, 3])
+  with pytest.raises(ValueError, match="bin_id"):
+    sampler_lib.record_episode(sampler_lib.make_tally(2, 3), 1, 0.4, 0.5, jnp.array(True))
+
+
+@pytest.mark.parametrize("mode", ["inverse_return", "uniform"])
+def test_start_times_gather_in_the_low_scoring_bin(mode):
+  """Bin R̄ [0.9, 0.9, 0.05, 0.9]: inverse return draws bin 2 with p = 20 / (3 / 0.9 + 20) = 0.857; every time
+  lies in its bin's quarter of the span; uniform mode ignores the bins' scores."""
+  config = sampler_lib.SamplerConfig(mode=mode, start_bins=4)
+  state = sampler_lib.make_sampler_state(jnp.ones(2), 4).replace(
+      bin_return=jnp.asarray([[0.5] * 4, [0.9, 0.9, 0.05, 0.9]]))
+  keys = jax.random.split(jax.random.PRNGKey(0), 20000)
+  span = jnp.asarray(8.0)
+  times = np.asarray(jax.vmap(lambda k: sampler_lib.sample_start_time(config, state, jnp.asarray(1), span, k))(keys))
+  assert times.min() >= 0.0 and times.max() < 8.0
+  frac = np.bincount((times // 2.0).astype(int), minlength=4) / len(times)
+  expected = [1 / 0.9, 1 / 0.9, 20.0, 1 / 0.9] if mode == "inverse_return" else [1.0] * 4
+  np.testing.assert_allclose(frac, np.asarray(expected) / np.sum(expected), atol=0.01)
+  inside = times[(times >= 4.0) & (times < 6.0)]  # uniform inside the bin
+  assert abs(inside.mean() - 5.0) < 0.02
+  # one bin: a plain uniform draw over the span
+  plain = sampler_lib.make_sampler_state(jnp.ones(2))
+  t1 = np.asarray(jax.vmap(lambda k: sampler_lib.sample_start_time(config, plain, jnp.asarray(1), span, k))(keys))
+  assert abs(t1.mean() - 4.0) < 0.05 and t1.min() >= 0.0 and t1.max() < 8.0

@@ -447,3 +447,13 @@ def test_warm_start_continues_another_run_at_another_batch_size(runs, tmp_path):
   np.testing.assert_array_equal(np.asarray(warm.env_state.sampler.normalized_return),
                                 np.broadcast_to(np.asarray(source.env_state.sampler.normalized_return)[0], (4, 2)))
   assert warm.env_state.obs["state"].shape[0] == 4
+  # a run with start-time bins starts from the same per-clip scores; its bins start unseen
+  binned_env = dataclasses.replace(imitation_env.default_config(), sampler=imitation_env.sampler_lib.SamplerConfig(
+      start_bins=3))
+  binned = imitation.make_train(config, imitation.make_env(imitation.read_run_clips(a), binned_env),
+                                policy_io.load_policy(a).nets)
+  warm3, _, _ = imitation.warm_start(binned.init(jax.random.PRNGKey(0)), a)
+  np.testing.assert_array_equal(np.asarray(warm3.env_state.sampler.normalized_return),
+                                np.asarray(warm.env_state.sampler.normalized_return))
+  assert warm3.env_state.sampler.bin_return.shape == (4, 2, 3)
+  assert not np.any(np.asarray(warm3.env_state.sampler.bin_return))

@@ -235,7 +235,7 @@ class ImitationEnv(base.RobotEnv):
     self._apexes = obstacles_lib.make_apex_table(apex_frames, np.asarray(library.fps))
     self._any_obstacles = config.obstacles.enabled and bool(np.any(np.asarray(self._apexes.valid)))
     self._obstacle_table = obstacles_lib.make_obstacle_table(library, self._apexes, config.obstacles)
-    self._sampler0 = sampler_lib.make_sampler_state(library.weights)
+    self._sampler0 = sampler_lib.make_sampler_state(library.weights, config.sampler.start_bins)
     self._boxes = np.concatenate([[robot.trunk_geom_id], robot.thigh_geom_ids, robot.calf_geom_ids])
     self._box_half = jnp.asarray(robot.model.geom_size[self._boxes], jnp.float32)
     self._foot_radius = jnp.asarray(robot.model.geom_size[robot.foot_geom_ids, 0], jnp.float32)
@@ -393,12 +393,14 @@ class ImitationEnv(base.RobotEnv):
   def _new_episode(
       self, key: jax.Array, sampler: sampler_lib.SamplerState, tally: sampler_lib.EpisodeTally
   ) -> ImitationState:
-    """A fresh episode: prioritized clip, uniform start time, new domain parameters."""
+    """A fresh episode: prioritized clip, start time (uniform, or by start-time bin priority with
+    ``sampler.start_bins`` > 1), new domain parameters."""
     cfg, lib, dt = self._config, self._lib, self.dt
     key_clip, key_time, key_domain, key_next = jax.random.split(key, 4)
     clip_id = sampler_lib.sample_clip(cfg.sampler, sampler, key_clip)
     duration, loop = lib.duration[clip_id], lib.loop[clip_id]
-    clip_time = jax.random.uniform(key_time) * jnp.where(loop, duration, jnp.maximum(duration - dt, 0.0))
+    span = sampler_lib.start_span(duration, loop, dt)
+    clip_time = sampler_lib.sample_start_time(cfg.sampler, sampler, clip_id, span, key_time)
     steps_left = jnp.maximum(jnp.floor((duration - clip_time) / dt + 1e-4), 1.0).astype(jnp.int32)
     ref, future = self._references(clip_id, clip_time)
     data = self.reference_data(ref)
@@ -423,7 +425,8 @@ class ImitationEnv(base.RobotEnv):
 
   def reset(self, rng: jax.Array) -> ImitationState:
     """A first episode for one env (vmap over keys for a batch)."""
-    return self._new_episode(rng, self._sampler0, sampler_lib.make_tally(self._lib.num_clips))
+    return self._new_episode(rng, self._sampler0,
+                             sampler_lib.make_tally(self._lib.num_clips, self._config.sampler.start_bins))
 
   def foot_frames(self, data: "mjx.Data") -> rewards.FootFrames:
     """The foot spheres' centres and rotations in ``data``."""
@@ -491,8 +494,14 @@ class ImitationEnv(base.RobotEnv):
     )
     possible = jnp.minimum(episode.clip_steps, cfg.max_episode_steps).astype(jnp.float32)
     normalized_return = episode.imitation_return / possible
+    bin_id = None
+    if sampler_lib.has_bins(state.tally):  # the episode's start time: now minus the steps it has run
+      span = sampler_lib.start_span(self._lib.duration[state.clip_id], self._lib.loop[state.clip_id], self.dt)
+      start = jnp.mod(clip_time - episode.length * self.dt + 1e-4,
+                      jnp.maximum(self._lib.duration[state.clip_id], 1e-6))
+      bin_id = sampler_lib.start_bin(start, span, cfg.sampler.start_bins)
     tally = sampler_lib.record_episode(
-        state.tally, state.clip_id, normalized_return, episode.imitation_return / episode.length, done
+        state.tally, state.clip_id, normalized_return, episode.imitation_return / episode.length, done, bin_id
     )
     stepped = dict(pipeline_state=data, obs=obs, clip_id=state.clip_id, clip_time=clip_time,
                    proprio_history=proprio, action_history=action_history, domain=domain,

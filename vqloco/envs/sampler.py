@@ -12,6 +12,14 @@ Scores (``SamplerConfig.mode``):
   average of the mean per-step reward divided by r_max.
 * ``uniform`` (the ablation): every clip has score 1.
 
+Start times (``SamplerConfig.start_bins`` = B, beyond the paper): with B = 1 (the paper's) an episode starts at a
+uniformly drawn time of its clip. With B > 1 each clip's time span is cut into B equal bins, each bin keeps its
+own running R̄ of the episodes that *started* in it, and a reset draws the bin with probability ∝
+1 / max(R̄_b, floor) (uniform bins in ``uniform`` mode), then a uniform time inside it. A clip whose episodes
+all fall at the same moment (the sprint's peak, a jump's take-off) scores its bins just before that moment
+lowest, so the starts gather there instead of replaying the part the policy already tracks
+(benchmarks/RESULTS.md, E32: the failure map of L1's checkpoint 15000).
+
 Clips that have not finished an episode yet keep their initial statistic (0, i.e. the highest priority),
 so the distribution starts uniform. Scores are multiplied by the library's clip weights.
 
@@ -47,11 +55,14 @@ class SamplerConfig:
     floor: ``inverse_return``: lower bound of R̄ (caps the score at 1/floor); ``one_minus_reward_cubed``:
       lower bound of the score (so well-learned clips keep being drawn).
     smoothing: weight of a batch's mean in the running average (1 = keep only the latest batch).
+    start_bins: bins of each clip's time span with their own start-time priority (1: uniform start times,
+      the paper's; see module docstring).
   """
 
   mode: SamplingMode | str = SamplingMode.INVERSE_RETURN
   floor: float = 0.05
   smoothing: float = 0.2
+  start_bins: int = 1
 
   def __post_init__(self):
     object.__setattr__(self, "mode", SamplingMode(self.mode))
@@ -59,6 +70,8 @@ class SamplerConfig:
       raise ValueError(f"SamplerConfig.floor must be in (0, 1], got {self.floor!r}")
     if not 0 < self.smoothing <= 1:
       raise ValueError(f"SamplerConfig.smoothing must be in (0, 1], got {self.smoothing!r}")
+    if isinstance(self.start_bins, bool) or not isinstance(self.start_bins, int) or not 1 <= self.start_bins <= 64:
+      raise ValueError(f"SamplerConfig.start_bins must be an int in [1, 64], got {self.start_bins!r}")
 
 
 @struct.dataclass
@@ -70,12 +83,28 @@ class SamplerState:
     mean_reward: [C] running average of the mean per-step reward / r_max, in [0, 1].
     episodes: [C] finished episodes seen per clip (float for cheap scatter-adds).
     clip_weights: [C] the library's clip weights (> 0 for clips that may be drawn).
+
+  With one start bin the sampler is exactly this (the fields it had before start bins existed, so older
+  checkpoints restore into it unchanged); with more it is a :class:`BinnedSamplerState`.
   """
 
   normalized_return: jnp.ndarray
   mean_reward: jnp.ndarray
   episodes: jnp.ndarray
   clip_weights: jnp.ndarray
+
+
+@struct.dataclass
+class BinnedSamplerState(SamplerState):
+  """:class:`SamplerState` plus the start-time bins' statistics (``SamplerConfig.start_bins`` = B > 1).
+
+  Attributes:
+    bin_return: [C, B] running average of R̄ of the episodes that started in each bin.
+    bin_episodes: [C, B] finished episodes seen per bin.
+  """
+
+  bin_return: jnp.ndarray
+  bin_episodes: jnp.ndarray
 
 
 @struct.dataclass
@@ -87,8 +116,21 @@ class EpisodeTally:
   count: jnp.ndarray
 
 
-def make_sampler_state(clip_weights: jnp.ndarray) -> SamplerState:
-  """Initial statistics (nothing seen) for clips with weights [C].
+@struct.dataclass
+class BinnedEpisodeTally(EpisodeTally):
+  """:class:`EpisodeTally` plus sums per start-time bin: ``bin_return``, ``bin_count`` [C, B]."""
+
+  bin_return: jnp.ndarray
+  bin_count: jnp.ndarray
+
+
+def has_bins(tree: SamplerState | EpisodeTally) -> bool:
+  """Whether a sampler state or tally keeps start-time bins."""
+  return isinstance(tree, (BinnedSamplerState, BinnedEpisodeTally))
+
+
+def make_sampler_state(clip_weights: jnp.ndarray, start_bins: int = 1) -> SamplerState:
+  """Initial statistics (nothing seen) for clips with weights [C] and ``start_bins`` start-time bins.
 
   Raises:
     ValueError: a weight is negative or all are zero.
@@ -97,13 +139,21 @@ def make_sampler_state(clip_weights: jnp.ndarray) -> SamplerState:
   if w.ndim != 1 or bool(jnp.any(w < 0)) or not bool(jnp.any(w > 0)):
     raise ValueError(f"clip_weights must be a [C] array of non-negative weights, not all 0; got {w}")
   zeros = jnp.zeros_like(w)
-  return SamplerState(normalized_return=zeros, mean_reward=zeros, episodes=zeros, clip_weights=w)
+  if start_bins == 1:
+    return SamplerState(normalized_return=zeros, mean_reward=zeros, episodes=zeros, clip_weights=w)
+  bins = jnp.zeros((w.shape[0], start_bins), jnp.float32)
+  return BinnedSamplerState(normalized_return=zeros, mean_reward=zeros, episodes=zeros, clip_weights=w,
+                            bin_return=bins, bin_episodes=bins)
 
 
-def make_tally(num_clips: int) -> EpisodeTally:
-  """An empty tally for ``num_clips`` clips."""
+def make_tally(num_clips: int, start_bins: int = 1) -> EpisodeTally:
+  """An empty tally for ``num_clips`` clips and ``start_bins`` start-time bins."""
   zeros = jnp.zeros(num_clips, dtype=jnp.float32)
-  return EpisodeTally(normalized_return=zeros, mean_reward=zeros, count=zeros)
+  if start_bins == 1:
+    return EpisodeTally(normalized_return=zeros, mean_reward=zeros, count=zeros)
+  bins = jnp.zeros((num_clips, start_bins), jnp.float32)
+  return BinnedEpisodeTally(normalized_return=zeros, mean_reward=zeros, count=zeros, bin_return=bins,
+                            bin_count=bins)
 
 
 def compute_clip_scores(config: SamplerConfig, state: SamplerState) -> jnp.ndarray:
@@ -129,12 +179,44 @@ def sample_clip(config: SamplerConfig, state: SamplerState, key: jax.Array) -> j
   return jax.random.categorical(key, logits).astype(jnp.int32)
 
 
+def start_span(duration: jnp.ndarray, loop: jnp.ndarray, dt: float) -> jnp.ndarray:
+  """[...] the span start times are drawn from, s: a looping clip's whole duration, else up to one control
+  step before its end."""
+  return jnp.where(loop, duration, jnp.maximum(duration - dt, 0.0))
+
+
+def start_bin(start_time: jnp.ndarray, span: jnp.ndarray, start_bins: int) -> jnp.ndarray:
+  """int32 [...] the start-time bin of ``start_time`` s in a clip whose start span is ``span`` s."""
+  frac = start_time / jnp.maximum(span, 1e-6)
+  return jnp.clip(jnp.floor(frac * start_bins), 0, start_bins - 1).astype(jnp.int32)
+
+
+def sample_start_time(
+    config: SamplerConfig, state: SamplerState, clip_id: jnp.ndarray, span: jnp.ndarray, key: jax.Array
+) -> jnp.ndarray:
+  """One start time [] s in ``[0, span)`` of clip ``clip_id``: uniform with one bin, else a bin drawn by its
+  priority (module docstring) and a uniform time inside it."""
+  key_bin, key_time = jax.random.split(key)
+  u = jax.random.uniform(key_time)
+  if not has_bins(state):
+    return u * span
+  bins = state.bin_return.shape[-1]
+  stats = state.bin_return[clip_id]
+  if config.mode is SamplingMode.UNIFORM:
+    logits = jnp.zeros_like(stats)
+  else:
+    logits = -jnp.log(jnp.maximum(stats, config.floor))
+  b = jax.random.categorical(key_bin, logits)
+  return (b + u) / bins * span
+
+
 def record_episode(
     tally: EpisodeTally,
     clip_id: jnp.ndarray,
     normalized_return: jnp.ndarray,
     mean_reward: jnp.ndarray,
     finished: jnp.ndarray,
+    bin_id: jnp.ndarray | None = None,
 ) -> EpisodeTally:
   """Adds one env's episode to the tally when ``finished`` (bool []) is set; jittable and vmappable.
 
@@ -144,13 +226,23 @@ def record_episode(
     normalized_return: [] R̄ of the episode.
     mean_reward: [] mean per-step reward / r_max of the episode.
     finished: bool [] whether the episode ended at this step.
+    bin_id: int [] the start-time bin of the episode (:func:`start_bin`); needed when the tally has bins.
+
+  Raises:
+    ValueError: the tally has bins and ``bin_id`` is None.
   """
   w = finished.astype(jnp.float32)
-  return EpisodeTally(
+  per_clip = dict(
       normalized_return=tally.normalized_return.at[clip_id].add(w * normalized_return),
       mean_reward=tally.mean_reward.at[clip_id].add(w * mean_reward),
       count=tally.count.at[clip_id].add(w),
   )
+  if not has_bins(tally):
+    return EpisodeTally(**per_clip)
+  if bin_id is None:
+    raise ValueError("record_episode: this tally has start-time bins; pass the episode's bin_id")
+  return BinnedEpisodeTally(**per_clip, bin_return=tally.bin_return.at[clip_id, bin_id].add(w * normalized_return),
+                            bin_count=tally.bin_count.at[clip_id, bin_id].add(w))
 
 
 def merge_tallies(tally: EpisodeTally) -> EpisodeTally:
@@ -159,21 +251,23 @@ def merge_tallies(tally: EpisodeTally) -> EpisodeTally:
 
 
 def update_sampler(config: SamplerConfig, state: SamplerState, tally: EpisodeTally) -> SamplerState:
-  """Merges a tally [C] of finished episodes into the running averages.
+  """Merges a tally [C] (bins [C, B]) of finished episodes into the running averages.
 
-  A clip's average moves by ``smoothing`` towards the batch mean; a clip's first batch sets it directly.
-  Clips without finished episodes in ``tally`` keep their statistics.
+  A clip's (bin's) average moves by ``smoothing`` towards the batch mean; its first batch sets it directly.
+  Clips (bins) without finished episodes in ``tally`` keep their statistics.
   """
-  seen = tally.count > 0
-  count = jnp.maximum(tally.count, 1.0)
-  alpha = jnp.where(state.episodes > 0, config.smoothing, 1.0)
+  def blend(old, total, count, episodes):
+    alpha = jnp.where(episodes > 0, config.smoothing, 1.0)
+    return jnp.where(count > 0, old + alpha * (total / jnp.maximum(count, 1.0) - old), old)
 
-  def blend(old, total):
-    return jnp.where(seen, old + alpha * (total / count - old), old)
-
-  return SamplerState(
-      normalized_return=blend(state.normalized_return, tally.normalized_return),
-      mean_reward=blend(state.mean_reward, tally.mean_reward),
+  per_clip = dict(
+      normalized_return=blend(state.normalized_return, tally.normalized_return, tally.count, state.episodes),
+      mean_reward=blend(state.mean_reward, tally.mean_reward, tally.count, state.episodes),
       episodes=state.episodes + tally.count,
       clip_weights=state.clip_weights,
   )
+  if not has_bins(state):
+    return SamplerState(**per_clip)
+  return BinnedSamplerState(
+      **per_clip, bin_return=blend(state.bin_return, tally.bin_return, tally.bin_count, state.bin_episodes),
+      bin_episodes=state.bin_episodes + tally.bin_count)

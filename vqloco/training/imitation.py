@@ -20,6 +20,7 @@ only the training iterations (compilation, checkpoints and evaluations are left 
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -32,6 +33,7 @@ from vqloco import robot as robot_lib
 from vqloco.configs import engine
 from vqloco.envs import env_config as env_config_lib
 from vqloco.envs import imitation as imitation_env
+from vqloco.envs import sampler as sampler_lib
 from vqloco.motion import clip as clip_lib
 from vqloco.learning import sharded_ppo
 from vqloco.motion.clip_spec import ClipsArg, clip_sources, resolve_clips  # noqa: F401  (re-exported)
@@ -135,7 +137,8 @@ def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: st
 
 def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, Any]]:
   """``fresh`` (a new run's initial ``TrainState``) with the learner (parameters, optimizer, normaliser, EMA
-  statistics, key), the prioritized sampler's per-clip scores and the iteration of ``source_run``'s latest
+  statistics, key), the prioritized sampler's per-clip scores (and start-time bin scores when both runs have
+  bins; a source without bins leaves the new bins unseen) and the iteration of ``source_run's latest
   checkpoint; the envs stay ``fresh``'s (any batch size). Returns (state, iteration, the source's extra
   JSON with its wall time and env steps).
 
@@ -150,7 +153,16 @@ def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, 
   sampler = fresh.env_state.sampler
   saved_sampler = jax.tree.map(lambda x: np.asarray(x)[0], saved["env_state"]["sampler"])  # same in every env
   single = jax.tree.map(lambda x: x[0], sampler)
-  restored = policy_io.fill_like(single, saved_sampler, f"{source_run} sampler (same clips?)")
+  if sampler_lib.has_bins(single) and "bin_return" not in saved_sampler:
+    # a source without start-time bins (sampler.start_bins = 1): its per-clip scores carry over, the new
+    # bins start as never seen (uniform over bins until their first episodes finish)
+    clip_fields = {f.name: getattr(single, f.name) for f in dataclasses.fields(sampler_lib.SamplerState)}
+    restored = policy_io.fill_like(sampler_lib.SamplerState(**clip_fields), saved_sampler,
+                                   f"{source_run} sampler (same clips?)")
+    restored = sampler_lib.BinnedSamplerState(**{f: getattr(restored, f) for f in clip_fields},
+                                              bin_return=single.bin_return, bin_episodes=single.bin_episodes)
+  else:
+    restored = policy_io.fill_like(single, saved_sampler, f"{source_run} sampler (same clips?)")
   sampler = jax.tree.map(lambda new, old: jnp.broadcast_to(old, new.shape).astype(new.dtype), sampler, restored)
   iteration = int(np.asarray(saved["iteration"]))
   state = fresh.replace(learner=learner, env_state=fresh.env_state.replace(sampler=sampler),
