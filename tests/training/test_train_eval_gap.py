@@ -1,0 +1,53 @@
+"""benchmarks/train_eval_gap.py: its rollout, set to the protocol's episodes, reproduces the evaluation
+protocol's normalized returns exactly; random starts and the cap score on the same scale."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tests.training import benchmark_scripts
+from vqloco.motion import builtin
+from vqloco.training import evaluate, policy_io
+
+
+@pytest.fixture(scope="module")
+def setup():
+  gap = benchmark_scripts.load("train_eval_gap")
+  policy = policy_io.load_policy("pretrained:max")
+  physics = policy_io.make_physics(policy.run.env)
+  clips = [c for c in builtin.builtin_clips() if c.name in ("stand", "trot_straight")]
+  library = policy_io.make_library(clips, physics.robot)
+  config = dataclasses.replace(policy.run.env, randomization=evaluate.protocol_randomization("max"))
+  env = evaluate.make_eval_env(library, config, True, physics)
+  rollout = gap.make_gap_rollout(env, policy.nets, int(env.config.max_episode_steps))  # one compile for both
+  return rollout, policy, env
+
+
+def test_protocol_setting_equals_the_evaluator(setup):
+  rollout, policy, env = setup
+  horizon = int(env.config.max_episode_steps)
+  clip_ids = np.array([0, 0, 1, 1], np.int32)
+  key = jax.random.PRNGKey(3)
+  ours, finished, _ = rollout(
+      policy.params, policy.normalizer, jnp.asarray(clip_ids), jnp.zeros(4), jnp.full(4, float(horizon)), False, key)
+  theirs = evaluate.make_rollout(env, policy.nets, horizon)(policy.params, policy.normalizer, jnp.asarray(clip_ids),
+                                                            key)
+  np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs.normalized_return), rtol=1e-5, atol=1e-6)
+  np.testing.assert_array_equal(np.asarray(finished), np.asarray(theirs.success))
+  assert np.asarray(ours)[:2].min() > 0.9  # the shipped tracker stands
+
+
+def test_random_starts_and_the_cap_are_normalized_by_the_steps_possible(setup):
+  """A 30-step cap from mid-clip: a standing episode that lives through it scores near 1 (not 30 / T_clip)."""
+  rollout, policy, env = setup
+  clip_ids = jnp.asarray([0, 0, 0, 0], jnp.int32)
+  nr, finished, length = rollout(
+      policy.params, policy.normalizer, clip_ids, jnp.asarray([1.0, 3.0, 1.0, 3.0]), jnp.full(4, 30.0), False,
+      jax.random.PRNGKey(0))
+  np.testing.assert_array_equal(np.asarray(length), [30, 30, 30, 30])
+  assert np.all(np.asarray(finished)) and np.asarray(nr).min() > 0.9 and np.asarray(nr).max() <= 1.0 + 1e-6
