@@ -196,10 +196,10 @@ def sample_start_time(
 ) -> jnp.ndarray:
   """One start time [] s in ``[0, span)`` of clip ``clip_id``: uniform with one bin, else a bin drawn by its
   priority (module docstring) and a uniform time inside it."""
+  if not has_bins(state):  # the draw of the paper's uniform start (the same random stream as before bins)
+    return jax.random.uniform(key) * span
   key_bin, key_time = jax.random.split(key)
   u = jax.random.uniform(key_time)
-  if not has_bins(state):
-    return u * span
   bins = state.bin_return.shape[-1]
   stats = state.bin_return[clip_id]
   if config.mode is SamplingMode.UNIFORM:
