@@ -56,7 +56,7 @@ def make_gap_rollout(env, nets, num_steps: int):
       noise = jax.random.normal(noise_key, out.mean.shape)
       action = out.mean + jnp.where(stochastic, 1.0, 0.0) * out.std * noise
       nxt = jax.vmap(env.step)(state, action)
-      r = nxt.metrics["reward/imitation"] / env._max_imitation_reward
+      r = nxt.metrics["reward/imitation"] / env.config.reward.max_reward
       live = alive.astype(jnp.float32)
       total = total + live * r
       length = length + live
@@ -71,6 +71,15 @@ def make_gap_rollout(env, nets, num_steps: int):
     return total / possible, finished, length
 
   return jax.jit(run)
+
+
+def start_spans(library, clip_ids: np.ndarray, dt: float) -> np.ndarray:
+  """[B] the span the training's resets draw start times from, s, for each of ``clip_ids``
+  (vqloco.envs.sampler.start_span)."""
+  from vqloco.envs import sampler as sampler_lib  # noqa: PLC0415
+
+  ids = np.asarray(clip_ids)
+  return np.asarray(sampler_lib.start_span(np.asarray(library.duration)[ids], np.asarray(library.loop)[ids], dt))
 
 
 def main(argv=None) -> int:
@@ -101,8 +110,7 @@ def main(argv=None) -> int:
   rollout = make_gap_rollout(env, policy.nets, horizon)
   clip_ids = np.repeat(np.arange(library.num_clips), args.episodes)
   rng = np.random.default_rng(args.seed)
-  duration = np.asarray(library.duration)[clip_ids]
-  random_times = rng.uniform(0.0, 1.0, clip_ids.shape) * np.maximum(duration - env.dt, 0.0)
+  random_times = rng.uniform(0.0, 1.0, clip_ids.shape) * start_spans(library, clip_ids, env.dt)
   classes = [evaluate.clip_gait_class(library, c, env.dt) for c in range(library.num_clips)]
   results = {}
   for name in SETTINGS:
@@ -149,8 +157,7 @@ def failure_map(args, policy, library, env, cap: int) -> int:
   n = args.failure_map
   rollout = make_gap_rollout(env, policy.nets, cap)
   clip_ids = np.repeat(np.arange(library.num_clips), n)
-  duration = np.asarray(library.duration)[clip_ids]
-  starts = np.tile(np.arange(n), library.num_clips) / n * np.maximum(duration - env.dt, 0.0)
+  starts = np.tile(np.arange(n), library.num_clips) / n * start_spans(library, clip_ids, env.dt)
   nr, fin, length = rollout(policy.params, policy.normalizer, jnp.asarray(clip_ids, jnp.int32),
                             jnp.asarray(starts, jnp.float32), jnp.full(clip_ids.shape, float(cap), jnp.float32),
                             False, jax.random.PRNGKey(args.seed))

@@ -496,9 +496,9 @@ class ImitationEnv(base.RobotEnv):
     normalized_return = episode.imitation_return / possible
     bin_id = None
     if sampler_lib.has_bins(state.tally):  # the episode's start time: now minus the steps it has run
-      span = sampler_lib.start_span(self._lib.duration[state.clip_id], self._lib.loop[state.clip_id], self.dt)
-      start = jnp.mod(clip_time - episode.length * self.dt + 1e-4,
-                      jnp.maximum(self._lib.duration[state.clip_id], 1e-6))
+      duration = self._lib.duration[state.clip_id]
+      span = sampler_lib.start_span(duration, self._lib.loop[state.clip_id], self.dt)
+      start = jnp.mod(clip_time - episode.length * self.dt + 1e-4, jnp.maximum(duration, 1e-6))
       bin_id = sampler_lib.start_bin(start, span, cfg.sampler.start_bins)
     tally = sampler_lib.record_episode(
         state.tally, state.clip_id, normalized_return, episode.imitation_return / episode.length, done, bin_id

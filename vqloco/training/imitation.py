@@ -138,7 +138,7 @@ def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: st
 def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, Any]]:
   """``fresh`` (a new run's initial ``TrainState``) with the learner (parameters, optimizer, normaliser, EMA
   statistics, key), the prioritized sampler's per-clip scores (and start-time bin scores when both runs have
-  bins; a source without bins leaves the new bins unseen) and the iteration of ``source_run's latest
+  bins; a source without bins leaves the new bins unseen) and the iteration of ``source_run``'s latest
   checkpoint; the envs stay ``fresh``'s (any batch size). Returns (state, iteration, the source's extra
   JSON with its wall time and env steps).
 
@@ -156,11 +156,10 @@ def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, 
   if sampler_lib.has_bins(single) and "bin_return" not in saved_sampler:
     # a source without start-time bins (sampler.start_bins = 1): its per-clip scores carry over, the new
     # bins start as never seen (uniform over bins until their first episodes finish)
-    clip_fields = {f.name: getattr(single, f.name) for f in dataclasses.fields(sampler_lib.SamplerState)}
-    restored = policy_io.fill_like(sampler_lib.SamplerState(**clip_fields), saved_sampler,
-                                   f"{source_run} sampler (same clips?)")
-    restored = sampler_lib.BinnedSamplerState(**{f: getattr(restored, f) for f in clip_fields},
-                                              bin_return=single.bin_return, bin_episodes=single.bin_episodes)
+    names = [f.name for f in dataclasses.fields(sampler_lib.SamplerState)]
+    clips = policy_io.fill_like(sampler_lib.SamplerState(**{n: getattr(single, n) for n in names}), saved_sampler,
+                                f"{source_run} sampler (same clips?)")
+    restored = single.replace(**{n: getattr(clips, n) for n in names})
   else:
     restored = policy_io.fill_like(single, saved_sampler, f"{source_run} sampler (same clips?)")
   sampler = jax.tree.map(lambda new, old: jnp.broadcast_to(old, new.shape).astype(new.dtype), sampler, restored)
