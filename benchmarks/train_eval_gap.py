@@ -2,7 +2,8 @@
 clip under four episode settings, all with the protocol's randomization (friction U(0.9, 2.0), torque limits
 U(16, 20) N m, pushes):
 
-* ``protocol``: the evaluation protocol (start at t = 0, run to the clip's end, deterministic actions);
+* ``protocol``: the evaluation protocol (start at the clip's first grounded frame, run to the clip's end,
+  deterministic actions);
 * ``stochastic``: the same episodes with the training's Gaussian action noise;
 * ``random_start``: deterministic, each episode starting at a uniformly drawn clip time (as training resets do)
   and capped at the training's episode limit (``max_episode_steps``);
@@ -115,7 +116,7 @@ def main(argv=None) -> int:
   results = {}
   for name in SETTINGS:
     rand = name.startswith("random_start")
-    times = random_times if rand else np.zeros_like(random_times)
+    times = random_times if rand else evaluate.clip_start_times(library)[clip_ids]  # the protocol's starts
     caps = np.full(clip_ids.shape, cap if rand else horizon, np.float32)
     nr, fin, length = rollout(policy.params, policy.normalizer, jnp.asarray(clip_ids, jnp.int32),
                               jnp.asarray(times, jnp.float32), jnp.asarray(caps), "stochastic" in name,

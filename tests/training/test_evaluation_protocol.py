@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -86,3 +87,30 @@ def test_protocol_block_means_per_class_and_pooled_apex_error():
   none = evaluate.protocol_block([dict(rows[2], jump_apexes_reached=0.0, jump_apex_error_m=math.nan)], ["jump"])
   assert math.isnan(none["jump_apex_error_m"]) and none["jump_apexes_reached"] == 0.0
   assert evaluate.json_safe({"a": [math.nan, 1.0], "b": math.inf}) == {"a": [None, 1.0], "b": None}
+
+
+def lifted_start(clip, frames: int = 12, lift: float = 0.2):
+  """``clip`` with its root raised by lift · (1 − k / frames)² over its first ``frames`` frames (a start in
+  the air that comes down smoothly), renamed ``<name>_lifted``."""
+  k = np.arange(clip.root_pos.shape[0])
+  root = np.array(clip.root_pos, np.float64)
+  root[:, 2] += lift * np.clip(1.0 - k / frames, 0.0, None) ** 2
+  return dataclasses.replace(clip, name=clip.name + "_lifted", root_pos=root)
+
+
+def test_protocol_episodes_start_at_the_first_grounded_frame(library):
+  """Every built-in clip starts grounded (t = 0); a clip that starts in the air starts at the first frame whose
+  lowest foot centre is within GROUNDED_FOOT_HEIGHT_M of the floor, and its apexes count from there."""
+  np.testing.assert_array_equal(evaluate.clip_start_times(library), np.zeros(library.num_clips))
+  stand = next(c for c in builtin.builtin_clips() if c.name == "stand")
+  lifted = MotionLibrary.from_clips([stand, lifted_start(stand)], robot_lib.make_robot())
+  s = int(lifted.start_idx[1])
+  lowest = np.asarray(lifted.foot_pos[s : s + 20, :, 2]).min(axis=-1)
+  first = int(np.argmax(lowest <= evaluate.GROUNDED_FOOT_HEIGHT_M))
+  assert 5 <= first <= 11 and lowest[first - 1] > evaluate.GROUNDED_FOOT_HEIGHT_M
+  np.testing.assert_allclose(evaluate.clip_start_times(lifted), [0.0, first / float(lifted.fps[1])], atol=1e-6)
+  c = library.names.index("jump_standing")
+  steps = evaluate.clip_jump_apex_steps(library, c, DT)
+  later = evaluate.clip_jump_apex_steps(library, c, DT, start_s=steps[1] * DT - 0.05)
+  assert len(later) == len(steps) - 1  # the first apex lies before the start: left out
+  np.testing.assert_allclose(later, np.asarray(steps[1:]) - steps[1] + 0.05 / DT, atol=1.0)  # from the start

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tests.training import benchmark_scripts
+from tests.training.test_evaluation_protocol import lifted_start
 from vqloco.motion import builtin
 from vqloco.training import evaluate, policy_io
 
@@ -21,6 +22,7 @@ def setup():
   policy = policy_io.load_policy("pretrained:max")
   physics = policy_io.make_physics(policy.run.env)
   clips = [c for c in builtin.builtin_clips() if c.name in ("stand", "trot_straight")]
+  clips.append(lifted_start(clips[0]))  # clip 2: starts in the air, grounded from frame 8 (0.13 s)
   library = policy_io.make_library(clips, physics.robot)
   config = dataclasses.replace(policy.run.env, randomization=evaluate.protocol_randomization("max"))
   env = evaluate.make_eval_env(library, config, True, physics)
@@ -51,3 +53,26 @@ def test_random_starts_and_the_cap_are_normalized_by_the_steps_possible(setup):
       jax.random.PRNGKey(0))
   np.testing.assert_array_equal(np.asarray(length), [30, 30, 30, 30])
   assert np.all(np.asarray(finished)) and np.asarray(nr).min() > 0.9 and np.asarray(nr).max() <= 1.0 + 1e-6
+
+
+def test_the_protocol_starts_a_clip_that_begins_in_the_air_at_its_first_grounded_frame(setup):
+  """The evaluator's episode of the lifted stand starts at the reference's first grounded frame (its first
+  reference root height is that frame's) and lasts the steps from there to the clip's end; the tracker stands
+  it through."""
+  _, policy, env = setup
+  evaluator = evaluate.make_evaluator(env.library, policy.run.env, policy.nets, randomization=False,
+                                      physics=env.physics)
+  start = float(evaluate.clip_start_times(env.library)[2])
+  assert start > 0.1
+  result = jax.device_get(evaluator.rollout(policy.params, policy.normalizer, jnp.asarray([0, 2], jnp.int32),
+                                            jax.random.PRNGKey(0)))
+  lib = env.library
+  frame = int(lib.start_idx[2]) + int(round(start * float(lib.fps[2])))
+  np.testing.assert_allclose(result.ref_root_height[1, 0], float(lib.root_pos[frame, 2]), atol=1e-5)
+  np.testing.assert_allclose(result.ref_root_height[0, 0], float(lib.root_pos[int(lib.start_idx[0]), 2]),
+                             atol=1e-5)
+  steps = int(np.floor((float(lib.duration[2]) - start) / env.dt + 1e-4))
+  assert bool(result.success[1]) and int(result.length[1]) == steps
+  assert int(result.length[0]) == int(evaluate.clip_steps(lib, env.dt)[0]) > steps
+  rows = evaluator(policy.params, policy.normalizer)
+  assert rows[2]["start_s"] == pytest.approx(start) and rows[0]["start_s"] == 0.0

@@ -88,7 +88,8 @@ def compare_clips(exported: Any, run_dir: Path, names: Sequence[str], config: Na
   mjx_rows = None
   if with_mjx:
     evaluator = evaluate.make_evaluator(library, policy.run.env, policy.nets, randomization=config.randomization,
-                                        episodes=count, seed=config.seed, friction=config.friction)
+                                        episodes=count, seed=config.seed, friction=config.friction,
+                                        grounded_start=False)  # the native rollouts start at t = 0
     mjx_rows = evaluator(policy.params, policy.normalizer)
   rows = {}
   for i, name in enumerate(names):

@@ -1,8 +1,9 @@
-"""Deterministic evaluation of a stage-1 policy: every clip from its first frame to its end.
+"""Deterministic evaluation of a stage-1 policy: every clip from its first grounded frame to its end.
 
-Each evaluated episode starts clip c at t = 0 in the reference state and runs the deterministic policy
-(mean action of the nearest code) until the clip ends (success) or an early termination (a fall: ground
-contact, root position / orientation error, obstacle, non-finite physics). Per clip:
+Each evaluated episode starts clip c at its first grounded frame (t = 0 for every clip whose first frame has a
+foot on the floor; :func:`clip_start_times`) in the reference state and runs the deterministic policy (mean
+action of the nearest code) until the clip ends (success) or an early termination (a fall: ground contact,
+root position / orientation error, obstacle, non-finite physics). Per clip:
 
 * ``normalized_return``: Σ_t r_t / (r_max · T_clip), the env's ``episode/normalized_return`` in [0, 1]
   (T_clip: the clip's control steps, so an early fall scores the steps it missed as 0);
@@ -56,6 +57,12 @@ def protocol_randomization(robot: str) -> randomize.RandomizationConfig:
   """:data:`PROTOCOL_RANDOMIZATION` for ``robot`` (a registered name): its own torque-limit range."""
   return dataclasses.replace(PROTOCOL_RANDOMIZATION, torque_limit_range=robots.get_spec(robot).torque_limit_range)
 GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jump, see clip_gait_class
+# A reference frame is grounded when its lowest foot-sphere centre is at most this high, m (standing feet's
+# centres sit at 0.017-0.025 m). Protocol episodes start at a clip's first grounded frame: the lifelike
+# dog_jump_high_002 begins 0.38 s before its first touchdown, mid-leap with the feet 0.46 m up and a root
+# that rises without ballistic deceleration (mocap), so every episode from its t = 0 fell onto the first
+# apex's obstacle at 0.23 s (measured on checkpoint 15827; benchmarks/RESULTS.md L1).
+GROUNDED_FOOT_HEIGHT_M = 0.05
 GAIT_CLASS_MIN_FRACTION = 0.15
 
 
@@ -90,8 +97,22 @@ class EpisodeResult:
   alive: jnp.ndarray | None = None
 
 
+def clip_start_times(library: MotionLibrary) -> np.ndarray:
+  """[C] float32 protocol start time of every clip, s: the time of its first grounded frame (lowest reference
+  foot-sphere centre <= :data:`GROUNDED_FOOT_HEIGHT_M`); 0 when the first frame is grounded, or none is."""
+  lowest = np.asarray(library.foot_pos[..., 2]).min(axis=-1)  # [N]
+  out = np.zeros(library.num_clips, np.float32)
+  for c in range(library.num_clips):
+    start, num = int(library.start_idx[c]), int(library.num_frames[c])
+    grounded = lowest[start : start + num] <= GROUNDED_FOOT_HEIGHT_M
+    if grounded.any():
+      out[c] = np.float32(int(np.argmax(grounded)) / float(library.fps[c]))
+  return out
+
+
 def clip_steps(library: MotionLibrary, control_dt: float, max_loop_s: float = MAX_LOOP_SECONDS) -> np.ndarray:
-  """[C] control steps of an episode started at a clip's first frame (the env's clip-end rule)."""
+  """[C] control steps of an episode started at a clip's first frame (the env's clip-end rule; one from a
+  later start has fewer: the env counts them from its start time)."""
   duration = np.asarray(library.duration, np.float64)
   steps = np.maximum(np.floor(duration / control_dt + 1e-4), 1).astype(np.int64)
   return np.where(np.asarray(library.loop), int(math.ceil(max_loop_s / control_dt)), steps)
@@ -162,9 +183,11 @@ def reset_to(
 
 
 def make_rollout(
-    env: imitation_env.ImitationEnv, nets: networks.VQPolicyNetworks, num_steps: int
+    env: imitation_env.ImitationEnv, nets: networks.VQPolicyNetworks, num_steps: int,
+    grounded_start: bool = True,
 ) -> Callable[[Any, Any, jnp.ndarray, jax.Array], EpisodeResult]:
-  """Jitted ``(params, normalizer, clip_ids [B], key) -> EpisodeResult``: one episode per env from t = 0.
+  """Jitted ``(params, normalizer, clip_ids [B], key) -> EpisodeResult``: one episode per env from its clip's
+  protocol start (:func:`clip_start_times`; t = 0 for every clip without ``grounded_start``).
 
   ``num_steps`` must cover the longest episode (see :func:`clip_steps`); envs whose episode ended keep
   stepping (the env auto-resets) but no longer count.
@@ -172,10 +195,11 @@ def make_rollout(
   lib, robot = env.library, env.physics.robot
   r = robot.root_qpos_adr
   num_gaits, num_codes = len(GAITS), nets.num_codes
+  starts = jnp.asarray(clip_start_times(lib) if grounded_start else np.zeros(lib.num_clips, np.float32))
 
   def run(params, normalizer, clip_ids, key):
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(clip_ids.shape[0]))
-    state = jax.vmap(lambda k, c: reset_to(env, k, c, jnp.zeros(())))(keys, clip_ids)
+    state = jax.vmap(lambda k, c: reset_to(env, k, c, starts[c]))(keys, clip_ids)
     b = clip_ids.shape[0]
     zeros = jnp.zeros(b)
     init = EpisodeResult(
@@ -245,14 +269,15 @@ def _gait_fractions(library: MotionLibrary, clip: int) -> np.ndarray:
   return np.bincount(labels, minlength=len(GAITS)) / max(num, 1)
 
 
-def clip_jump_apex_steps(library: MotionLibrary, clip: int, control_dt: float) -> list[int]:
-  """Control steps (from the clip's first frame) of its reference jump apexes
-  (vqloco.motion.labels.jump_apex_frames of the library's root heights)."""
+def clip_jump_apex_steps(library: MotionLibrary, clip: int, control_dt: float, start_s: float = 0.0) -> list[int]:
+  """Control steps of a clip's reference jump apexes (vqloco.motion.labels.jump_apex_frames of the library's
+  root heights), counted from an episode started at ``start_s`` s; apexes before it are left out."""
   start, num = int(library.start_idx[clip]), int(library.num_frames[clip])
   fps = float(library.fps[clip])
   heights = np.asarray(library.root_pos[start : start + num, 2])
   frames = labels_lib.jump_apex_frames(heights, fps)
-  return [int(round(f / fps / control_dt)) for f in frames]
+  steps = [int(round((f / fps - start_s) / control_dt)) for f in frames if f / fps >= start_s]
+  return steps
 
 
 def clip_gait_class(library: MotionLibrary, clip: int, control_dt: float) -> str:
@@ -364,20 +389,26 @@ class Evaluator:
     clip_ids: [B] clip of every evaluation env (``episodes`` per clip).
     rollout: the jitted rollout (:func:`make_rollout`).
     seed: PRNG seed of the domain parameters and pushes.
+    start_times: [C] start time of every clip's episodes, s (:func:`clip_start_times`; None: all 0).
   """
 
   env: imitation_env.ImitationEnv
   clip_ids: np.ndarray
   rollout: Callable
   seed: int = 0
+  start_times: np.ndarray | None = None
 
   def __call__(self, params: Any, normalizer: Any) -> list[dict[str, Any]]:
-    """Per-clip metric dicts (clip index order)."""
+    """Per-clip metric dicts (clip index order), each with its episodes' start time ``start_s``."""
     result = self.rollout(params, normalizer, jnp.asarray(self.clip_ids, jnp.int32),
                           jax.random.PRNGKey(self.seed))
     lib = self.env.library
-    apexes = [clip_jump_apex_steps(lib, c, self.env.dt) for c in range(lib.num_clips)]
-    return summarize(jax.device_get(result), self.clip_ids, lib.num_clips, self.env.dt, apexes)
+    starts = np.zeros(lib.num_clips, np.float32) if self.start_times is None else self.start_times
+    apexes = [clip_jump_apex_steps(lib, c, self.env.dt, float(starts[c])) for c in range(lib.num_clips)]
+    rows = summarize(jax.device_get(result), self.clip_ids, lib.num_clips, self.env.dt, apexes)
+    for row, start in zip(rows, starts):
+      row["start_s"] = float(start)
+    return rows
 
   def gait_classes(self) -> list[str]:
     """Per clip, the gait class it counts toward (:func:`clip_gait_class`)."""
@@ -395,11 +426,13 @@ def make_evaluator(
     physics: Any | None = None,
     friction: float | None = None,
     protocol: bool = True,
+    grounded_start: bool = True,
 ) -> Evaluator:
   """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization), at the
   floor ``friction`` if given (:func:`make_eval_env`). With ``protocol`` (the default) randomization on means
   :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges) whatever ``config`` trained with; without it, ``config``'s
-  own ranges.
+  own ranges. Episodes start at each clip's first grounded frame (:func:`clip_start_times`), or at t = 0 for
+  every clip without ``grounded_start`` (a comparison with rollouts that start there).
 
   Raises:
     ValueError: ``episodes`` < 1.
@@ -411,8 +444,9 @@ def make_evaluator(
   env = make_eval_env(library, config, randomization, physics, friction)
   count = episodes if randomization else 1
   clip_ids = np.repeat(np.arange(library.num_clips), count)
-  rollout = make_rollout(env, nets, env.config.max_episode_steps)
-  return Evaluator(env=env, clip_ids=clip_ids, rollout=rollout, seed=seed)
+  rollout = make_rollout(env, nets, env.config.max_episode_steps, grounded_start)
+  starts = clip_start_times(library) if grounded_start else np.zeros(library.num_clips, np.float32)
+  return Evaluator(env=env, clip_ids=clip_ids, rollout=rollout, seed=seed, start_times=starts)
 
 
 def randomization_settings(randomization: Sequence[bool]) -> tuple[bool, ...]:
@@ -482,6 +516,7 @@ def evaluate_imitation(
                else clip_spec.resolve_clips(clips, physics.robot, force)[0])
   library = policy_io.make_library(clip_list, physics.robot)
   per_setting, classes = {}, []
+  starts = clip_start_times(library)
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,
                                seed=seed, physics=physics, friction=friction)
@@ -490,7 +525,8 @@ def evaluate_imitation(
   headline = "off" if "off" in per_setting else "on"
   out: dict[str, Any] = {}
   for c, name in enumerate(library.names):
-    entry = {"gait": clip_gait(library, c), "gait_class": classes[c], "duration_s": float(library.duration[c])}
+    entry = {"gait": clip_gait(library, c), "gait_class": classes[c], "duration_s": float(library.duration[c]),
+             "start_s": float(starts[c])}
     entry.update({k: v for k, v in per_setting[headline][c].items()})
     for label, rows in per_setting.items():
       entry[f"randomization_{label}"] = rows[c]
