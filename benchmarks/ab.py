@@ -16,7 +16,9 @@ seeds. One final deterministic evaluation cannot rank settings that differ by < 
       --arm height5=env.reward.coef_height=5 --iterations 200 --eval-every 25 --window 100 \\
       --out benchmarks/results/ab_stage2_height5
 
-``--arm NAME=KEY=VALUE[,KEY=VALUE...]`` (``NAME=`` alone: the source run's own settings). Runs go to
+``--arm NAME=KEY=VALUE[,KEY=VALUE...]`` (``NAME=`` alone: the source run's own settings). ``--arm-clips
+NAME=SPEC[,SPEC...]`` trains a stage-1 arm on other clips (e.g. the floor-repaired real Max clips, RESULTS.md
+E34) while every arm is evaluated on the source's clips. Runs go to
 ``--runs-dir`` (git-ignored); the table (``ab.md``), the per-run window means (``ab.json``) to ``--out``.
 """
 
@@ -72,8 +74,12 @@ def source_config_file(source: Path, path: Path, stage: int = 1) -> Path:
 
 
 def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, iterations: int,
-                eval_every: int, episodes: int, devices: int, stage: int = 1) -> list[str]:
-  """The ``vqloco`` command line of one arm's seed (``episodes``: randomized evaluation episodes)."""
+                eval_every: int, episodes: int, devices: int, stage: int = 1,
+                clips: list[str] | None = None, eval_on_source_clips: bool = False) -> list[str]:
+  """The ``vqloco`` command line of one arm's seed (``episodes``: randomized evaluation episodes). Stage 1:
+  ``clips`` trains the arm on other clips than the source's (a clip spec list); ``eval_on_source_clips``
+  evaluates it on the source's clips (``--eval-clips``), so arms of an A/B of training data are ranked on
+  the same motions."""
   sys.path.insert(0, str(REPO))
   from vqloco.training import checkpoint, gait  # noqa: PLC0415
 
@@ -83,8 +89,10 @@ def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, it
   common = ["--out", str(run_dir), "--init-from", str(source), "--config", str(config),
             "--iterations", str(start + iterations), "--eval-every", str(eval_every), "--set", f"seed={seed}"]
   if stage == 1:
-    cmd = head + ["train-imitation", *common, "--clips", str(source / "clips.npz"),
+    cmd = head + ["train-imitation", *common, "--clips", *(clips or [str(source / "clips.npz")]),
                   "--eval-randomized-episodes", str(episodes)]
+    if eval_on_source_clips:
+      cmd += ["--eval-clips", str(source / "clips.npz")]
   else:
     run = gait.load_gait_run_config(source)
     cmd = head + ["train-gait", *common, "--stage1", str(run.stage1["run_dir"]), "--demos", str(run.demos["path"]),
@@ -122,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each on one CPU device)")
   parser.add_argument("--out", required=True)
   parser.add_argument("--runs-dir", default=str(REPO / "runs" / "ab"))
+  parser.add_argument("--arm-clips", action="append", default=[], metavar="NAME=SPEC[,SPEC...]",
+                      help="stage 1: arm NAME trains on these clips instead of the source's; then every arm is "
+                           "evaluated on the source's clips (--eval-clips)")
   args = parser.parse_args(argv)
   if args.init_from is None:
     if args.stage == 2:
@@ -130,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
   episodes = args.episodes or (4 if args.stage == 1 else 2)
   source, out, runs = Path(args.init_from), Path(args.out), Path(args.runs_dir) / Path(args.out).name
   arms = dict(parse_arm(a) for a in args.arm)
+  arm_clips = {}
+  for text in args.arm_clips:
+    name, _, spec = text.partition("=")
+    if name not in arms or not spec or args.stage != 1:
+      parser.error(f"--arm-clips {text!r}: expected NAME=SPEC[,SPEC...] naming an --arm, stage 1 only")
+    arm_clips[name] = spec.split(",")
   # Seed-major order: an A/B stopped part-way has whole seeds of every arm, not every seed of the first arms.
   jobs = [(name, seed, runs / f"{name}_s{seed}") for seed in args.seeds for name in arms]
   pending, active, t0 = list(jobs), [], time.time()
@@ -140,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         continue
       run_dir.parent.mkdir(parents=True, exist_ok=True)
       cmd = run_command(source, run_dir, arms[name], seed, args.iterations, args.eval_every, episodes, 1,
-                        args.stage)
+                        args.stage, arm_clips.get(name), eval_on_source_clips=bool(arm_clips))
       log = open(run_dir.with_suffix(".log"), "w")
       active.append((subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT), run_dir))
       print(f"[{(time.time() - t0) / 60:5.1f} min] started {run_dir.name}", flush=True)
@@ -154,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
   keys = [k for k, _ in columns]
   for name in arms:
     per_seed = {seed: {k: window_mean(runs / f"{name}_s{seed}", args.window, k) for k in keys} for seed in args.seeds}
-    row = {"arm": name, "overrides": arms[name], "seeds": per_seed}
+    row = {"arm": name, "overrides": arms[name] + [f"clips={','.join(arm_clips[name])}"] * (name in arm_clips),
+           "seeds": per_seed}
     for k in keys:
       vals = np.array([per_seed[s][k] for s in args.seeds])
       row[k] = {"mean": float(np.nanmean(vals)), "min": float(np.nanmin(vals)), "max": float(np.nanmax(vals))}

@@ -177,7 +177,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
         config, clips=clips, run_dir=out, iterations=args.iterations, minutes=args.minutes,
         resume=args.resume, env_config=env_config, eval_every=args.eval_every,
         eval_randomized_episodes=args.eval_randomized_episodes, init_from=args.init_from, force=args.force,
-        stop=stop,
+        stop=stop, eval_clips=args.eval_clips,
     )
   if stop:
     return _report_stop(args, summary, stop)
@@ -657,6 +657,9 @@ def build_parser() -> argparse.ArgumentParser:
   train.add_argument("--init-from", default=None, metavar="RUN_DIR",
                      help="start a new run from another run's latest checkpoint (learner, sampler scores, "
                           "iteration; fresh envs): continue on another batch size / device, or branch an A/B")
+  train.add_argument("--eval-clips", nargs="+", default=None, metavar="CLIPS",
+                     help="evaluate on these clips instead of the training clips (as --clips; saved in the run "
+                          "and reused on --resume), e.g. an A/B of training data ranked on the same motions")
   _add_force(train, "clips whose frame rate, joint angles or root motion look implausible")
   train.set_defaults(func=_cmd_train_imitation)
 

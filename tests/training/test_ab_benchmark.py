@@ -47,3 +47,16 @@ def test_stage2_command_branches_the_source_over_its_stage1_and_demos(ab, tmp_pa
   assert f"--iterations {helpers.GAIT_ITERATIONS + 10}" in text and "--eval-every 5" in text
   assert "--eval-episodes 2" in text and "--set seed=1" in text and "--set env.reward.coef_height=5" in text
   assert (tmp_path / "source_config.json").is_file()
+
+
+def test_stage1_arm_on_other_clips_is_evaluated_on_the_sources(ab, tmp_path):
+  """--arm-clips: the arm trains on its own clips, and every arm of such an A/B evaluates on the source's."""
+  source = Path(ab.REPO) / "benchmarks" / "long_run" / "state"
+  floor = ab.run_command(source, tmp_path / "floor_s1", [], 1, 10, 5, 4, 1, clips=["builtin", "repaired.npz"],
+                         eval_on_source_clips=True)
+  control = ab.run_command(source, tmp_path / "control_s1", [], 1, 10, 5, 4, 1, eval_on_source_clips=True)
+  clips_of = lambda cmd: cmd[cmd.index("--clips") + 1 : cmd.index("--eval-randomized-episodes")]  # noqa: E731
+  assert clips_of(floor) == ["builtin", "repaired.npz"] and clips_of(control) == [str(source / "clips.npz")]
+  for cmd in (floor, control):
+    assert cmd[cmd.index("--eval-clips") + 1] == str(source / "clips.npz") and "train-imitation" in cmd
+  assert "--eval-clips" not in ab.run_command(source, tmp_path / "plain_s1", [], 1, 10, 5, 4, 1)

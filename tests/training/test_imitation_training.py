@@ -457,3 +457,26 @@ def test_warm_start_continues_another_run_at_another_batch_size(runs, tmp_path):
                                 np.asarray(warm.env_state.sampler.normalized_return))
   assert warm3.env_state.sampler.bin_return.shape == (4, 2, 3)
   assert not np.any(np.asarray(warm3.env_state.sampler.bin_return))
+
+
+def test_eval_clips_rank_a_run_on_other_clips_than_it_trains_on(runs, tmp_path):
+  """--eval-clips: a run training on stand + walk_straight evaluates on stand + sit (saved as eval_clips.npz,
+  logged per gait class of those clips, reused on resume); a resume naming other eval clips is refused."""
+  a, _, _, _ = runs
+  out = tmp_path / "evalclips"
+  argv = ["train-imitation", "--out", str(out), "--clips", CLIPS, "--iterations", str(ITERATIONS + 2),
+          "--init-from", str(a), "--eval-every", "2", "--eval-clips", "builtin:stand,sit"]
+  assert cli.main(argv + sum((["--set", s] for s in TINY), [])) == 0
+  saved = [c.name for c in imitation.clip_lib.read_clips_file(out / imitation.EVAL_CLIPS_FILE)[0]]
+  assert saved == ["stand", "sit"]
+  assert [c.name for c in imitation.read_run_clips(out)] == ["stand", "walk_straight"]  # trains on its own
+  metrics = logging_lib.read_metrics(out)
+  assert np.isfinite(metrics["eval/normalized_return_sit"]).any()
+  assert "eval/normalized_return_walk" not in metrics or not np.isfinite(metrics["eval/normalized_return_walk"]).any()
+  config = training.TrainConfig().with_overrides(TINY)
+  resumed = imitation.train_imitation(config, clips=CLIPS, run_dir=out, iterations=ITERATIONS + 4, resume=True,
+                                      progress=False, eval_every=2)
+  assert resumed["eval"] is not None and "eval/normalized_return_sit" in resumed["eval"]
+  with pytest.raises(ValueError, match="eval clips"):
+    imitation.train_imitation(config, clips=CLIPS, run_dir=out, iterations=ITERATIONS + 6, resume=True,
+                              progress=False, eval_clips="builtin:stand")

@@ -75,6 +75,28 @@ def _run_clips(
   return resolve_clips(clips, robot_lib.make_robot(spec=robot), force)
 
 
+EVAL_CLIPS_FILE = "eval_clips.npz"  # a run's evaluation clips when they are not its training clips
+
+
+def _eval_clips(
+    run_dir: Path, eval_clips: ClipsArg | None, resume: bool, robot: str, force: bool = False
+) -> list[clip_lib.MotionClip] | None:
+  """The clips to save as ``eval_clips.npz`` on a new run (None: evaluate on the training clips). A resumed
+  run keeps the ones it saved; ``eval_clips`` given then must name the same clips."""
+  saved = run_dir / EVAL_CLIPS_FILE
+  if resume and (run_dir / checkpoint.RUN_CONFIG_FILE).is_file():
+    if eval_clips is not None:
+      names = [c.name for c in resolve_clips(eval_clips, robot_lib.make_robot(spec=robot), force)[0]]
+      had = [c.name for c in clip_lib.read_clips_file(saved)[0]] if saved.is_file() else None
+      if names != had:
+        raise ValueError(f"cannot resume {run_dir}: it evaluated on "
+                         f"{'its training clips' if had is None else had}, got eval clips {names}")
+    return None
+  if eval_clips is None:
+    return None
+  return resolve_clips(eval_clips, robot_lib.make_robot(spec=robot), force)[0]
+
+
 def load_configs(
     config_file: str | Path | None = None, overrides: Sequence[str] = (), robot: str | None = None
 ) -> tuple[TrainConfig, imitation_env.ImitationEnvConfig]:
@@ -186,6 +208,7 @@ def train_imitation(
     init_from: str | Path | None = None,
     force: bool = False,
     stop: interrupt.StopRequest | None = None,
+    eval_clips: ClipsArg | None = None,
 ) -> dict[str, Any]:
   """Trains the stage-1 policy (see module docstring) and returns a run summary. The run directory, the
   device split and the clips are checked before anything is written.
@@ -211,6 +234,9 @@ def train_imitation(
     force: accept clips that fail the plausibility checks (vqloco.validate.motion).
     stop: when set (vqloco.interrupt.stop_on_signals: SIGINT / SIGTERM), training ends at the next
       iteration boundary; the state is saved as usual and the summary names the signal.
+    eval_clips: evaluate on these clips instead of the training clips (an A/B of training data ranked on
+      the same motions), saved as ``eval_clips.npz`` in the run directory; a resume reuses the saved ones
+      (``eval_clips`` given then must name the same clips).
 
   Returns:
     ``{"run_dir", "iterations", "start_iteration", "env_steps", "walltime_s", "checkpoint_step",
@@ -236,13 +262,23 @@ def train_imitation(
   sharded_ppo.select_devices(config.ppo)  # the device split is checked before anything is written
   env_cfg = env_config or imitation_env.default_config()
   clip_list, sources = _run_clips(run_dir, clips, resume, env_cfg.robot, force)
+  eval_list = _eval_clips(run_dir, eval_clips, resume, env_cfg.robot, force)
   nets, run = make_run(config, env_cfg, clip_list, sources)
+
+  def write_clips(folder: Path) -> None:
+    clip_lib.save_clips(folder / policy_io.CLIPS_FILE, clip_list)
+    if eval_list is not None:
+      clip_lib.save_clips(folder / EVAL_CLIPS_FILE, eval_list)
+
   start_step = host_loop.prepare_run_dir(
-      run_dir, run.to_dict(), resume, lambda d: clip_lib.save_clips(d / policy_io.CLIPS_FILE, clip_list),
-      defaults=RUN_CONFIG_DEFAULTS, upgrade=policy_io.upgrade_run_config,
+      run_dir, run.to_dict(), resume, write_clips, defaults=RUN_CONFIG_DEFAULTS,
+      upgrade=policy_io.upgrade_run_config,
   )
   # Train on the clips as read back from the run directory, so a resumed run's library is identical.
   env = make_env(read_run_clips(run_dir), env_cfg)
+  eval_library = env.library
+  if (run_dir / EVAL_CLIPS_FILE).is_file():
+    eval_library = make_library(clip_lib.read_clips_file(run_dir / EVAL_CLIPS_FILE)[0], env.physics.robot)
   trainer = make_train(config, env, nets)
   if start_step is None and init_from is not None:
     fresh = trainer.init(jax.random.PRNGKey(config.seed))
@@ -254,11 +290,11 @@ def train_imitation(
                                                   RUN_CONFIG_DEFAULTS, policy_io.upgrade_run_config)
   evaluators = {}  # log prefix -> Evaluator
   if eval_every:
-    evaluators["eval"] = evaluate.make_evaluator(env.library, env_cfg, nets, randomization=False,
+    evaluators["eval"] = evaluate.make_evaluator(eval_library, env_cfg, nets, randomization=False,
                                                  physics=env.physics)
     if eval_randomized_episodes:
       evaluators["eval_randomized"] = evaluate.make_evaluator(
-          env.library, env_cfg, nets, randomization=True, episodes=eval_randomized_episodes,
+          eval_library, env_cfg, nets, randomization=True, episodes=eval_randomized_episodes,
           physics=env.physics)
 
   def evaluation(state) -> host_loop.Evaluation:
