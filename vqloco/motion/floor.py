@@ -79,12 +79,9 @@ def _spans(mask: np.ndarray, pad: int, ramp: int) -> np.ndarray:
   a box filter of half-width ``ramp`` <= ``pad`` (so masked frames stay at 1, and the weight reaches 0 at most
   ``pad + ramp`` frames from them)."""
   t = len(mask)
-  idx = np.flatnonzero(mask)
-  if not len(idx):
+  if not mask.any():
     return np.zeros(t)
-  wide = np.zeros(t)
-  for i in idx:
-    wide[max(i - pad, 0) : i + pad + 1] = 1.0
+  wide = (np.convolve(mask.astype(float), np.ones(2 * pad + 1))[pad : pad + t] > 0).astype(float)
   if ramp == 0:
     return wide
   kernel = np.ones(2 * ramp + 1) / (2 * ramp + 1)
@@ -109,7 +106,7 @@ def repair_floor_penetration(
   radius = legs.foot_radius
   heights = foot_heights(clip, robot, fk)
   q = clip.joint_pos
-  outside = ((q < legs.lower - RANGE_SLACK) | (q > legs.upper + RANGE_SLACK)).reshape(len(q), -1, 3).any(-1)
+  outside = ((q < legs.lower - RANGE_SLACK) | (q > legs.upper + RANGE_SLACK)).reshape(len(q), -1, ik_lib.JOINTS_PER_LEG).any(-1)
   below = heights < radius - config.tolerance  # [T, 4]
   report = {"lowest_before_m": float(heights.min()), "frames_below_before": float(below.any(axis=1).mean()),
             "frames_outside_range_before": float(outside.any(axis=1).mean())}

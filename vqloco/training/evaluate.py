@@ -515,13 +515,12 @@ def evaluate_imitation(
   clip_list = (policy_io.read_run_clips(run_dir) if clips is None
                else clip_spec.resolve_clips(clips, physics.robot, force)[0])
   library = policy_io.make_library(clip_list, physics.robot)
-  per_setting, classes = {}, []
-  starts = clip_start_times(library)
+  per_setting, classes, starts = {}, [], None
   for on in settings:
     evaluator = make_evaluator(library, policy.run.env, policy.nets, randomization=on, episodes=episodes,
                                seed=seed, physics=physics, friction=friction)
     per_setting["on" if on else "off"] = evaluator(policy.params, policy.normalizer)
-    classes = evaluator.gait_classes()
+    classes, starts = evaluator.gait_classes(), evaluator.start_times
   headline = "off" if "off" in per_setting else "on"
   out: dict[str, Any] = {}
   for c, name in enumerate(library.names):
