@@ -18,13 +18,17 @@ seeds. One final deterministic evaluation cannot rank settings that differ by < 
 
 ``--arm NAME=KEY=VALUE[,KEY=VALUE...]`` (``NAME=`` alone: the source run's own settings). ``--arm-clips
 NAME=SPEC[,SPEC...]`` trains a stage-1 arm on other clips (e.g. the floor-repaired real Max clips, RESULTS.md
-E34) while every arm is evaluated on the source's clips. Runs go to
+E34) while every arm is evaluated on the source's clips. ``--clip-group NAME=PATTERN[,PATTERN...]`` (stage
+1) adds columns for the window means over the clips whose names match (fnmatch, e.g. ``real=dog_*``), from the
+runs' per-clip evaluation records (``evals.jsonl``; runs from before it: the records kept in their
+checkpoints). Rerunning a command with finished runs only remakes the table. Runs go to
 ``--runs-dir`` (git-ignored); the table (``ab.md``), the per-run window means (``ab.json``) to ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import subprocess
 import sys
@@ -115,6 +119,59 @@ def window_mean(run_dir: Path, window: int, key: str) -> float:
   return float(np.mean(values[sel])) if sel.any() else float("nan")
 
 
+def eval_records(run_dir: Path) -> list[dict]:
+  """A stage-1 run's per-clip evaluation records, ``[{"step", "record"}]`` by step: its ``evals.jsonl``, or
+  for a run from before that file, the record kept in each of its checkpoints (that of the last evaluation
+  at or before the checkpoint, placed at that evaluation's step in ``metrics.csv``)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import checkpoint  # noqa: PLC0415
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
+
+  records = logging_lib.read_eval_records(run_dir)
+  if records or not (run_dir / logging_lib.METRICS_CSV).is_file():
+    return records
+  m = logging_lib.read_metrics(run_dir)
+  evals = m["step"][np.isfinite(m.get("eval/normalized_return", np.full(len(m["step"]), np.nan)))]
+  out = {}
+  for step in checkpoint.all_steps(run_dir):
+    extra = checkpoint.load_extra_json(run_dir, step) or {}
+    before = evals[evals <= step]
+    if extra.get("eval") and len(before):
+      out[int(before.max())] = extra["eval"]
+  return [{"step": k, "record": out[k]} for k in sorted(out)]
+
+
+def group_return(record: dict, prefix: str, patterns: list[str]) -> float:
+  """The mean normalized return over the clips of one evaluation block (``prefix``: ``eval`` nominal,
+  ``eval_randomized``) whose names match any of ``patterns``; nan when none does."""
+  clips = record.get("clips") or {}
+  by_block = clips and all(k.startswith("eval") and isinstance(v, dict) and all(isinstance(r, dict) for r in v.values())
+                           for k, v in clips.items())  # several blocks: {prefix: {clip: row}}; one: {clip: row}
+  if by_block:
+    clips = clips.get(prefix, {})
+  elif prefix != "eval":
+    return float("nan")
+  values = [row["normalized_return"] for name, row in clips.items()
+            if isinstance(row, dict) and "normalized_return" in row
+            and any(fnmatch.fnmatchcase(name, p) for p in patterns)]
+  return float(np.mean(values)) if values else float("nan")
+
+
+def window_group_mean(run_dir: Path, window: int, prefix: str, patterns: list[str]) -> float:
+  """:func:`window_mean` of :func:`group_return` over a run's evaluation records (the window ends at the
+  run's last logged iteration)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
+
+  records = eval_records(run_dir)
+  if not records:
+    return float("nan")
+  last = int(logging_lib.read_metrics(run_dir)["step"].max())
+  values = [group_return(r["record"], prefix, patterns) for r in records if r["step"] > last - window]
+  values = [v for v in values if np.isfinite(v)]
+  return float(np.mean(values)) if values else float("nan")
+
+
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--arm", action="append", required=True, help="NAME=KEY=VALUE[,KEY=VALUE...]")
@@ -133,7 +190,16 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--arm-clips", action="append", default=[], metavar="NAME=SPEC[,SPEC...]",
                       help="stage 1: arm NAME trains on these clips instead of the source's; then every arm is "
                            "evaluated on the source's clips (--eval-clips)")
+  parser.add_argument("--clip-group", action="append", default=[], metavar="NAME=PATTERN[,PATTERN...]",
+                      help="stage 1: also rank by the window means over the clips matching (fnmatch), "
+                           "randomized and nominal, e.g. real=dog_*")
   args = parser.parse_args(argv)
+  groups = {}
+  for text in args.clip_group:
+    name, _, spec = text.partition("=")
+    if not name or not spec or args.stage != 1:
+      parser.error(f"--clip-group {text!r}: expected NAME=PATTERN[,PATTERN...], stage 1 only")
+    groups[name] = spec.split(",")
   if args.init_from is None:
     if args.stage == 2:
       parser.error("--stage 2 needs --init-from (a train-gait run)")
@@ -168,11 +234,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{(time.time() - t0) / 60:5.1f} min] {run_dir.name} ended with {proc.returncode}", flush=True)
   rows = []
   columns = STAGE1_KEYS if args.stage == 1 else STAGE2_KEYS
+  group_columns = [(f"group:{g}:{prefix}", f"{g} {title}") for g in groups
+                   for prefix, title in (("eval_randomized", "randomized"), ("eval", "nominal"))]
+  columns = columns[:-1] + group_columns + columns[-1:]
   keys = [k for k, _ in columns]
+
+  def measure(run_dir: Path, key: str) -> float:
+    if key.startswith("group:"):
+      _, group, prefix = key.split(":")
+      return window_group_mean(run_dir, args.window, prefix, groups[group])
+    return window_mean(run_dir, args.window, key)
+
   for name in arms:
-    per_seed = {seed: {k: window_mean(runs / f"{name}_s{seed}", args.window, k) for k in keys} for seed in args.seeds}
-    row = {"arm": name, "overrides": arms[name] + [f"clips={','.join(arm_clips[name])}"] * (name in arm_clips),
-           "seeds": per_seed}
+    per_seed = {seed: {k: measure(runs / f"{name}_s{seed}", k) for k in keys} for seed in args.seeds}
+    clips = [f"clips={','.join(arm_clips[name])}"] if name in arm_clips else []
+    row = {"arm": name, "overrides": arms[name] + clips, "seeds": per_seed}
     for k in keys:
       vals = np.array([per_seed[s][k] for s in args.seeds])
       row[k] = {"mean": float(np.nanmean(vals)), "min": float(np.nanmin(vals)), "max": float(np.nanmax(vals))}
@@ -180,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
   rows.sort(key=lambda r: -r[keys[0]]["mean"])
   out.mkdir(parents=True, exist_ok=True)
   (out / "ab.json").write_text(json.dumps({"stage": args.stage, "source": str(source), "iterations": args.iterations,
-                                           "window": args.window, "seeds": args.seeds, "arms": rows}, indent=2))
+                                           "window": args.window, "seeds": args.seeds, "clip_groups": groups,
+                                           "arms": rows}, indent=2))
   lines = [f"A/B (stage {args.stage}) from `{source}` + {args.iterations} iterations, seeds {args.seeds}; window "
            f"means of the last {args.window} iterations' evaluations (mean over seeds, [min, max] for the first "
            f"and last columns)", "",

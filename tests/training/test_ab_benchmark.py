@@ -60,3 +60,61 @@ def test_stage1_arm_on_other_clips_is_evaluated_on_the_sources(ab, tmp_path):
   for cmd in (floor, control):
     assert cmd[cmd.index("--eval-clips") + 1] == str(source / "clips.npz") and "train-imitation" in cmd
   assert "--eval-clips" not in ab.run_command(source, tmp_path / "plain_s1", [], 1, 10, 5, 4, 1)
+
+
+def _fake_stage1_run(run_dir, evals, jsonl=True):
+  """A finished run whose evaluations at ``evals`` = {step: (real, builtin)} scored those normalized returns
+  (randomized; nominal 0.1 lower) on the clips dog_a_ret, dog_b_ret (real) and walk (built-in)."""
+  logger = metrics_log.MetricsLogger(run_dir, tensorboard=False)
+  log = metrics_log.EvalRecordLog(run_dir) if jsonl else None
+  for step in range(1, max(evals) + 1):
+    values = {"train/x": 1.0}
+    if step in evals:
+      real, builtin = evals[step]
+      values["eval/normalized_return"] = values["eval_randomized/normalized_return"] = (2 * real + builtin) / 3
+      rows = lambda d: {"dog_a_ret": {"normalized_return": real - d}, "dog_b_ret": {"normalized_return": real - d},  # noqa: E731
+                        "walk": {"normalized_return": builtin - d}}
+      record = {"metrics": values, "clips": {"eval": rows(0.1), "eval_randomized": rows(0.0)}}
+      if log:
+        log.append(step, record)
+    logger.log(step, values)
+    if not jsonl and step % 4 == 0:
+      from vqloco.training import checkpoint  # noqa: PLC0415
+      last = max(s for s in evals if s <= step)
+      real, builtin = evals[last]
+      record = {"metrics": {}, "clips": {"eval": rows(0.1), "eval_randomized": rows(0.0)}}
+      with checkpoint.Checkpointer(run_dir, keep=None) as ckpt:
+        ckpt.save(step, {"w": np.zeros(1, np.float32)}, config={}, extra_json={"eval": record})
+  logger.close()
+  (run_dir / "summary.json").write_text("{}")
+
+
+def test_clip_groups_rank_by_the_window_means_over_matching_clips(ab, tmp_path, capsys):
+  """--clip-group real=dog_*: window means over the matching clips' per-clip records (evals.jsonl, or the
+  checkpoints' records for older runs), randomized and nominal, as extra columns; a rerun remakes the table
+  (with --arm-clips naming only some arms, the bug that crashed the table of E34's A/B)."""
+  runs = tmp_path / "runs" / "abx"
+  _fake_stage1_run(runs / "control_s1", {2: (0.1, 0.9), 4: (0.2, 0.9), 6: (0.3, 0.9), 8: (0.4, 0.9)})
+  _fake_stage1_run(runs / "floor_s1", {2: (0.1, 0.9), 4: (0.3, 0.9), 6: (0.5, 0.9), 8: (0.7, 0.9)}, jsonl=False)
+  # the window (last 4 iterations: 5-8) holds the evaluations of 6 and 8
+  assert ab.window_group_mean(runs / "control_s1", 4, "eval_randomized", ["dog_*"]) == pytest.approx(0.35)
+  assert ab.window_group_mean(runs / "control_s1", 4, "eval", ["dog_*"]) == pytest.approx(0.25)
+  assert ab.window_group_mean(runs / "control_s1", 4, "eval_randomized", ["walk"]) == pytest.approx(0.9)
+  assert [r["step"] for r in ab.eval_records(runs / "floor_s1")] == [4, 8]  # one record per checkpoint
+  assert ab.window_group_mean(runs / "floor_s1", 4, "eval_randomized", ["dog_*"]) == pytest.approx(0.7)
+  assert np.isnan(ab.window_group_mean(runs / "control_s1", 4, "eval_randomized", ["sprint*"]))
+  assert np.isnan(ab.group_return({"clips": {"walk": {"normalized_return": 1.0}}}, "eval_randomized", ["walk"]))
+  assert ab.group_return({"clips": {"walk": {"normalized_return": 1.0}}}, "eval", ["walk"]) == 1.0
+  out = tmp_path / "out"
+  argv = ["--arm", "control=", "--arm", "floor=", "--seeds", "1", "--window", "4", "--init-from", str(tmp_path),
+          "--runs-dir", str(tmp_path / "runs"), "--out", str(out / "abx"), "--arm-clips", "floor=builtin", "--clip-group", "real=dog_*"]
+  assert ab.main(argv) == 0
+  table = (out / "abx" / "ab.md").read_text()
+  assert "| real randomized | real nominal |" in table
+  arms = {r["arm"]: r for r in __import__("json").loads((out / "abx" / "ab.json").read_text())["arms"]}
+  assert arms["floor"]["group:real:eval_randomized"]["mean"] == pytest.approx(0.7)
+  assert arms["control"]["group:real:eval"]["mean"] == pytest.approx(0.25)
+  assert arms["floor"]["overrides"] == ["clips=builtin"] and arms["control"]["overrides"] == []
+  with pytest.raises(SystemExit):
+    ab.main(argv[:-1] + ["real"])
+  assert "expected NAME=PATTERN" in capsys.readouterr().err

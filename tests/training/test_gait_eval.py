@@ -201,6 +201,8 @@ def test_periodic_evaluation_and_warm_start_of_a_stage2_run(tmp_path):
               "eval/jump_speed_error_m_s", "eval/switch_walk_to_run_s"):
     assert key in metrics, key
   assert 0.1 < metrics["eval/height_walk"][1] < 0.6
+  records = metrics_log.read_eval_records(run)  # the evaluation's record, at its iteration
+  assert [r["step"] for r in records] == [6] and isinstance(records[0]["record"], dict) and records[0]["record"]
   # The warm start took the source's optimizers: their step counts went on from the source's.
   source, _ = checkpoint.load_checkpoint(a)
   branch, _ = checkpoint.load_checkpoint(run)

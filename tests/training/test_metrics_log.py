@@ -210,3 +210,63 @@ def test_host_loop_budget_and_stop_request(tmp_path):
   assert checkpoint.all_steps(tmp_path) == [2, 3] and "eval" not in summary
   saved, _ = checkpoint.load_checkpoint(tmp_path)
   np.testing.assert_array_equal(saved["w"], [8.0, 8.0])
+
+
+def test_eval_records_round_trip_resume_and_bad_lines(tmp_path):
+  """evals.jsonl: one line per evaluation; a resume keeps the lines up to its
+  checkpoint; a fresh log replaces the file; malformed lines and steps going back are named errors."""
+  log = log_lib.EvalRecordLog(tmp_path)
+  log.append(10, {"clips": {"walk": {"normalized_return": 0.5}}, "n": [0, 1]})
+  log.append(20, {"clips": {"walk": {"normalized_return": 0.75}}})
+  log.append(30, {"clips": {"walk": {"normalized_return": float("nan")}}})
+  records = log_lib.read_eval_records(tmp_path)
+  assert [r["step"] for r in records] == [10, 20, 30]
+  assert records[0]["record"] == {"clips": {"walk": {"normalized_return": 0.5}}, "n": [0, 1]}
+  assert math.isnan(records[2]["record"]["clips"]["walk"]["normalized_return"])
+  with pytest.raises(ValueError, match="below the last evaluation record's 30"):
+    log.append(25, {})
+  with pytest.raises(ValueError, match="not JSON-serialisable"):
+    log.append(40, {"x": np.arange(2)})
+  assert [r["step"] for r in log_lib.read_eval_records(tmp_path)] == [10, 20, 30]  # nothing half-written
+  log_lib.EvalRecordLog(tmp_path, resume_from_step=20).append(25, {"k": 1})
+  assert [r["step"] for r in log_lib.read_eval_records(tmp_path)] == [10, 20, 25]
+  log_lib.EvalRecordLog(tmp_path)
+  assert log_lib.read_eval_records(tmp_path) == [] and log_lib.read_eval_records(tmp_path / "none") == []
+  path = tmp_path / log_lib.EVALS_JSONL
+  path.write_text('{"step": 1, "record": {}}\n{"step": 1, "record": \n')
+  with pytest.raises(ValueError, match=r"evals.jsonl, line 2: not JSON"):
+    log_lib.read_eval_records(tmp_path)
+  path.write_text('{"step": 1, "record": []}\n')
+  with pytest.raises(ValueError, match="line 1: expected an object with an int step"):
+    log_lib.read_eval_records(path)
+  path.write_text('{"step": 5, "record": {}}\n{"step": 4, "record": {}}\n')
+  with pytest.raises(ValueError, match="line 2: step 4 is below the previous line's 5"):
+    log_lib.EvalRecordLog(tmp_path, resume_from_step=9)
+
+
+def test_host_loop_appends_each_evaluation_record_and_resume_matches(tmp_path):
+  """The host loop writes every evaluation's record (numpy values converted) to evals.jsonl at its
+  iteration; a run stopped at 4 and resumed to 6 has the same file as one run to 6."""
+  from vqloco.training import host_loop  # noqa: PLC0415
+
+  def step(state):
+    return {"iteration": state["iteration"] + 1, "w": state["w"] + 1.0}, {"train/loss": 1.0}
+
+  def evaluate(state):
+    w = float(state["w"][0])
+    return host_loop.Evaluation({"eval/w": w}, {"clips": {"walk": {"normalized_return": np.float32(w / 10)}}})
+
+  def run(run_dir, start, iterations, state):
+    cfg = host_loop.LoopConfig(run_dir=run_dir, run_config={"format": 2}, steps_per_iteration=1,
+                               checkpoint_every=2, eval_every=2, progress=False)
+    return host_loop.run_training(cfg, step, state, start, None, iterations=iterations, seconds=None,
+                                  evaluate=evaluate, resumed=bool(start))
+
+  zero = {"iteration": np.int32(0), "w": np.zeros(1, np.float32)}
+  run(tmp_path / "a", 0, 6, zero)
+  run(tmp_path / "b", 0, 5, zero)  # its last line (step 4) and a later one the resume must drop
+  log_lib.EvalRecordLog(tmp_path / "b", resume_from_step=5).append(5, {"late": True})
+  run(tmp_path / "b", 4, 6, {"iteration": np.int32(4), "w": np.full(1, 4.0, np.float32)})
+  a, b = log_lib.read_eval_records(tmp_path / "a"), log_lib.read_eval_records(tmp_path / "b")
+  assert [r["step"] for r in a] == [2, 4, 6] and a == b
+  assert a[-1]["record"]["clips"]["walk"]["normalized_return"] == pytest.approx(0.6)

@@ -11,7 +11,8 @@ vqloco.training.gait_ppo):
 * atomic orbax checkpoints of the whole state every ``checkpoint_every`` iterations and at the end, with the
   run config JSON and ``{"iteration", "env_steps", "walltime_s", "metrics"[, "eval"]}`` beside them
   (vqloco.training.checkpoint);
-* an optional evaluation hook every ``eval_every`` iterations whose metrics are logged with the iteration's;
+* an optional evaluation hook every ``eval_every`` iterations whose metrics are logged with the iteration's
+  and whose record (the per-clip rows) is appended to ``run_dir/evals.jsonl`` (metrics_log.EvalRecordLog);
 * ``run_dir/summary.json`` at the end.
 
 Several processes (vqloco.distributed: ``vqloco launch`` or one process per host): every process runs the
@@ -175,6 +176,8 @@ class _Session:
     self.bar = metrics_log.ProgressBar(total, initial=0 if unit == "s" else start, keys=cfg.progress_keys,
                                        unit=unit, disable=None if cfg.progress and self.primary else True)
     self.last_eval: Evaluation | None = None
+    self.eval_log = (metrics_log.EvalRecordLog(cfg.run_dir, resume_from_step=start or None)
+                     if self.primary and cfg.eval_every else None)
     self.saved_step: int | None = None
 
   def env_steps(self, iteration: int) -> int:
@@ -236,6 +239,8 @@ def run_training(
       if runs_eval and cfg.eval_every and iteration % cfg.eval_every == 0:
         session.last_eval = evaluate(local_view(state))
         metrics.update(session.last_eval.metrics)
+        if session.eval_log is not None:
+          session.eval_log.append(iteration, checkpoint.to_json_dict(session.last_eval.record, name="evaluation record"))
       if session.logger is not None:
         session.logger.log(iteration, metrics)
       if cfg.checkpoint_every and iteration % cfg.checkpoint_every == 0:

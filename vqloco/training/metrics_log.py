@@ -20,10 +20,16 @@ Resuming from a checkpoint at step ``k`` (``MetricsLogger(run_dir, resume_from_s
 rows with step > k, and the columns only they used, so the resumed run's CSV has the same rows and
 header as an uninterrupted run's; TensorBoard is told to hide events with step > k (``purge_step``).
 Only the host that logs (``jax.process_index() == 0``) should create a logger.
+
+``{run_dir}/evals.jsonl`` (:class:`EvalRecordLog`) keeps what the scalars cannot: one JSON line per periodic
+evaluation, ``{"step": k, "record": {...}}`` (for the trainers: the per-clip rows of every evaluation block),
+so that a subset of clips (e.g. the real mocap clips) can be followed over a run; read it with
+:func:`read_eval_records`. It is resumed and truncated like the CSV.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -38,6 +44,7 @@ import numpy as np
 from vqloco.fileio import write_text_atomic
 
 METRICS_CSV = "metrics.csv"
+EVALS_JSONL = "evals.jsonl"
 TB_DIR = "tb"
 _KEY = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)+$")
 DEFAULT_PROGRESS_KEYS = (
@@ -281,6 +288,86 @@ class MetricsLogger:
 
   def __exit__(self, *exc: Any) -> None:
     self.close()
+
+
+# ------------------------------------------------------------------------------------ evaluation records
+
+
+def read_eval_records(run_dir: PathLike) -> list[dict[str, Any]]:
+  """The records of ``{run_dir}/evals.jsonl`` (or of that file itself), oldest first.
+
+  Returns:
+    ``[{"step": int, "record": dict}, ...]`` in file order (steps ascending); ``[]`` when the file is missing.
+
+  Raises:
+    ValueError: a line that is not a JSON object with an int ``step`` and a dict ``record`` (file and line
+      named), or steps that go back.
+  """
+  path = Path(run_dir)
+  if path.is_dir() or not path.suffix:
+    path = path / EVALS_JSONL
+  if not path.is_file():
+    return []
+  out: list[dict[str, Any]] = []
+  with open(path) as f:
+    for number, line in enumerate(f, 1):
+      if not line.strip():
+        continue
+      try:
+        entry = json.loads(line)
+      except json.JSONDecodeError as e:
+        raise ValueError(f"{path}, line {number}: not JSON ({e.msg})") from None
+      step = entry.get("step") if isinstance(entry, dict) else None
+      if (isinstance(step, bool) or not isinstance(step, int) or step < 0
+          or not isinstance(entry.get("record"), dict)):
+        raise ValueError(f"{path}, line {number}: expected an object with an int step >= 0 and a dict record")
+      if out and step < out[-1]["step"]:
+        raise ValueError(f"{path}, line {number}: step {step} is below the previous line's {out[-1]['step']}")
+      out.append({"step": step, "record": entry["record"]})
+  return out
+
+
+class EvalRecordLog:
+  """Appends evaluation records to ``{run_dir}/evals.jsonl``, one line per evaluation (module docstring)."""
+
+  def __init__(self, run_dir: PathLike, *, resume_from_step: int | None = None):
+    """Opens the log: afresh (an existing file is replaced) unless ``resume_from_step`` is given, which keeps
+    the lines with step <= it (a resumed run's file equals an uninterrupted run's).
+
+    Raises:
+      ValueError: a negative ``resume_from_step``, or a malformed existing file when resuming.
+    """
+    if resume_from_step is not None and (isinstance(resume_from_step, bool) or resume_from_step < 0):
+      raise ValueError(f"resume_from_step must be None or an int >= 0, got {resume_from_step!r}")
+    self.path = Path(run_dir) / EVALS_JSONL
+    self.path.parent.mkdir(parents=True, exist_ok=True)
+    kept = [] if resume_from_step is None else [
+        e for e in read_eval_records(self.path) if e["step"] <= resume_from_step]
+    self._last_step = kept[-1]["step"] if kept else None
+    write_text_atomic(self.path, "".join(_record_line(e["step"], e["record"]) for e in kept))
+
+  def append(self, step: int, record: Mapping[str, Any]) -> None:
+    """Appends ``record`` (JSON-serialisable: plain dicts, lists, numbers, strings) at ``step``.
+
+    Raises:
+      ValueError: a bad step or one below the last appended, or a record that is not JSON-serialisable.
+    """
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+      raise ValueError(f"step must be an int >= 0, got {step!r}")
+    if self._last_step is not None and step < self._last_step:
+      raise ValueError(f"step {step} is below the last evaluation record's {self._last_step} ({self.path})")
+    line = _record_line(int(step), record)
+    with open(self.path, "a") as f:
+      f.write(line)
+    self._last_step = int(step)
+
+
+def _record_line(step: int, record: Mapping[str, Any]) -> str:
+  try:
+    return json.dumps({"step": step, "record": record}, allow_nan=True) + "\n"
+  except (TypeError, ValueError) as e:
+    raise ValueError(f"evaluation record at step {step} is not JSON-serialisable (convert it first, e.g. with "
+                     f"vqloco.training.checkpoint.to_json_dict): {e}") from None
 
 
 # ------------------------------------------------------------------------------------ throughput, bar
