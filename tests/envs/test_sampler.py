@@ -185,3 +185,26 @@ def test_start_times_gather_in_the_low_scoring_bin(mode):
   plain = sampler_lib.make_sampler_state(jnp.ones(2))
   t1 = np.asarray(jax.vmap(lambda k: sampler_lib.sample_start_time(config, plain, jnp.asarray(1), span, k))(keys))
   assert abs(t1.mean() - 4.0) < 0.05 and t1.min() >= 0.0 and t1.max() < 8.0
+
+
+def test_a_uniform_share_of_start_times_mixes_the_bins_with_uniform():
+  """start_bin_uniform = 0.5 over bin R̄ [0.9, 0.9, 0.05, 0.9]: p_b = 0.5 * the bins' own + 0.5 / 4; 0 gives the
+  unmixed draws bit for bit; 1 gives uniform bins; values outside [0, 1] are refused."""
+  state = sampler_lib.make_sampler_state(jnp.ones(2), 4).replace(
+      bin_return=jnp.asarray([[0.5] * 4, [0.9, 0.9, 0.05, 0.9]]))
+  keys = jax.random.split(jax.random.PRNGKey(1), 20000)
+  span = jnp.asarray(8.0)
+
+  def draw(**kw):
+    config = sampler_lib.SamplerConfig(start_bins=4, **kw)
+    return np.asarray(jax.vmap(lambda k: sampler_lib.sample_start_time(config, state, jnp.asarray(1), span, k))(keys))
+
+  own = np.asarray([1 / 0.9, 1 / 0.9, 20.0, 1 / 0.9])
+  own = own / own.sum()
+  for share in (0.5, 1.0):
+    frac = np.bincount((draw(start_bin_uniform=share) // 2.0).astype(int), minlength=4) / len(keys)
+    np.testing.assert_allclose(frac, (1 - share) * own + share / 4, atol=0.01)
+  np.testing.assert_array_equal(draw(start_bin_uniform=0.0), draw())
+  for bad in (-0.1, 1.5, True):
+    with pytest.raises(ValueError, match="start_bin_uniform must be a number in"):
+      sampler_lib.SamplerConfig(start_bin_uniform=bad)

@@ -15,7 +15,9 @@ Scores (``SamplerConfig.mode``):
 Start times (``SamplerConfig.start_bins`` = B, beyond the paper): with B = 1 (the paper's) an episode starts at a
 uniformly drawn time of its clip. With B > 1 each clip's time span is cut into B equal bins, each bin keeps its
 own running R̄ of the episodes that *started* in it, and a reset draws the bin with probability ∝
-1 / max(R̄_b, floor) (uniform bins in ``uniform`` mode), then a uniform time inside it. A clip whose episodes
+1 / max(R̄_b, floor) (uniform bins in ``uniform`` mode), then a uniform time inside it; a share
+``start_bin_uniform`` of the starts is drawn uniformly over the whole span instead (the bin probabilities
+mixed with 1 / B), so the part of a clip the policy already tracks keeps being replayed. A clip whose episodes
 all fall at the same moment (the sprint's peak, a jump's take-off) scores its bins just before that moment
 lowest, so the starts gather there instead of replaying the part the policy already tracks
 (benchmarks/RESULTS.md, E32: the failure map of L1's checkpoint 15000).
@@ -57,12 +59,15 @@ class SamplerConfig:
     smoothing: weight of a batch's mean in the running average (1 = keep only the latest batch).
     start_bins: bins of each clip's time span with their own start-time priority (1: uniform start times,
       the paper's; see module docstring).
+    start_bin_uniform: with ``start_bins`` > 1, the share of starts drawn uniformly over the whole span, in
+      [0, 1] (0: every start by the bins' priority; 1: uniform, as one bin).
   """
 
   mode: SamplingMode | str = SamplingMode.INVERSE_RETURN
   floor: float = 0.05
   smoothing: float = 0.2
   start_bins: int = 1
+  start_bin_uniform: float = 0.0
 
   def __post_init__(self):
     object.__setattr__(self, "mode", SamplingMode(self.mode))
@@ -72,6 +77,8 @@ class SamplerConfig:
       raise ValueError(f"SamplerConfig.smoothing must be in (0, 1], got {self.smoothing!r}")
     if isinstance(self.start_bins, bool) or not isinstance(self.start_bins, int) or not 1 <= self.start_bins <= 64:
       raise ValueError(f"SamplerConfig.start_bins must be an int in [1, 64], got {self.start_bins!r}")
+    if isinstance(self.start_bin_uniform, bool) or not 0.0 <= self.start_bin_uniform <= 1.0:
+      raise ValueError(f"SamplerConfig.start_bin_uniform must be a number in [0, 1], got {self.start_bin_uniform!r}")
 
 
 @struct.dataclass
@@ -195,7 +202,7 @@ def sample_start_time(
     config: SamplerConfig, state: SamplerState, clip_id: jnp.ndarray, span: jnp.ndarray, key: jax.Array
 ) -> jnp.ndarray:
   """One start time [] s in ``[0, span)`` of clip ``clip_id``: uniform with one bin, else a bin drawn by its
-  priority (module docstring) and a uniform time inside it."""
+  priority (module docstring; mixed with uniform by ``start_bin_uniform``) and a uniform time inside it."""
   if not has_bins(state):  # the draw of the paper's uniform start (the same random stream as before bins)
     return jax.random.uniform(key) * span
   key_bin, key_time = jax.random.split(key)
@@ -206,6 +213,9 @@ def sample_start_time(
     logits = jnp.zeros_like(stats)
   else:
     logits = -jnp.log(jnp.maximum(stats, config.floor))
+  if config.start_bin_uniform > 0:  # (1 - u) p_b + u / B; u = 0 keeps the unmixed logits' random stream
+    u_share = config.start_bin_uniform
+    logits = jnp.log((1.0 - u_share) * jax.nn.softmax(logits) + u_share / bins)
   b = jax.random.categorical(key_bin, logits)
   return (b + u) / bins * span
 
