@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import functools
 import json
 import subprocess
 import sys
@@ -106,11 +107,26 @@ def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, it
   return cmd
 
 
-def window_mean(run_dir: Path, window: int, key: str) -> float:
+@functools.lru_cache(maxsize=64)
+def _read_metrics_at(run_dir: str, mtime_ns: int) -> dict:
   sys.path.insert(0, str(REPO))
   from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
 
-  m = logging_lib.read_metrics(run_dir)
+  return logging_lib.read_metrics(run_dir)
+
+
+def read_metrics(run_dir: Path) -> dict:
+  """metrics_log.read_metrics of a run, read once per version of its metrics.csv (the table asks for ~20
+  columns of each run)."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
+
+  csv = Path(run_dir) / logging_lib.METRICS_CSV
+  return _read_metrics_at(str(run_dir), csv.stat().st_mtime_ns if csv.is_file() else -1)
+
+
+def window_mean(run_dir: Path, window: int, key: str) -> float:
+  m = read_metrics(run_dir)
   if key not in m:
     return float("nan")
   ok = np.isfinite(m[key])
@@ -130,7 +146,7 @@ def eval_records(run_dir: Path) -> list[dict]:
   records = logging_lib.read_eval_records(run_dir)
   if records or not (run_dir / logging_lib.METRICS_CSV).is_file():
     return records
-  m = logging_lib.read_metrics(run_dir)
+  m = read_metrics(run_dir)
   evals = m["step"][np.isfinite(m.get("eval/normalized_return", np.full(len(m["step"]), np.nan)))]
   out = {}
   for step in checkpoint.all_steps(run_dir):
@@ -145,12 +161,14 @@ def group_return(record: dict, prefix: str, patterns: list[str]) -> float:
   """The mean normalized return over the clips of one evaluation block (``prefix``: ``eval`` nominal,
   ``eval_randomized``) whose names match any of ``patterns``; nan when none does."""
   clips = record.get("clips") or {}
-  by_block = clips and all(k.startswith("eval") and isinstance(v, dict) and all(isinstance(r, dict) for r in v.values())
-                           for k, v in clips.items())  # several blocks: {prefix: {clip: row}}; one: {clip: row}
-  if by_block:
+  if "blocks" in record:  # {prefix: {clip: row}}, the blocks named
     clips = clips.get(prefix, {})
-  elif prefix != "eval":
-    return float("nan")
+  else:  # records from before "blocks": several blocks {prefix: {clip: row}}; one (nominal) {clip: row}
+    by_block = clips and all(k in ("eval", "eval_randomized") and isinstance(v, dict) for k, v in clips.items())
+    if by_block:
+      clips = clips.get(prefix, {})
+    elif prefix != "eval":
+      return float("nan")
   values = [row["normalized_return"] for name, row in clips.items()
             if isinstance(row, dict) and "normalized_return" in row
             and any(fnmatch.fnmatchcase(name, p) for p in patterns)]
@@ -160,13 +178,10 @@ def group_return(record: dict, prefix: str, patterns: list[str]) -> float:
 def window_group_mean(run_dir: Path, window: int, prefix: str, patterns: list[str]) -> float:
   """:func:`window_mean` of :func:`group_return` over a run's evaluation records (the window ends at the
   run's last logged iteration)."""
-  sys.path.insert(0, str(REPO))
-  from vqloco.training import metrics_log as logging_lib  # noqa: PLC0415
-
   records = eval_records(run_dir)
   if not records:
     return float("nan")
-  last = int(logging_lib.read_metrics(run_dir)["step"].max())
+  last = int(read_metrics(run_dir)["step"].max())
   values = [group_return(r["record"], prefix, patterns) for r in records if r["step"] > last - window]
   values = [v for v in values if np.isfinite(v)]
   return float(np.mean(values)) if values else float("nan")

@@ -105,6 +105,10 @@ def test_clip_groups_rank_by_the_window_means_over_matching_clips(ab, tmp_path, 
   assert np.isnan(ab.window_group_mean(runs / "control_s1", 4, "eval_randomized", ["sprint*"]))
   assert np.isnan(ab.group_return({"clips": {"walk": {"normalized_return": 1.0}}}, "eval_randomized", ["walk"]))
   assert ab.group_return({"clips": {"walk": {"normalized_return": 1.0}}}, "eval", ["walk"]) == 1.0
+  # today's records name their blocks, so even one block keyed by its prefix, or a clip called "eval", reads right
+  named = {"blocks": ["eval"], "clips": {"eval": {"eval": {"normalized_return": 0.4}, "walk": {"normalized_return": 0.6}}}}
+  assert ab.group_return(named, "eval", ["*"]) == pytest.approx(0.5)
+  assert np.isnan(ab.group_return(named, "eval_randomized", ["*"]))
   out = tmp_path / "out"
   argv = ["--arm", "control=", "--arm", "floor=", "--seeds", "1", "--window", "4", "--init-from", str(tmp_path),
           "--runs-dir", str(tmp_path / "runs"), "--out", str(out / "abx"), "--arm-clips", "floor=builtin", "--clip-group", "real=dog_*"]

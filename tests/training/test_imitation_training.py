@@ -475,8 +475,8 @@ def test_eval_clips_rank_a_run_on_other_clips_than_it_trains_on(runs, tmp_path):
   assert "eval/normalized_return_walk" not in metrics or not np.isfinite(metrics["eval/normalized_return_walk"]).any()
   records = logging_lib.read_eval_records(out)  # the per-clip rows of each evaluation, at its iteration
   assert [r["step"] for r in records] == [ITERATIONS + 2] == list(metrics["step"][-1:])
-  assert sorted(records[-1]["record"]["clips"]) == ["sit", "stand"]
-  assert records[-1]["record"]["clips"]["sit"]["normalized_return"] == pytest.approx(
+  assert records[-1]["record"]["blocks"] == ["eval"] and sorted(records[-1]["record"]["clips"]["eval"]) == ["sit", "stand"]
+  assert records[-1]["record"]["clips"]["eval"]["sit"]["normalized_return"] == pytest.approx(
       metrics["eval/normalized_return_sit"][-1])
   config = training.TrainConfig().with_overrides(TINY)
   resumed = imitation.train_imitation(config, clips=CLIPS, run_dir=out, iterations=ITERATIONS + 4, resume=True,

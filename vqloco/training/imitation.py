@@ -298,13 +298,15 @@ def train_imitation(
           physics=env.physics)
 
   def evaluation(state) -> host_loop.Evaluation:
-    """Every evaluator on the state's policy: the metrics of all; the per-clip rows kept for the checkpoint."""
+    """Every evaluator on the state's policy: the metrics of all; the per-clip rows kept for the checkpoint and
+    evals.jsonl, ``{"metrics", "blocks": [prefix, ...], "clips": {prefix: {clip: row}}}`` (records written
+    before 2026-12-23 have no ``blocks`` and, with one block, ``clips`` as ``{clip: row}``)."""
     metrics, clips = {}, {}
     for prefix, evaluator in evaluators.items():
       rows = evaluator(state.learner.params, state.learner.normalizer)
       metrics.update(_eval_metrics(rows, evaluator.gait_classes(), prefix))
       clips[prefix] = dict(zip(evaluator.env.library.names, rows))
-    return host_loop.Evaluation(metrics, {"metrics": metrics, "clips": clips["eval"] if len(clips) == 1 else clips})
+    return host_loop.Evaluation(metrics, {"metrics": metrics, "blocks": list(clips), "clips": clips})
 
   loop = host_loop.LoopConfig(
       run_dir=run_dir, run_config=run.to_dict(), steps_per_iteration=config.ppo.num_envs * config.ppo.unroll_length,
