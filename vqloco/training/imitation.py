@@ -299,8 +299,8 @@ def train_imitation(
 
   def evaluation(state) -> host_loop.Evaluation:
     """Every evaluator on the state's policy: the metrics of all; the per-clip rows kept for the checkpoint and
-    evals.jsonl, ``{"metrics", "blocks": [prefix, ...], "clips": {prefix: {clip: row}}}`` (records written
-    before 2026-12-23 have no ``blocks`` and, with one block, ``clips`` as ``{clip: row}``)."""
+    evals.jsonl, ``{"metrics", "blocks": [prefix, ...], "clips": {prefix: {clip: row}}}`` (older records,
+    written before 2026-12-22's stop 37, have no ``blocks`` and, with one block, ``clips`` as ``{clip: row}``)."""
     metrics, clips = {}, {}
     for prefix, evaluator in evaluators.items():
       rows = evaluator(state.learner.params, state.learner.normalizer)
