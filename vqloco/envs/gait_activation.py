@@ -36,6 +36,13 @@ the *hind* thighs may touch the ground; the trunk and front thighs never may. Th
 truncation (``truncation`` = 1, bootstrapped by the learner). A done env is reset inside ``step`` as in
 stage 1 (home pose, random heading, new targets and domain parameters; under external targets the reset
 keeps the command and faces its direction); ``final_obs`` holds the finished episode's last observation.
+
+Demo starts (beyond the paper, off unless the env is built with :class:`StartStates`): with probability
+``StartStates.probability`` a training episode starts instead from a state the stage-1 tracker reached
+while tracking a clip (vqloco.training.demo_pairs: its qpos, qvel and observation history) under the command
+that asks for that motion (the demo's context targets), as reference-state initialization does for AMP's
+task policies, so the policy also learns from inside the rare motions (sitting, the crouch before a jump)
+that it would rarely reach from the home pose. Evaluation envs never get them.
 """
 
 from __future__ import annotations
@@ -269,6 +276,32 @@ def compute_tilt(root_quat: jnp.ndarray) -> jnp.ndarray:
   return jnp.arccos(jnp.clip(-kin.gravity_in_body(root_quat)[..., 2], -1.0, 1.0))
 
 
+@struct.dataclass
+class StartStates:
+  """Recorded states training episodes may start from (module docstring: demo starts).
+
+  Attributes:
+    qpos: [N, nq] the robot's configuration (root at the world origin, m / rad).
+    qvel: [N, nv] its velocities, m/s and rad/s.
+    proprio_history: [N, H, 2J + 6] proprio states t−2..t.
+    action_history: [N, H, J] policy actions t−3..t−1.
+    command: [N, 3] the targets (direction θᵈ rad world frame, speed vᵈ m/s, height hᵈ m).
+    cdf: [N] cumulative draw probabilities of the rows.
+    probability: the share of training episodes that start from one of them (static).
+  """
+
+  qpos: jnp.ndarray
+  qvel: jnp.ndarray
+  proprio_history: jnp.ndarray
+  action_history: jnp.ndarray
+  command: jnp.ndarray
+  cdf: jnp.ndarray
+  probability: float = struct.field(pytree_node=False, default=0.0)
+
+  def __len__(self) -> int:
+    return int(self.qpos.shape[0])
+
+
 def _select(pred: jnp.ndarray, on_true, on_false):
   return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
@@ -276,13 +309,20 @@ def _select(pred: jnp.ndarray, on_true, on_false):
 class GaitActivationEnv(base.RobotEnv):
   """The stage-2 gait-activation env (see module docstring). Pure: ``reset`` and ``step`` jit and vmap."""
 
-  def __init__(self, config: GaitActivationEnvConfig | None = None, physics: base.Physics | None = None):
+  def __init__(self, config: GaitActivationEnvConfig | None = None, physics: base.Physics | None = None,
+               starts: StartStates | None = None):
     """Builds the env from ``config`` (default: :func:`default_gait_config`) and MJX ``physics`` (default: the
-    flat-ground scene with ``config.pd``; its PD config must match)."""
+    flat-ground scene with ``config.pd``; its PD config must match); ``starts``: demo starts for training
+    episodes (module docstring; None: every episode starts at the home pose).
+
+    Raises:
+      ValueError: ``starts`` whose shapes do not fit this robot or whose probability is not in [0, 1].
+    """
     self._config = config = config or default_gait_config()
     self._physics = physics = base.physics_for(config, physics)
     robot = self._robot = physics.robot
     self._layout = observations.ObservationLayout(robot.num_joints)
+    self._starts = _check_starts(starts, robot, self._layout)
     if robot.floor_geom_id is None:
       raise ValueError("the gait-activation env needs an MJCF with a 'floor' geom (use the scene)")
     randomize.check_friction_range(config.randomization, robot)
@@ -299,6 +339,10 @@ class GaitActivationEnv(base.RobotEnv):
   @property
   def config(self) -> GaitActivationEnvConfig:
     return self._config
+
+  @property
+  def starts(self) -> StartStates | None:
+    return self._starts
 
   @property
   def observation_size(self) -> dict[str, tuple[int]]:
@@ -458,10 +502,12 @@ class GaitActivationEnv(base.RobotEnv):
     return jax.random.uniform(key, (), minval=0.0, maxval=2.0 * math.pi)
 
   def reset(self, rng: jax.Array) -> GaitActivationState:
-    """A first episode with training targets for one env (vmap over keys for a batch)."""
-    key_targets, key_yaw, key_episode = jax.random.split(rng, 3)
+    """A first episode with training targets for one env (vmap over keys for a batch): at the home pose, or
+    with probability ``starts.probability`` from a demo start."""
+    key_targets, key_yaw, key_episode, key_start = jax.random.split(rng, 4)
     yaw = self._random_yaw(key_yaw)
-    return self._new_episode(key_episode, self.sample_targets(key_targets, yaw), yaw)
+    home = self._new_episode(key_episode, self.sample_targets(key_targets, yaw), yaw)
+    return self._maybe_demo_start(key_start, home, jnp.ones((), bool))
 
   def reset_external(
       self, rng: jax.Array, command: jnp.ndarray, heading: jnp.ndarray | None = None
@@ -530,9 +576,71 @@ class GaitActivationEnv(base.RobotEnv):
   def _reset_in_step(self, key: jax.Array, targets: Targets) -> GaitActivationState:
     """The fresh episode of a done env: new training targets and a random heading, or, under external
     targets, the same command facing its direction."""
-    key_targets, key_yaw, key_episode = jax.random.split(key, 3)
+    key_targets, key_yaw, key_episode, key_start = jax.random.split(key, 4)
     random_yaw = self._random_yaw(key_yaw)
     sampled = self.sample_targets(key_targets, random_yaw)
     new_targets = _select(targets.external, targets, sampled)
     yaw = jnp.where(targets.external, targets.direction, random_yaw)
-    return self._new_episode(key_episode, new_targets, yaw)
+    home = self._new_episode(key_episode, new_targets, yaw)
+    return self._maybe_demo_start(key_start, home, ~targets.external)
+
+  def _maybe_demo_start(self, key: jax.Array, home: GaitActivationState, allowed: jnp.ndarray
+                        ) -> GaitActivationState:
+    """``home``, or where ``allowed`` [] with probability ``starts.probability`` a demo start."""
+    starts = self._starts
+    if starts is None or starts.probability <= 0.0:
+      return home
+    key_use, key_row, key_episode = jax.random.split(key, 3)
+    use = allowed & (jax.random.uniform(key_use) < starts.probability)
+    row = jnp.minimum(jnp.searchsorted(starts.cdf, jax.random.uniform(key_row), side="right"), len(starts) - 1)
+    return _select(use, self.demo_start(key_episode, row), home)
+
+  def demo_start(self, key: jax.Array, row: jnp.ndarray) -> GaitActivationState:
+    """A fresh episode from row ``row`` [] int of ``starts``: its state, observation history and command
+    (held for a random interval, then re-sampled as usual), new domain parameters. The hind thighs may touch
+    the ground for ``sit_grace_s`` as after a sit (the row may be sitting).
+
+    Raises:
+      ValueError: the env has no demo starts.
+    """
+    if self._starts is None:
+      raise ValueError("this gait env was built without demo starts (GaitActivationEnv(..., starts=...))")
+    starts, cfg = self._starts, self._config
+    key_domain, key_hold, key_next = jax.random.split(key, 3)
+    command = starts.command[row]
+    targets = Targets(
+        direction=command[0], speed=command[1], height=command[2],
+        steps_left=jax.random.randint(key_hold, (), self._interval_steps[0], self._interval_steps[1] + 1),
+        external=jnp.zeros((), bool),
+    )
+    data = mjx.kinematics(self._physics.mjx_model,
+                          self._template.replace(qpos=starts.qpos[row], qvel=starts.qvel[row]))
+    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
+                                     self._robot.torque_scale)
+    proprio, actions = starts.proprio_history[row], starts.action_history[row]
+    obs = self._observe(data, targets, proprio, actions, domain)
+    zero = jnp.zeros(())
+    return GaitActivationState(
+        pipeline_state=data, obs=obs, reward=zero, done=zero,
+        metrics={name: zero for name in metric_names()}, info={"truncation": zero},
+        key=key_next, targets=targets, proprio_history=proprio, action_history=actions, domain=domain,
+        episode=GaitEpisodeStats(context_return=zero, length=jnp.zeros((), jnp.int32)),
+        steps_since_sit=jnp.zeros((), jnp.int32), truncation=zero, final_obs=obs,
+    )
+
+
+def _check_starts(starts: StartStates | None, robot, layout: observations.ObservationLayout) -> StartStates | None:
+  if starts is None:
+    return None
+  n = len(starts)
+  expected = {"qpos": (n, robot.model.nq), "qvel": (n, robot.model.nv),
+              "proprio_history": (n, layout.history, layout.proprio_state_size),
+              "action_history": (n, layout.history, robot.num_joints), "command": (n, COMMAND_SIZE), "cdf": (n,)}
+  for name, shape in expected.items():
+    got = tuple(np.shape(getattr(starts, name)))
+    if got != shape:
+      raise ValueError(f"StartStates.{name} must be {list(shape)} for this robot, got {list(got)}")
+  if n == 0 or not 0.0 <= starts.probability <= 1.0:
+    raise ValueError(f"StartStates needs N >= 1 rows and a probability in [0, 1], got N={n}, "
+                     f"probability={starts.probability}")
+  return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), starts)

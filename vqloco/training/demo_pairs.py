@@ -25,10 +25,14 @@ File layout (``.npz``, written atomically by vqloco.fileio.savez_atomic; no pick
                                  (:func:`lookahead_target_height`: sit from before it starts down until just
                                  before it gets up, jump when it rises above a jump's height within
                                  ``JUMP_LOOKAHEAD_S`` s, else walk)
+    qpos        [N, nq]  float32 (optional) the robot's configuration at t, root moved to the world origin
+    qvel        [N, nv]  float32 (optional) its velocities at t
 
 ``code`` and ``context`` label each pair with the code the stage-1 tracker chose and the command that
 would ask for that motion; stage 2 can kickstart its context encoder on them (``ppo.teacher_coef`` of
-vqloco.training.gait_config). Files written before they existed still load (both None).
+vqloco.training.gait_config). ``qpos`` / ``qvel`` are the sim state behind s^p_t, so a stage-2 episode can
+start there (vqloco.envs.gait_activation demo starts, ``demo_start_probability``). Files written before
+they existed still load (None).
 """
 
 from __future__ import annotations
@@ -56,7 +60,7 @@ from vqloco.validate import npz as npz_lib
 from vqloco.validate import outputs, run_dirs
 
 DEMO_KEYS: tuple[str, ...] = ("proprio", "action", "gait", "clip_id", "clip_names", "gait_names", "meta")
-OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context")
+OPTIONAL_DEMO_KEYS: tuple[str, ...] = ("code", "context", "qpos", "qvel")
 MAX_RECORDED_STEPS = 2_000_000  # env steps one recording rolls out (the whole rollout is held in memory)
 TARGET_WINDOW_S = 0.5  # s: the demo's target velocity is the reference's mean velocity over this window
 # The demo's target height class comes from the reference's root height ahead, so the command comes *before*
@@ -85,6 +89,8 @@ class Demos:
   meta: dict[str, Any]
   code: np.ndarray | None = None
   context: np.ndarray | None = None
+  qpos: np.ndarray | None = None
+  qvel: np.ndarray | None = None
 
   def __len__(self) -> int:
     return int(self.proprio.shape[0])
@@ -140,7 +146,7 @@ def demo_context(
 
 def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolicyNetworks, num_steps: int):
   """Jitted ``(params, normalizer, clip_ids [B], start_times [B] s, key) -> (proprio [T, B, P], action, gait,
-  keep [T, B], code [T, B], context [T, B, 6])``."""
+  keep [T, B], code [T, B], context [T, B, 6], qpos [T, B, nq] (root at the origin), qvel [T, B, nv])``."""
   lib, robot = env.library, env.physics.robot
   proprio_size = nets.observation_sizes[0]
 
@@ -161,8 +167,9 @@ def _make_demo_rollout(env: imitation_env.ImitationEnv, nets: policy_lib.VQPolic
       nxt = jax.vmap(env.step)(state, out.mean)
       done = nxt.done > 0
       fell = done & ~(nxt.truncation > 0)
+      qpos = data.qpos.at[:, robot.root_qpos_adr : robot.root_qpos_adr + 2].set(0.0)
       return (nxt, alive & ~done), (obs.proprio, out.mean, ref.gait.astype(jnp.int32), alive & ~fell,
-                                    out.quantized.index.astype(jnp.int32), context)
+                                    out.quantized.index.astype(jnp.int32), context, qpos, data.qvel)
 
     _, out = jax.lax.scan(step, (state, jnp.ones(clip_ids.shape, bool)), None, length=num_steps)
     return out
@@ -222,7 +229,7 @@ def record_demos(
   fractions = np.tile(np.repeat(np.arange(starts_per_clip) / starts_per_clip, episodes_per_clip), len(clips))
   start_times = (durations[clip_ids] * fractions).astype(np.float32)
   rollout = _make_demo_rollout(env, policy.nets, num_steps)
-  proprio, action, gait, keep, code, context = jax.device_get(
+  proprio, action, gait, keep, code, context, qpos, qvel = jax.device_get(
       rollout(policy.params, policy.normalizer, jnp.asarray(clip_ids), jnp.asarray(start_times),
               jax.random.PRNGKey(seed)))
   keep = np.asarray(keep)
@@ -239,6 +246,7 @@ def record_demos(
       clip_id=ids[keep].astype(np.int32), clip_names=np.asarray([c.name for c in clips]),
       gait_names=np.asarray(GAITS), meta=np.asarray(json.dumps(meta)),
       code=np.asarray(code)[keep].astype(np.int32), context=np.asarray(context)[keep].astype(np.float32),
+      qpos=np.asarray(qpos)[keep].astype(np.float32), qvel=np.asarray(qvel)[keep].astype(np.float32),
   )
   demos = load_demos(path)
   per_clip = np.bincount(demos.clip_id, minlength=len(clips))
@@ -301,10 +309,18 @@ def _validate(path: Path, a: dict[str, np.ndarray], proprio_size: int | None, ac
     if context.shape != (n, gait_env.CONTEXT_SIZE) or not np.all(np.isfinite(context)):
       _fail(path, f"'context' must be finite [N={n}, {gait_env.CONTEXT_SIZE}], got shape {context.shape}")
     code, context = code.astype(np.int32), context.astype(np.float32)
+  qpos, qvel = a.get("qpos"), a.get("qvel")
+  if (qpos is None) != (qvel is None):
+    _fail(path, "has only one of 'qpos' / 'qvel'; a file holds both or neither")
+  if qpos is not None:
+    for name, arr in (("qpos", qpos), ("qvel", qvel)):
+      if arr.ndim != 2 or arr.shape[0] != n or not np.all(np.isfinite(arr)):
+        _fail(path, f"'{name}' must be finite [N={n}, {'nq' if name == 'qpos' else 'nv'}], got shape {arr.shape}")
+    qpos, qvel = qpos.astype(np.float32), qvel.astype(np.float32)
   try:
     meta = json.loads(str(a["meta"]))
   except json.JSONDecodeError as err:
     raise ValueError(f"demos file {path}: 'meta' is not JSON ({err})") from err
   return Demos(proprio=proprio.astype(np.float32), action=action.astype(np.float32), gait=gait.astype(np.int32),
                clip_id=clip_id.astype(np.int32), clip_names=clip_names, gait_names=gait_names, meta=meta,
-               code=code, context=context)
+               code=code, context=context, qpos=qpos, qvel=qvel)

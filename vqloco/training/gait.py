@@ -32,7 +32,9 @@ from brax.training.acme import running_statistics
 
 from vqloco import distributed, interrupt, paths
 from vqloco.envs import gait_activation as gait_env
+from vqloco.envs import observations
 from vqloco.motion import gaits
+from vqloco.motion import kinematics as kin
 from vqloco.networks import context as context_lib
 from vqloco.networks import discriminator as disc_lib
 from vqloco.training import checkpoint, demo_pairs as demos_lib, host_loop, policy_io
@@ -167,6 +169,49 @@ def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: P
   return DemoPairs(demo_data.proprio, demo_data.action, cdf, demo_data.code, demo_data.context, code_cdf)
 
 
+def make_start_states(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: Path,
+                      env: gait_env.GaitActivationEnv) -> gait_env.StartStates | None:
+  """The demo starts of ``config`` (``demo_start_probability`` of the pairs commanding
+  ``demo_start_heights``, each class with the same total probability), or None when off.
+
+  Raises:
+    ValueError: starts asked for from a demos file without ``qpos`` / ``qvel`` / ``context``, with state sizes
+      other than the robot's, or with no pair commanding those heights.
+  """
+  if config.demo_start_probability <= 0:
+    return None
+  if demo_data.qpos is None or demo_data.context is None:
+    raise ValueError(f"config demo_start_probability > 0 starts episodes from the demos' recorded states, but "
+                     f"demos file {path} has no 'qpos' / 'qvel' / 'context' arrays; re-record it with "
+                     "`vqloco record-demos`")
+  model = env.physics.robot.model
+  if demo_data.qpos.shape[1] != model.nq or demo_data.qvel.shape[1] != model.nv:
+    raise ValueError(f"demos file {path}: 'qpos' / 'qvel' have {demo_data.qpos.shape[1]} / "
+                     f"{demo_data.qvel.shape[1]} columns, the robot has nq={model.nq}, nv={model.nv}")
+  height_class = demo_height_classes(demo_data.context)
+  include = np.isin(height_class, [gaits.HEIGHT_CLASS_NAMES.index(n) for n in config.demo_start_heights])
+  if not include.any():
+    raise ValueError(f"config demo_start_heights {list(config.demo_start_heights)}: demos file {path} has no "
+                     "pair commanding those heights")
+  rows = np.flatnonzero(include)
+  cdf = demo_sampling_cdf(height_class[rows], True)
+  layout = observations.ObservationLayout(env.physics.robot.num_joints)
+  history = layout.history * layout.proprio_state_size
+  proprio = demo_data.proprio[rows]
+  context = demo_data.context[rows]
+  robot = env.physics.robot
+  quat = demo_data.qpos[rows, robot.root_qpos_adr + 3 : robot.root_qpos_adr + 7]
+  heading = np.asarray(kin.yaw_of_quat(jnp.asarray(quat)))
+  target = context[:, 3:5]  # target velocity in the heading frame (gait_env.compute_context)
+  command = np.stack([np.mod(heading + np.arctan2(target[:, 1], target[:, 0]), 2.0 * np.pi),
+                      np.linalg.norm(target, axis=1), context[:, gait_env.CONTEXT_TARGET_HEIGHT]], axis=1)
+  return gait_env.StartStates(
+      qpos=demo_data.qpos[rows], qvel=demo_data.qvel[rows],
+      proprio_history=proprio[:, :history].reshape(len(rows), layout.history, layout.proprio_state_size),
+      action_history=proprio[:, history:].reshape(len(rows), layout.history, robot.num_joints),
+      command=command.astype(np.float32), cdf=cdf, probability=float(config.demo_start_probability))
+
+
 def train_gait_activation(
     config: GaitTrainConfig,
     stage1_run: str | Path,
@@ -227,6 +272,9 @@ def train_gait_activation(
   p, a = stage1.nets.observation_sizes[0], stage1.nets.action_size
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
   env = gait_env.GaitActivationEnv(env_cfg)
+  starts = make_start_states(demo_data, config, Path(demos), env)
+  if starts is not None:
+    env = gait_env.GaitActivationEnv(env_cfg, env.physics, starts)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))  # checks devices

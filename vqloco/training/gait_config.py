@@ -120,6 +120,11 @@ class GaitTrainConfig(engine.SectionedConfig):
     kickstart_heights: the commanded height classes (names of vqloco.motion.gaits.HEIGHT_CLASS_NAMES)
       whose demo pairs the kickstarting term draws from; the others are left to PPO alone (beyond the paper:
       e.g. ``["sit", "jump"]`` guides the rare gaits while walking and running learn from the rewards only).
+    demo_start_probability: the share of training episodes that start from a demo pair's recorded state
+      under its command instead of the home pose (vqloco.envs.gait_activation demo starts; needs a demos
+      file with ``qpos`` / ``qvel``; beyond the paper, 0 = off).
+    demo_start_heights: the commanded height classes whose demo pairs those starts are drawn from, each class
+      with the same total probability.
   """
 
   CONFIG_NAME = "gait config"
@@ -131,8 +136,15 @@ class GaitTrainConfig(engine.SectionedConfig):
   network: ContextNetworkConfig = dataclasses.field(default_factory=ContextNetworkConfig)
   kickstart_balance_targets: bool = False
   kickstart_heights: tuple[str, ...] = gaits.HEIGHT_CLASS_NAMES
+  demo_start_probability: float = 0.0
+  demo_start_heights: tuple[str, ...] = ("sit", "jump")
 
   def __post_init__(self):
+    _require(0.0 <= self.demo_start_probability <= 1.0, "demo_start_probability", "a number in [0, 1]",
+             self.demo_start_probability)
+    _require(len(self.demo_start_heights) > 0 and set(self.demo_start_heights) <= set(gaits.HEIGHT_CLASS_NAMES),
+             "demo_start_heights", f"a non-empty list of {list(gaits.HEIGHT_CLASS_NAMES)}",
+             self.demo_start_heights)
     _require(len(self.kickstart_heights) > 0 and set(self.kickstart_heights) <= set(gaits.HEIGHT_CLASS_NAMES),
              "kickstart_heights", f"a non-empty list of {list(gaits.HEIGHT_CLASS_NAMES)}",
              self.kickstart_heights)
