@@ -127,3 +127,22 @@ def test_training_with_demo_starts_runs_and_records_the_setting(tmp_path):
   assert out["iterations"] == 2 and np.isfinite(out["metrics"]["reward/reward_context"])
   run = gait.load_gait_run_config(tmp_path / "g")
   assert run.train.demo_start_probability == 0.5 and run.train.demo_start_heights == ("walk_run",)
+
+
+def test_demo_heights_script_summarizes_the_recorded_root_heights(loaded, tmp_path):
+  from tests.training import benchmark_scripts
+
+  script = benchmark_scripts.load("demo_heights")
+  out = script.demo_heights(helpers.demos_file())
+  assert set(out["by_command"]) == {"walk_run"}  # the tiny stand / walk clips command neither sit nor jump
+  walk = out["by_command"]["walk_run"]
+  heights = loaded.qpos[:, 2]
+  assert walk["pairs"] == len(loaded) and walk["min_m"] == pytest.approx(float(heights.min()))
+  assert walk["share_below_sit_goal"] == pytest.approx(float(np.mean(heights < 0.18)))
+  assert walk["min_m"] <= walk["p5_m"] <= walk["median_m"] <= walk["p95_m"] <= walk["max_m"]
+  assert sum(v["walk_run"]["pairs"] for v in out["by_clip"].values()) == len(loaded)
+  with np.load(helpers.demos_file()) as data:
+    legacy = tmp_path / "legacy.npz"
+    np.savez(legacy, **{k: data[k] for k in data.files if k not in ("qpos", "qvel")})
+  with pytest.raises(ValueError, match="no 'qpos'"):
+    script.demo_heights(legacy)

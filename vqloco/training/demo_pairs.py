@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vqloco import fileio
+from vqloco import fileio, paths
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import imitation as imitation_env
 from vqloco.motion.clip import MotionLibrary
@@ -236,7 +236,9 @@ def record_demos(
   if not keep.any():
     raise ValueError(f"record_demos: the stage-1 policy of {stage1_run} fell at the first step of every clip")
   ids = np.broadcast_to(np.asarray(clip_ids)[None], keep.shape)
-  meta = {"stage1_run": str(Path(stage1_run).resolve()), "stage1_step": policy.step,
+  named = str(stage1_run)
+  meta = {"stage1_run": named if named.startswith(paths.PRETRAINED_PREFIX) else str(Path(stage1_run).resolve()),
+          "stage1_step": policy.step,
           "seconds_per_clip": seconds_per_clip, "randomization": randomization,
           "episodes_per_clip": episodes_per_clip, "starts_per_clip": starts_per_clip, "seed": seed,
           "control_dt": config.pd.control_dt}
