@@ -21,7 +21,8 @@ NAME=SPEC[,SPEC...]`` trains a stage-1 arm on other clips (e.g. the floor-repair
 E34) while every arm is evaluated on the source's clips. ``--clip-group NAME=PATTERN[,PATTERN...]`` (stage
 1) adds columns for the window means over the clips whose names match (fnmatch, e.g. ``real=dog_*``), from the
 runs' per-clip evaluation records (``evals.jsonl``; runs from before it: the records kept in their
-checkpoints). Rerunning a command with finished runs only remakes the table. Runs go to
+checkpoints). Rerunning a command with finished runs only remakes the table; rerunning it with a larger
+``--iterations`` continues every run to the new budget (``--resume``) and remakes it. Runs go to
 ``--runs-dir`` (git-ignored); the table (``ab.md``), the per-run window means (``ab.json``) to ``--out``.
 """
 
@@ -80,11 +81,12 @@ def source_config_file(source: Path, path: Path, stage: int = 1) -> Path:
 
 def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, iterations: int,
                 eval_every: int, episodes: int, devices: int, stage: int = 1,
-                clips: list[str] | None = None, eval_on_source_clips: bool = False) -> list[str]:
+                clips: list[str] | None = None, eval_on_source_clips: bool = False,
+                resume: bool = False) -> list[str]:
   """The ``vqloco`` command line of one arm's seed (``episodes``: randomized evaluation episodes). Stage 1:
   ``clips`` trains the arm on other clips than the source's (a clip spec list); ``eval_on_source_clips``
   evaluates it on the source's clips (``--eval-clips``), so arms of an A/B of training data are ranked on
-  the same motions."""
+  the same motions. ``resume``: continue the arm's existing run (same settings) up to the new budget."""
   sys.path.insert(0, str(REPO))
   from vqloco.training import checkpoint, gait  # noqa: PLC0415
 
@@ -104,7 +106,19 @@ def run_command(source: Path, run_dir: Path, overrides: list[str], seed: int, it
                   "--eval-episodes", str(episodes)]
   for o in overrides:
     cmd += ["--set", o]
-  return cmd
+  return cmd + (["--resume"] if resume else [])
+
+
+def needs_more(source: Path, run_dir: Path, iterations: int) -> bool:
+  """Whether a finished arm's run stopped short of the source's checkpoint + ``iterations``: an A/B rerun with
+  a larger ``--iterations`` continues its runs (``--resume``) instead of skipping them."""
+  sys.path.insert(0, str(REPO))
+  from vqloco.training import checkpoint  # noqa: PLC0415
+
+  if not Path(source).is_dir() or not Path(run_dir).is_dir():
+    return False
+  start, done = checkpoint.latest_step(source), checkpoint.latest_step(run_dir)
+  return start is not None and done is not None and done < start + iterations
 
 
 @functools.lru_cache(maxsize=64)
@@ -234,12 +248,13 @@ def main(argv: list[str] | None = None) -> int:
   while pending or active:
     while pending and len(active) < args.parallel:
       name, seed, run_dir = pending.pop(0)
-      if (run_dir / "summary.json").is_file():
+      resume = (run_dir / "summary.json").is_file()
+      if resume and not needs_more(source, run_dir, args.iterations):
         continue
       run_dir.parent.mkdir(parents=True, exist_ok=True)
       cmd = run_command(source, run_dir, arms[name], seed, args.iterations, args.eval_every, episodes, 1,
-                        args.stage, arm_clips.get(name), eval_on_source_clips=bool(arm_clips))
-      log = open(run_dir.with_suffix(".log"), "w")
+                        args.stage, arm_clips.get(name), eval_on_source_clips=bool(arm_clips), resume=resume)
+      log = open(run_dir.with_suffix(".log"), "a" if resume else "w")
       active.append((subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT), run_dir))
       print(f"[{(time.time() - t0) / 60:5.1f} min] started {run_dir.name}", flush=True)
     time.sleep(10)

@@ -46,7 +46,12 @@ def test_stage2_command_branches_the_source_over_its_stage1_and_demos(ab, tmp_pa
   assert f"--stage1 {Path(helpers.stage1_run()).resolve()}" in text and f"--demos {helpers.demos_file().resolve()}" in text
   assert f"--iterations {helpers.GAIT_ITERATIONS + 10}" in text and "--eval-every 5" in text
   assert "--eval-episodes 2" in text and "--set seed=1" in text and "--set env.reward.coef_height=5" in text
-  assert (tmp_path / "source_config.json").is_file()
+  assert (tmp_path / "source_config.json").is_file() and "--resume" not in cmd
+  # a rerun with a larger budget continues a finished arm's run; one that reached it is left alone
+  resumed = ab.run_command(source, tmp_path / "arm_s1", [], 1, 10, 5, 2, 1, stage=2, resume=True)
+  assert resumed[-1] == "--resume" and f"--iterations {helpers.GAIT_ITERATIONS + 10}" in " ".join(resumed)
+  assert ab.needs_more(source, source, 1) and not ab.needs_more(source, source, 0)
+  assert not ab.needs_more(source, tmp_path / "never_ran", 10)
 
 
 def test_stage1_arm_on_other_clips_is_evaluated_on_the_sources(ab, tmp_path):
