@@ -486,3 +486,24 @@ def test_eval_clips_rank_a_run_on_other_clips_than_it_trains_on(runs, tmp_path):
   with pytest.raises(ValueError, match="eval clips"):
     imitation.train_imitation(config, clips=CLIPS, run_dir=out, iterations=ITERATIONS + 6, resume=True,
                               progress=False, eval_clips="builtin:stand")
+
+
+def test_warm_start_over_other_clips_carries_the_sampler_scores_by_clip_name():
+  """--init-from a run over other clips (a fine-tune on a few of them): a clip both runs train on keeps the
+  source's scores, a new one starts unseen, the weights are the new library's; bins of another count start
+  unseen."""
+  from vqloco.envs import sampler as sampler_lib
+
+  saved = {"normalized_return": np.array([0.1, 0.2, 0.3], np.float32), "mean_reward": np.array([0.4, 0.5, 0.6]),
+           "episodes": np.array([7.0, 8.0, 9.0]), "clip_weights": np.array([1.0, 1.0, 1.0]),
+           "bin_return": np.ones((3, 4), np.float32)}
+  fresh = sampler_lib.BinnedSamplerState(
+      normalized_return=jnp.zeros(2), mean_reward=jnp.zeros(2), episodes=jnp.zeros(2),
+      clip_weights=jnp.array([2.0, 3.0]), bin_return=jnp.zeros((2, 2)), bin_episodes=jnp.zeros((2, 2)))
+  out = imitation._sampler_by_clip_name(saved, fresh, ["stand", "walk", "sit"], ["sit", "new_clip"])
+  np.testing.assert_allclose(out["normalized_return"], [0.3, 0.0])
+  np.testing.assert_allclose(out["mean_reward"], [0.6, 0.0])
+  np.testing.assert_allclose(out["episodes"], [9.0, 0.0])
+  np.testing.assert_allclose(out["clip_weights"], [2.0, 3.0])  # the new library's
+  np.testing.assert_allclose(out["bin_return"], np.zeros((2, 2)))  # 4 bins saved, 2 now: unseen
+  assert out["normalized_return"].dtype == np.float32

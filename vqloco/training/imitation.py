@@ -157,12 +157,36 @@ def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: st
   return out
 
 
-def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, Any]]:
+def _sampler_by_clip_name(saved: dict[str, np.ndarray], fresh: Any, source_names: Sequence[str],
+                          new_names: Sequence[str]) -> dict[str, np.ndarray]:
+  """The saved sampler's per-clip rows laid out for the clips ``new_names``: a clip the source also trained
+  on keeps its scores (found by name), a new one keeps ``fresh``'s (one env's sampler, unseen); the clip
+  weights are always the new library's. Start-time bins carry over only when both have the same count."""
+  index = np.asarray([list(source_names).index(n) if n in source_names else -1 for n in new_names])
+  out = {}
+  for name, old in saved.items():
+    new = np.asarray(getattr(fresh, name, None)) if hasattr(fresh, name) else None
+    if new is None or name == "clip_weights" or old.shape[1:] != new.shape[1:]:
+      if new is not None:
+        out[name] = new
+      continue
+    rows = old[np.maximum(index, 0)]
+    keep = (index >= 0).reshape((-1,) + (1,) * (rows.ndim - 1))
+    out[name] = np.where(keep, rows, new).astype(new.dtype)
+  return out
+
+
+def warm_start(fresh: Any, source_run: str | Path, clip_names: Sequence[str] | None = None
+               ) -> tuple[Any, int, dict[str, Any]]:
   """``fresh`` (a new run's initial ``TrainState``) with the learner (parameters, optimizer, normaliser, EMA
   statistics, key), the prioritized sampler's per-clip scores (and start-time bin scores when both runs have
   bins; a source without bins leaves the new bins unseen) and the iteration of ``source_run``'s latest
   checkpoint; the envs stay ``fresh``'s (any batch size). Returns (state, iteration, the source's extra
   JSON with its wall time and env steps).
+
+  ``clip_names``: the new run's clips. When they differ from the source's (e.g. a fine-tune on a few of its
+  clips), the per-clip scores are carried over by clip name (:func:`_sampler_by_clip_name`); without them
+  the clips must be the same ones, in order.
 
   Raises:
     FileNotFoundError: no such run or checkpoint.
@@ -175,6 +199,10 @@ def warm_start(fresh: Any, source_run: str | Path) -> tuple[Any, int, dict[str, 
   sampler = fresh.env_state.sampler
   saved_sampler = jax.tree.map(lambda x: np.asarray(x)[0], saved["env_state"]["sampler"])  # same in every env
   single = jax.tree.map(lambda x: x[0], sampler)
+  if clip_names is not None:
+    source_names = [c.name for c in read_run_clips(source_run)]
+    if list(source_names) != list(clip_names):
+      saved_sampler = _sampler_by_clip_name(saved_sampler, single, source_names, clip_names)
   if sampler_lib.has_bins(single) and "bin_return" not in saved_sampler:
     # a source without start-time bins (sampler.start_bins = 1): its per-clip scores carry over, the new
     # bins start as never seen (uniform over bins until their first episodes finish)
@@ -282,7 +310,7 @@ def train_imitation(
   trainer = make_train(config, env, nets)
   if start_step is None and init_from is not None:
     fresh = trainer.init(jax.random.PRNGKey(config.seed))
-    state, start, extra = warm_start(fresh, init_from)
+    state, start, extra = warm_start(fresh, init_from, [str(n) for n in env.library.names])
     state = host_loop.lay_out_like(state, fresh)
   else:
     state, start, extra = host_loop.initial_state(trainer.init, config.seed, run_dir, start_step is not None,
