@@ -12,6 +12,7 @@ from tests.training import gait_helpers as helpers
 from vqloco.envs import gait_activation as gait_env
 from vqloco.envs import observations
 from vqloco.training import demo_pairs as demos, gait, gait_config, policy_io
+from vqloco.validate import npz as npz_lib
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +47,7 @@ def test_recorded_demos_hold_the_state_behind_each_pair(loaded, physics):
 def test_demo_starts_restore_the_recorded_state_observation_and_command(loaded, env_cfg):
   config = _config("demo_start_probability=1", 'demo_start_heights=["walk_run"]')
   base = gait_env.GaitActivationEnv(env_cfg)
-  starts = gait.make_start_states(loaded, config, helpers.demos_file(), base)
+  starts = gait.make_start_states(loaded, config, helpers.demos_file(), base.physics.robot)
   assert len(starts) == len(loaded) and starts.probability == 1.0  # the tiny clips command only walking
   env = gait_env.GaitActivationEnv(env_cfg, base.physics, starts)
   state = jax.jit(env.reset)(jax.random.PRNGKey(3))
@@ -73,10 +74,10 @@ def test_demo_starts_only_for_training_targets_and_at_their_probability(loaded, 
   def started_from_demo(state):  # the home pose has no joint offsets from home_qpos
     return not np.allclose(np.asarray(state.pipeline_state.qpos)[r + 7 :], home_qpos[r + 7 :], atol=1e-6)
 
-  off = gait.make_start_states(loaded, _config(), helpers.demos_file(), base)
+  off = gait.make_start_states(loaded, _config(), helpers.demos_file(), base.physics.robot)
   assert off is None
   half = gait.make_start_states(loaded, _config("demo_start_probability=0.5", 'demo_start_heights=["walk_run"]'),
-                                helpers.demos_file(), base)
+                                helpers.demos_file(), base.physics.robot)
   env = gait_env.GaitActivationEnv(env_cfg, physics, half)
   states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 64))
   share = np.mean([started_from_demo(jax.tree.map(lambda x: x[i], states)) for i in range(64)])
@@ -99,12 +100,11 @@ def test_demo_start_settings_and_files_are_checked(loaded, env_cfg, tmp_path):
     _config('demo_start_heights=["fly"]')
   base = gait_env.GaitActivationEnv(env_cfg)
   on = _config("demo_start_probability=0.3", 'demo_start_heights=["walk_run"]')
-  with np.load(helpers.demos_file()) as data:
-    arrays = {k: data[k] for k in data.files}
+  arrays = npz_lib.read_npz(helpers.demos_file())
   legacy = tmp_path / "legacy.npz"
   np.savez(legacy, **{k: v for k, v in arrays.items() if k not in ("qpos", "qvel")})
   with pytest.raises(ValueError, match=f"demos file {legacy} has no 'qpos'.*re-record"):
-    gait.make_start_states(demos.load_demos(legacy), on, legacy, base)
+    gait.make_start_states(demos.load_demos(legacy), on, legacy, base.physics.robot)
   half = tmp_path / "half.npz"
   np.savez(half, **{k: v for k, v in arrays.items() if k != "qvel"})
   with pytest.raises(ValueError, match="only one of 'qpos' / 'qvel'"):
@@ -112,10 +112,10 @@ def test_demo_start_settings_and_files_are_checked(loaded, env_cfg, tmp_path):
   narrow = tmp_path / "narrow.npz"
   np.savez(narrow, **{**arrays, "qpos": arrays["qpos"][:, :7]})
   with pytest.raises(ValueError, match="robot has nq=19"):
-    gait.make_start_states(demos.load_demos(narrow), on, narrow, base)
+    gait.make_start_states(demos.load_demos(narrow), on, narrow, base.physics.robot)
   with pytest.raises(ValueError, match=r"demo_start_heights \['sit', 'jump'\].*no pair commanding"):
-    gait.make_start_states(loaded, _config("demo_start_probability=0.3"), helpers.demos_file(), base)
-  starts = gait.make_start_states(loaded, on, helpers.demos_file(), base)
+    gait.make_start_states(loaded, _config("demo_start_probability=0.3"), helpers.demos_file(), base.physics.robot)
+  starts = gait.make_start_states(loaded, on, helpers.demos_file(), base.physics.robot)
   with pytest.raises(ValueError, match=r"StartStates.qvel must be \[\d+, 18\]"):
     gait_env.GaitActivationEnv(env_cfg, base.physics, starts.replace(qvel=starts.qvel[:, :5]))
 
@@ -141,8 +141,7 @@ def test_demo_heights_script_summarizes_the_recorded_root_heights(loaded, tmp_pa
   assert walk["share_below_sit_goal"] == pytest.approx(float(np.mean(heights < 0.18)))
   assert walk["min_m"] <= walk["p5_m"] <= walk["median_m"] <= walk["p95_m"] <= walk["max_m"]
   assert sum(v["walk_run"]["pairs"] for v in out["by_clip"].values()) == len(loaded)
-  with np.load(helpers.demos_file()) as data:
-    legacy = tmp_path / "legacy.npz"
-    np.savez(legacy, **{k: data[k] for k in data.files if k not in ("qpos", "qvel")})
+  legacy = tmp_path / "legacy.npz"
+  np.savez(legacy, **{k: v for k, v in npz_lib.read_npz(helpers.demos_file()).items() if k not in ("qpos", "qvel")})
   with pytest.raises(ValueError, match="no 'qpos'"):
     script.demo_heights(legacy)

@@ -476,16 +476,25 @@ class GaitActivationEnv(base.RobotEnv):
 
   def _new_episode(self, key: jax.Array, targets: Targets, yaw: jnp.ndarray) -> GaitActivationState:
     """A fresh episode at the home pose facing ``yaw`` (rad) with ``targets`` and new domain parameters."""
-    cfg, robot = self._config, self._robot
+    robot = self._robot
     key_domain, key_next = jax.random.split(key)
     r = robot.root_qpos_adr
     qpos = self._home_qpos.at[r + 3 : r + 7].set(kin.quat_from_yaw(yaw))
     data = mjx.kinematics(self._physics.mjx_model, self._template.replace(qpos=qpos))
-    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
-                                     robot.torque_scale)
     proprio = jnp.tile(observations.proprio_from_state(robot, data.qpos, data.qvel)[None],
                        (self._layout.history, 1))
     actions = jnp.zeros((self._layout.history, robot.num_joints))
+    return self._episode_state(key_domain, key_next, data, targets, proprio, actions, _NEVER)
+
+  def _episode_state(
+      self, key_domain: jax.Array, key_next: jax.Array, data: "mjx.Data", targets: Targets,
+      proprio: jnp.ndarray, actions: jnp.ndarray, steps_since_sit: int,
+  ) -> GaitActivationState:
+    """The first state of an episode at ``data`` with ``targets`` and the observation history ``proprio``
+    [H, 2J + 6] / ``actions`` [H, J]: new domain parameters (drawn with ``key_domain``), zeroed statistics."""
+    cfg = self._config
+    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
+                                     self._robot.torque_scale)
     obs = self._observe(data, targets, proprio, actions, domain)
     zero = jnp.zeros(())
     return GaitActivationState(
@@ -493,7 +502,7 @@ class GaitActivationEnv(base.RobotEnv):
         metrics={name: zero for name in metric_names()}, info={"truncation": zero},
         key=key_next, targets=targets, proprio_history=proprio, action_history=actions, domain=domain,
         episode=GaitEpisodeStats(context_return=zero, length=jnp.zeros((), jnp.int32)),
-        steps_since_sit=jnp.full((), _NEVER, jnp.int32), truncation=zero, final_obs=obs,
+        steps_since_sit=jnp.full((), steps_since_sit, jnp.int32), truncation=zero, final_obs=obs,
     )
 
   def _random_yaw(self, key: jax.Array) -> jnp.ndarray:
@@ -605,7 +614,7 @@ class GaitActivationEnv(base.RobotEnv):
     """
     if self._starts is None:
       raise ValueError("this gait env was built without demo starts (GaitActivationEnv(..., starts=...))")
-    starts, cfg = self._starts, self._config
+    starts = self._starts
     key_domain, key_hold, key_next = jax.random.split(key, 3)
     command = starts.command[row]
     targets = Targets(
@@ -615,18 +624,8 @@ class GaitActivationEnv(base.RobotEnv):
     )
     data = mjx.kinematics(self._physics.mjx_model,
                           self._template.replace(qpos=starts.qpos[row], qvel=starts.qvel[row]))
-    domain = randomize.sample_params(cfg.randomization, cfg.pd, self._nominal_friction, key_domain,
-                                     self._robot.torque_scale)
-    proprio, actions = starts.proprio_history[row], starts.action_history[row]
-    obs = self._observe(data, targets, proprio, actions, domain)
-    zero = jnp.zeros(())
-    return GaitActivationState(
-        pipeline_state=data, obs=obs, reward=zero, done=zero,
-        metrics={name: zero for name in metric_names()}, info={"truncation": zero},
-        key=key_next, targets=targets, proprio_history=proprio, action_history=actions, domain=domain,
-        episode=GaitEpisodeStats(context_return=zero, length=jnp.zeros((), jnp.int32)),
-        steps_since_sit=jnp.zeros((), jnp.int32), truncation=zero, final_obs=obs,
-    )
+    return self._episode_state(key_domain, key_next, data, targets, starts.proprio_history[row],
+                               starts.action_history[row], 0)
 
 
 def _check_starts(starts: StartStates | None, robot, layout: observations.ObservationLayout) -> StartStates | None:

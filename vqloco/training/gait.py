@@ -31,7 +31,9 @@ import numpy as np
 from brax.training.acme import running_statistics
 
 from vqloco import distributed, interrupt, paths
+from vqloco import robot as robot_lib
 from vqloco.envs import gait_activation as gait_env
+from vqloco.envs import base as env_base
 from vqloco.envs import observations
 from vqloco.motion import gaits
 from vqloco.motion import kinematics as kin
@@ -170,9 +172,10 @@ def make_demo_pairs(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: P
 
 
 def make_start_states(demo_data: demos_lib.Demos, config: GaitTrainConfig, path: Path,
-                      env: gait_env.GaitActivationEnv) -> gait_env.StartStates | None:
+                      robot: robot_lib.RobotModel) -> gait_env.StartStates | None:
   """The demo starts of ``config`` (``demo_start_probability`` of the pairs commanding
-  ``demo_start_heights``, each class with the same total probability), or None when off.
+  ``demo_start_heights``, each class with the same total probability) for ``robot`` (the env's), or None
+  when off.
 
   Raises:
     ValueError: starts asked for from a demos file without ``qpos`` / ``qvel`` / ``context``, with state sizes
@@ -184,7 +187,7 @@ def make_start_states(demo_data: demos_lib.Demos, config: GaitTrainConfig, path:
     raise ValueError(f"config demo_start_probability > 0 starts episodes from the demos' recorded states, but "
                      f"demos file {path} has no 'qpos' / 'qvel' / 'context' arrays; re-record it with "
                      "`vqloco record-demos`")
-  model = env.physics.robot.model
+  model = robot.model
   if demo_data.qpos.shape[1] != model.nq or demo_data.qvel.shape[1] != model.nv:
     raise ValueError(f"demos file {path}: 'qpos' / 'qvel' have {demo_data.qpos.shape[1]} / "
                      f"{demo_data.qvel.shape[1]} columns, the robot has nq={model.nq}, nv={model.nv}")
@@ -195,11 +198,10 @@ def make_start_states(demo_data: demos_lib.Demos, config: GaitTrainConfig, path:
                      "pair commanding those heights")
   rows = np.flatnonzero(include)
   cdf = demo_sampling_cdf(height_class[rows], True)
-  layout = observations.ObservationLayout(env.physics.robot.num_joints)
+  layout = observations.ObservationLayout(robot.num_joints)
   history = layout.history * layout.proprio_state_size
   proprio = demo_data.proprio[rows]
   context = demo_data.context[rows]
-  robot = env.physics.robot
   quat = demo_data.qpos[rows, robot.root_qpos_adr + 3 : robot.root_qpos_adr + 7]
   heading = np.asarray(kin.yaw_of_quat(jnp.asarray(quat)))
   target = context[:, 3:5]  # target velocity in the heading frame (gait_env.compute_context)
@@ -271,10 +273,9 @@ def train_gait_activation(
   check_env_matches_stage1(env_cfg, stage1.policy.run.env)
   p, a = stage1.nets.observation_sizes[0], stage1.nets.action_size
   demo_data = demos_lib.load_demos(demos, proprio_size=p, action_size=a)
-  env = gait_env.GaitActivationEnv(env_cfg)
-  starts = make_start_states(demo_data, config, Path(demos), env)
-  if starts is not None:
-    env = gait_env.GaitActivationEnv(env_cfg, env.physics, starts)
+  physics = env_base.physics_for(env_cfg)
+  starts = make_start_states(demo_data, config, Path(demos), physics.robot)
+  env = gait_env.GaitActivationEnv(env_cfg, physics, starts)
   run = _build_run(config, env, stage1, Path(demos), len(demo_data))
   nets, disc_nets = make_networks(run)
   trainer = make_gait_train(config, env, nets, disc_nets, frozen_from_policy(stage1.policy))  # checks devices

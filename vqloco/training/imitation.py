@@ -165,10 +165,11 @@ def _sampler_by_clip_name(saved: dict[str, np.ndarray], fresh: Any, source_names
   index = np.asarray([list(source_names).index(n) if n in source_names else -1 for n in new_names])
   out = {}
   for name, old in saved.items():
-    new = np.asarray(getattr(fresh, name, None)) if hasattr(fresh, name) else None
-    if new is None or name == "clip_weights" or old.shape[1:] != new.shape[1:]:
-      if new is not None:
-        out[name] = new
+    if not hasattr(fresh, name):
+      continue
+    new = np.asarray(getattr(fresh, name))
+    if name == "clip_weights" or old.shape[1:] != new.shape[1:]:
+      out[name] = new
       continue
     rows = old[np.maximum(index, 0)]
     keep = (index >= 0).reshape((-1,) + (1,) * (rows.ndim - 1))
