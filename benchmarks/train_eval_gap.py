@@ -23,7 +23,6 @@ the policy fails, whatever its start (benchmarks/RESULTS.md E32).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -102,7 +101,7 @@ def main(argv=None) -> int:
   policy = policy_io.load_policy(args.run_dir, args.step)
   physics = policy_io.make_physics(policy.run.env)
   library = policy_io.make_library(policy_io.read_run_clips(args.run_dir), physics.robot)
-  config = dataclasses.replace(policy.run.env, randomization=evaluate.protocol_randomization(policy.run.env.robot))
+  config = evaluate.protocol_config(policy.run.env)
   env = evaluate.make_eval_env(library, config, True, physics)
   cap = int(policy.run.env.max_episode_steps)
   horizon = int(env.config.max_episode_steps)

@@ -114,3 +114,26 @@ def test_protocol_episodes_start_at_the_first_grounded_frame(library):
   later = evaluate.clip_jump_apex_steps(library, c, DT, start_s=steps[1] * DT - 0.05)
   assert len(later) == len(steps) - 1  # the first apex lies before the start: left out
   np.testing.assert_allclose(later, np.asarray(steps[1:]) - steps[1] + 0.05 / DT, atol=1.0)  # from the start
+
+
+def test_sit_depth_is_the_robot_height_over_the_reference_s_held_sit():
+  """The reference sits at 0.16 m over steps 4-7 (within the 3 cm band of its lowest); the robot holds 0.24 m
+  there, except in episode 1, which falls at step 6: the mean is over the 4 + 2 steps lived through."""
+  ref = np.array([0.32, 0.30, 0.25, 0.20, 0.16, 0.17, 0.16, 0.18, 0.25, 0.32])
+  sim = np.array([0.32, 0.31, 0.28, 0.26, 0.24, 0.24, 0.24, 0.24, 0.28, 0.32])
+  alive = np.ones((2, 10), bool)
+  alive[1, 6:] = False
+  out = evaluate.sit_depth(np.stack([sim, sim]), np.stack([ref, ref]), alive)
+  assert out["sit_steps"] == 6
+  np.testing.assert_allclose(out["sit_ref_root_height_m"], (0.16 + 0.17 + 0.16 + 0.18 + 0.16 + 0.17) / 6)
+  np.testing.assert_allclose(out["sit_root_height_m"], 0.24)
+  np.testing.assert_allclose(out["sit_height_error_m"], 0.24 - out["sit_ref_root_height_m"])
+  none = evaluate.sit_depth(np.stack([sim]), np.stack([ref]), np.zeros((1, 10), bool))
+  assert none["sit_steps"] == 0 and math.isnan(none["sit_root_height_m"])
+  res = _result([sim, sim], [ref, ref], alive, [0.5, 0.2], [True, False])
+  rows = evaluate.summarize(res, np.array([0, 0]), 1, DT, sit_clips=[True])
+  assert rows[0]["sit_steps"] == 6
+  assert "sit_steps" not in evaluate.summarize(res, np.array([0, 0]), 1, DT, sit_clips=[False])[0]
+  block = evaluate.protocol_block(rows + [{**rows[0], "sit_steps": 2, "sit_root_height_m": 0.16,
+                                           "sit_height_error_m": 0.0}], ["sit", "sit"])
+  np.testing.assert_allclose(block["sit_root_height_m"], (6 * 0.24 + 2 * 0.16) / 8)

@@ -24,7 +24,7 @@ def setup():
   clips = [c for c in builtin.builtin_clips() if c.name in ("stand", "trot_straight")]
   clips.append(lifted_start(clips[0]))  # clip 2: starts in the air, grounded from frame 8 (0.13 s)
   library = policy_io.make_library(clips, physics.robot)
-  config = dataclasses.replace(policy.run.env, randomization=evaluate.protocol_randomization("max"))
+  config = evaluate.protocol_config(policy.run.env)
   env = evaluate.make_eval_env(library, config, True, physics)
   rollout = gap.make_gap_rollout(env, policy.nets, int(env.config.max_episode_steps))  # one compile for both
   return rollout, policy, env
@@ -76,3 +76,18 @@ def test_the_protocol_starts_a_clip_that_begins_in_the_air_at_its_first_grounded
   assert int(result.length[0]) == int(evaluate.clip_steps(lib, env.dt)[0]) > steps
   rows = evaluator(policy.params, policy.normalizer)
   assert rows[2]["start_s"] == pytest.approx(start) and rows[0]["start_s"] == 0.0
+
+
+def test_the_protocol_scores_every_run_on_the_papers_reward(setup):
+  """A run that trained on a broader pose kernel is evaluated on the paper's reward (its own reward without
+  the protocol), with the protocol's randomization whatever it trained with."""
+  _, policy, env = setup
+  trained = dataclasses.replace(
+      policy.run.env, reward=dataclasses.replace(policy.run.env.reward, coef_pose=1.0, scale_pose=0.4),
+      randomization=dataclasses.replace(policy.run.env.randomization, friction_range=(1.0, 1.2)))
+  protocol = evaluate.make_evaluator(env.library, trained, policy.nets, randomization=True, physics=env.physics)
+  assert protocol.env.config.reward == evaluate.PROTOCOL_REWARD
+  assert protocol.env.config.reward.coef_pose == 5.0 and protocol.env.config.randomization.friction_range == (0.9, 2.0)
+  own = evaluate.make_evaluator(env.library, trained, policy.nets, randomization=True, physics=env.physics,
+                                protocol=False)
+  assert own.env.config.reward.coef_pose == 1.0 and own.env.config.randomization.friction_range == (1.0, 1.2)

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from vqloco import fileio, networks, robots
+from vqloco import fileio, networks, rewards, robots
 from vqloco.envs import imitation as imitation_env
 from vqloco.envs import observations, randomize
 from vqloco.motion import labels as labels_lib
@@ -51,11 +51,21 @@ REASONS = imitation_env.TERMINATION_REASONS
 # range for another robot: protocol_randomization), pushes of U(0, 10) N for 0.2 s every 2 s -- so that runs are
 # compared under one setting.
 PROTOCOL_RANDOMIZATION = randomize.RandomizationConfig()
+# ... and both blocks score the normalized return on the paper's imitation reward (Peng et al. 2020's scales and
+# kernels), whatever reward a run trained on, so that an A/B of a training-reward setting (e.g. a broader pose
+# kernel) is ranked on the same measure as its control.
+PROTOCOL_REWARD = rewards.ImitationRewardConfig()
 
 
 def protocol_randomization(robot: str) -> randomize.RandomizationConfig:
   """:data:`PROTOCOL_RANDOMIZATION` for ``robot`` (a registered name): its own torque-limit range."""
   return dataclasses.replace(PROTOCOL_RANDOMIZATION, torque_limit_range=robots.get_spec(robot).torque_limit_range)
+
+
+def protocol_config(config: imitation_env.ImitationEnvConfig) -> imitation_env.ImitationEnvConfig:
+  """``config`` under the evaluation protocol: :func:`protocol_randomization` for its robot (used when the
+  randomized block is on) and the :data:`PROTOCOL_REWARD` that scores the normalized return."""
+  return dataclasses.replace(config, randomization=protocol_randomization(config.robot), reward=PROTOCOL_REWARD)
 GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jump, see clip_gait_class
 # A reference frame is grounded when its lowest foot-sphere centre is at most this high, m (standing feet's
 # centres sit at 0.017-0.025 m). Protocol episodes start at a clip's first grounded frame: the lifelike
@@ -64,6 +74,8 @@ GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jum
 # apex's obstacle at 0.23 s (measured on checkpoint 15827; benchmarks/RESULTS.md L1).
 GROUNDED_FOOT_HEIGHT_M = 0.05
 GAIT_CLASS_MIN_FRACTION = 0.15
+# A sit clip's held sit: the steps whose reference root is within this of the reference's lowest root, m.
+SIT_HOLD_BAND_M = 0.03
 
 
 @struct.dataclass
@@ -297,6 +309,7 @@ def clip_gait_class(library: MotionLibrary, clip: int, control_dt: float) -> str
 def summarize(
     result: EpisodeResult, clip_ids: np.ndarray, num_clips: int, control_dt: float,
     apex_steps: Sequence[Sequence[int]] | None = None,
+    sit_clips: Sequence[bool] | None = None,
 ) -> list[dict[str, Any]]:
   """Per clip (index order) means over its episodes of the module docstring's metrics.
 
@@ -309,6 +322,11 @@ def summarize(
       clips with apexes get ``jump_apex_error_m`` (mean |simulated peak − reference apex| over the apexes
       the episodes lived through, NaN when none), ``jump_apexes`` (per episode) and
       ``jump_apexes_reached`` (fraction of apex windows lived through).
+    sit_clips: per clip, whether it is a sit clip (gait class sit); those get the depth of the held sit over
+      the steps lived through whose reference root is within :data:`SIT_HOLD_BAND_M` of the episode's lowest
+      reference root: ``sit_root_height_m`` (the robot's mean root height there), ``sit_ref_root_height_m``
+      (the reference's) and ``sit_height_error_m`` (their difference, + = the robot sits too high; NaN when
+      no episode lived to the held sit).
   """
   res = jax.tree.map(np.asarray, result)
   rows = []
@@ -336,8 +354,27 @@ def summarize(
       row["jump_apex_error_m"] = float(np.mean(reached)) if reached else float("nan")
       row["jump_apexes"] = len(apex_steps[c])
       row["jump_apexes_reached"] = len(reached) / max(len(errors), 1)
+    if sit_clips is not None and sit_clips[c] and res.root_height is not None:
+      row.update(sit_depth(res.root_height[m], res.ref_root_height[m], res.alive[m]))
     rows.append(row)
   return rows
+
+
+def sit_depth(root_height: np.ndarray, ref_root_height: np.ndarray, alive: np.ndarray,
+              band: float = SIT_HOLD_BAND_M) -> dict[str, float]:
+  """The depth of a sit clip's held sit over episodes [E, T] (root heights, m; ``alive`` bool): the means of
+  the robot's and the reference's root heights over the alive steps whose reference root is within ``band``
+  of its lowest, ``{"sit_root_height_m", "sit_ref_root_height_m", "sit_height_error_m", "sit_steps"}`` (NaN
+  heights when no alive step is in the band)."""
+  ref = np.asarray(ref_root_height, np.float64)
+  held = np.asarray(alive, bool) & (ref <= ref.min(axis=1, keepdims=True) + band)
+  if not held.any():
+    return {"sit_root_height_m": float("nan"), "sit_ref_root_height_m": float("nan"),
+            "sit_height_error_m": float("nan"), "sit_steps": 0}
+  sim = float(np.mean(np.asarray(root_height, np.float64)[held]))
+  target = float(np.mean(ref[held]))
+  return {"sit_root_height_m": sim, "sit_ref_root_height_m": target, "sit_height_error_m": sim - target,
+          "sit_steps": int(held.sum())}
 
 
 def protocol_block(rows: Sequence[dict[str, Any]], gait_classes: Sequence[str]) -> dict[str, Any]:
@@ -349,8 +386,10 @@ def protocol_block(rows: Sequence[dict[str, Any]], gait_classes: Sequence[str]) 
 
   Returns:
     ``{"mean_normalized_return", "mean_success_rate", "by_gait": {class: {"normalized_return",
-    "success_rate", "clips"}}, "jump_apex_error_m", "jump_apexes_reached"}``; the apex numbers are
-    means over the jump clips (weighted by their apexes; NaN / absent when no clip has an apex).
+    "success_rate", "clips"}}, "jump_apex_error_m", "jump_apexes_reached", "sit_root_height_m",
+    "sit_height_error_m"}``; the apex numbers are means over the jump clips (weighted by their apexes; NaN /
+    absent when no clip has an apex), the sit numbers over the sit clips' held-sit steps (weighted by them;
+    absent when no row has them).
   """
   by_gait: dict[str, dict[str, Any]] = {}
   for gait in GAITS:
@@ -371,6 +410,11 @@ def protocol_block(rows: Sequence[dict[str, Any]], gait_classes: Sequence[str]) 
         else float("nan")
     total = sum(r["jump_apexes"] * r["episodes"] for r in jumps)
     out["jump_apexes_reached"] = float(np.sum(weights) / max(total, 1))
+  sits = [r for r in rows if r.get("sit_steps")]
+  if sits:
+    steps = np.array([r["sit_steps"] for r in sits], np.float64)
+    for key in ("sit_root_height_m", "sit_height_error_m"):
+      out[key] = float(np.sum(np.array([r[key] for r in sits]) * steps) / np.sum(steps))
   return out
 
 
@@ -405,7 +449,8 @@ class Evaluator:
     lib = self.env.library
     starts = np.zeros(lib.num_clips, np.float32) if self.start_times is None else self.start_times
     apexes = [clip_jump_apex_steps(lib, c, self.env.dt, float(starts[c])) for c in range(lib.num_clips)]
-    rows = summarize(jax.device_get(result), self.clip_ids, lib.num_clips, self.env.dt, apexes)
+    sits = [g == "sit" for g in self.gait_classes()]
+    rows = summarize(jax.device_get(result), self.clip_ids, lib.num_clips, self.env.dt, apexes, sits)
     for row, start in zip(rows, starts):
       row["start_s"] = float(start)
     return rows
@@ -431,7 +476,8 @@ def make_evaluator(
   """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization), at the
   floor ``friction`` if given (:func:`make_eval_env`). With ``protocol`` (the default) randomization on means
   :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges) whatever ``config`` trained with; without it, ``config``'s
-  own ranges. Episodes start at each clip's first grounded frame (:func:`clip_start_times`), or at t = 0 for
+  own ranges, and the normalized return is scored on :data:`PROTOCOL_REWARD` (without: ``config``'s reward).
+  Episodes start at each clip's first grounded frame (:func:`clip_start_times`), or at t = 0 for
   every clip without ``grounded_start`` (a comparison with rollouts that start there).
 
   Raises:
@@ -440,7 +486,7 @@ def make_evaluator(
   if episodes < 1:
     raise ValueError(f"evaluation episodes must be >= 1, got {episodes}")
   if protocol:
-    config = dataclasses.replace(config, randomization=protocol_randomization(config.robot))
+    config = protocol_config(config)
   env = make_eval_env(library, config, randomization, physics, friction)
   count = episodes if randomization else 1
   clip_ids = np.repeat(np.arange(library.num_clips), count)
@@ -547,6 +593,8 @@ def evaluate_imitation(
       "protocol_randomization": dataclasses.asdict(protocol_randomization(policy.run.env.robot)),
       "trained_randomization_is_protocol":
           dataclasses.replace(trained, enabled=True) == protocol_randomization(policy.run.env.robot),
+      "protocol_reward": dataclasses.asdict(PROTOCOL_REWARD),
+      "trained_reward_is_protocol": policy.run.env.reward == PROTOCOL_REWARD,
   }
   if json_path is not None:
     fileio.write_text_atomic(json_path, json.dumps(json_safe(out), indent=2, allow_nan=False) + "\n")
@@ -566,7 +614,7 @@ def json_safe(value: Any) -> Any:
 
 def format_protocol_table(result: dict[str, Any]) -> str:
   """The per-gait-class table of an :func:`evaluate_imitation` result: randomized (the headline) and nominal
-  normalized return / success per class, the means and the jump apex error."""
+  normalized return / success per class, the means, the jump apex error and the held sit's depth."""
   blocks = [b for b in ("randomized", "nominal") if b in result]
   gaits = [g for g in GAITS if any(g in result[b]["by_gait"] for b in blocks)]
   head = f"{'gait class':10s} {'clips':>5s}" + "".join(f" {b + ' return':>17s} {b[:4] + ' success':>12s}"
@@ -587,4 +635,8 @@ def format_protocol_table(result: dict[str, Any]) -> str:
     if "jump_apex_error_m" in result[b]:
       lines.append(f"jump apex error ({b}): {result[b]['jump_apex_error_m']:.3f} m over the apexes reached "
                    f"({result[b]['jump_apexes_reached']:.0%} of them)")
+  for b in blocks:
+    if "sit_root_height_m" in result[b]:
+      lines.append(f"held sit ({b}): root {result[b]['sit_root_height_m']:.3f} m, "
+                   f"{result[b]['sit_height_error_m']:+.3f} m from the reference's")
   return "\n".join(lines)

@@ -146,7 +146,7 @@ def make_run(
 
 def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: str) -> dict[str, float]:
   """``<prefix>/*``: means over clips, the normalized return and success rate per gait class
-  (vqloco.training.evaluate.protocol_block) and the jump apex error."""
+  (vqloco.training.evaluate.protocol_block), the jump apex error and the depth of the sit clips' held sit."""
   out = {f"{prefix}/{k}": v for k, v in evaluate.mean_metrics(rows).items()}
   block = evaluate.protocol_block(rows, classes)
   for gait, row in block["by_gait"].items():
@@ -154,6 +154,9 @@ def _eval_metrics(rows: list[dict[str, Any]], classes: Sequence[str], prefix: st
     out[f"{prefix}/success_rate_{gait}"] = row["success_rate"]
   if "jump_apex_error_m" in block:
     out[f"{prefix}/jump_apex_error_m"] = block["jump_apex_error_m"]
+  for key in ("sit_root_height_m", "sit_height_error_m"):
+    if key in block:
+      out[f"{prefix}/{key}"] = block[key]
   return out
 
 
