@@ -11,7 +11,7 @@ import pytest
 from vqloco import robot as robot_lib
 from vqloco.motion import builtin
 from vqloco.motion.clip import GAITS, MotionLibrary
-from vqloco.training import evaluate
+from vqloco.training import evaluate, imitation
 
 DT = 1.0 / 30.0
 
@@ -137,3 +137,7 @@ def test_sit_depth_is_the_robot_height_over_the_reference_s_held_sit():
   block = evaluate.protocol_block(rows + [{**rows[0], "sit_steps": 2, "sit_root_height_m": 0.16,
                                            "sit_height_error_m": 0.0}], ["sit", "sit"])
   np.testing.assert_allclose(block["sit_root_height_m"], (6 * 0.24 + 2 * 0.16) / 8)
+  logged = imitation._eval_metrics(rows, ["sit"], "eval_randomized")
+  np.testing.assert_allclose(logged["eval_randomized/sit_root_height_m"], 0.24)
+  assert "eval/sit_root_height_m" not in imitation._eval_metrics(
+      evaluate.summarize(res, np.array([0, 0]), 1, DT), ["walk"], "eval")
