@@ -66,6 +66,8 @@ def protocol_config(config: imitation_env.ImitationEnvConfig) -> imitation_env.I
   """``config`` under the evaluation protocol: :func:`protocol_randomization` for its robot (used when the
   randomized block is on) and the :data:`PROTOCOL_REWARD` that scores the normalized return."""
   return dataclasses.replace(config, randomization=protocol_randomization(config.robot), reward=PROTOCOL_REWARD)
+
+
 GAIT_CLASS_ORDER: tuple[str, ...] = ("sit", "run", "walk", "stand")  # after jump, see clip_gait_class
 # A reference frame is grounded when its lowest foot-sphere centre is at most this high, m (standing feet's
 # centres sit at 0.017-0.025 m). Protocol episodes start at a clip's first grounded frame: the lifelike
@@ -474,9 +476,9 @@ def make_evaluator(
     grounded_start: bool = True,
 ) -> Evaluator:
   """An :class:`Evaluator` of every clip of ``library`` (``episodes`` each; 1 without randomization), at the
-  floor ``friction`` if given (:func:`make_eval_env`). With ``protocol`` (the default) randomization on means
-  :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges) whatever ``config`` trained with; without it, ``config``'s
-  own ranges, and the normalized return is scored on :data:`PROTOCOL_REWARD` (without: ``config``'s reward).
+  floor ``friction`` if given (:func:`make_eval_env`). With ``protocol`` (the default, :func:`protocol_config`)
+  randomization on means :data:`PROTOCOL_RANDOMIZATION` (the paper's ranges) and the normalized return is scored
+  on :data:`PROTOCOL_REWARD`, whatever ``config`` trained with; without it, ``config``'s own ranges and reward.
   Episodes start at each clip's first grounded frame (:func:`clip_start_times`), or at t = 0 for
   every clip without ``grounded_start`` (a comparison with rollouts that start there).
 
