@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -36,6 +37,23 @@ def test_default_grid_is_the_papers_and_one_batch():
   np.testing.assert_allclose(switch[k, 0, 1:], [2.5, 0.3])  # ... and after the change
 
 
+def test_evaluation_scores_the_papers_context_reward_whatever_the_run_trained_with():
+  from vqloco.envs import gait_activation as gait_env
+  from vqloco.rewards import context as context_reward
+
+  trained = dataclasses.replace(gait_env.default_gait_config(), reward=context_reward.ContextRewardConfig(
+      coef_direction=3.0, coef_speed=2.0, velocity_error="vector"))
+  assert gait_eval.PROTOCOL_REWARD == context_reward.ContextRewardConfig()  # coefficients 1, the speed error
+  for randomization in (True, False):
+    config = gait_eval.eval_env_config(trained, num_steps=10_000, randomization=randomization)
+    assert config.reward == gait_eval.PROTOCOL_REWARD
+    assert config.max_episode_steps == 10_001
+    assert config.randomization == (trained.randomization if randomization
+                                    else gait_env.eval_gait_config(trained).randomization)
+    assert config.targets == trained.targets and config.termination == trained.termination
+  assert gait_env.eval_gait_config(trained).randomization != trained.randomization  # the two settings differ
+
+
 def test_switch_time_by_hand():
   # held 1.0 before step 10; target 2.5: nearer the new target once |v - 2.5| < |v - 1.0|, i.e. v > 1.75.
   values = np.concatenate([np.full(10, 1.0), [1.2, 1.5, 1.8, 2.4, 2.5]])
@@ -57,6 +75,7 @@ def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
   assert set(result["switch_times"]) == set(gait_eval.SWITCHES)
   assert result["meta"]["num_envs"] == (6 + 12 + 4) * 2 and result["meta"]["step"] == 4
   assert result["meta"]["randomization"] == "as trained" and result["meta"]["settings"] == ["as trained", "off"]
+  assert result["meta"]["protocol_reward"]["coef_direction"] == 1.0 and result["meta"]["trained_reward_is_protocol"]
   slow = [r["reward"] for r in result["grid"] if r["speed"] <= 1.5]
   assert result["mean_velocity_tracking_reward_le_1_5"] == pytest.approx(np.mean(slow))
   for block in (result, result["nominal"]):  # the headline (randomized as trained) and the nominal block

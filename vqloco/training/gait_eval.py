@@ -4,7 +4,8 @@ All runs use the deterministic policy (most likely code) and external targets
 (vqloco.envs.GaitActivationEnv.set_targets every control step), batched as ONE vmapped rollout per setting.
 The headline setting is the run's domain randomization as trained (friction, torque limits, pushes;
 ``episodes`` draws per command, the results averaged over them); the nominal setting (randomization off, the
-MJCF floor, one episode) is reported beside it under ``"nominal"``. Per setting:
+MJCF floor, one episode) is reported beside it under ``"nominal"``. Both score the paper's context reward
+(:data:`PROTOCOL_REWARD`), whatever reward coefficients or velocity error the run trained with. Per setting:
 
 * ``grid``: target speed 0.5..3.0 m/s (step 0.5) x direction 0..337.5 deg (step 22.5), height 0.3 m, the
   robot starting at rest facing the target direction; ``reward`` is the velocity tracking reward
@@ -45,6 +46,7 @@ from vqloco.commands import stick as stick_lib
 from vqloco.envs import gait_activation as gait_env
 from vqloco.motion import gaits
 from vqloco.networks import context as context_lib
+from vqloco.rewards import context as context_reward
 from vqloco.training import evaluate, host_loop
 from vqloco.training import gait as gait_lib
 from vqloco.validate import outputs, run_dirs
@@ -79,14 +81,27 @@ class StepRecord(NamedTuple):
   alive: jnp.ndarray  # no fall yet (this step and all before)
 
 
+# Every stage-2 evaluation scores the paper's context reward (coefficients 1, the speed error), whatever reward
+# the run trained with, so arms that change env.reward.* are ranked on the same figure (before 2026-12-25 the
+# evaluation used the run's own reward: E27's "vector" arm was scored with its own vector error).
+PROTOCOL_REWARD = context_reward.ContextRewardConfig()
+
+
+def eval_env_config(
+    config: gait_env.GaitActivationEnvConfig, num_steps: int, randomization: bool = False
+) -> gait_env.GaitActivationEnvConfig:
+  """A run's gait env config for evaluation: its domain randomization as trained (``randomization``) or off,
+  the :data:`PROTOCOL_REWARD`, and no time limit within ``num_steps`` control steps."""
+  config = config if randomization else gait_env.eval_gait_config(config)
+  steps = max(config.max_episode_steps, num_steps + 1)
+  return dataclasses.replace(config, max_episode_steps=steps, reward=PROTOCOL_REWARD)
+
+
 def make_eval_env(
     policy: gait_lib.LoadedGaitPolicy, num_steps: int, randomization: bool = False
 ) -> gait_env.GaitActivationEnv:
-  """The run's gait env with its domain randomization as trained (``randomization``) or off, and no time
-  limit within ``num_steps`` control steps."""
-  config = policy.run.env if randomization else gait_env.eval_gait_config(policy.run.env)
-  steps = max(config.max_episode_steps, num_steps + 1)
-  return gait_env.GaitActivationEnv(dataclasses.replace(config, max_episode_steps=steps))
+  """The run's gait env for evaluation (:func:`eval_env_config`)."""
+  return gait_env.GaitActivationEnv(eval_env_config(policy.run.env, num_steps, randomization))
 
 
 def make_command_rollout(
@@ -547,7 +562,9 @@ def evaluate_gait(
   result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds, "num_envs": num_envs,
                     "randomization": "as trained" if headline else False,
                     "episodes": config.episodes if headline else 1, "settings": ["as trained" if on else "off"
-                                                                                for on in settings]}
+                                                                                for on in settings],
+                    "protocol_reward": dataclasses.asdict(PROTOCOL_REWARD),
+                    "trained_reward_is_protocol": policy.run.env.reward == PROTOCOL_REWARD}
   if out_dir is not None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
