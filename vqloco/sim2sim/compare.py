@@ -139,8 +139,7 @@ def compare_commands(exported: Any, run_dir: Path, stick: str | None, config: Na
   if with_mjx:
     mjx_env = env
     if config.randomization:
-      cfg = dataclasses.replace(policy.run.env, max_episode_steps=env.config.max_episode_steps)
-      mjx_env = gait_env.GaitActivationEnv(cfg)
+      mjx_env = gait_env.GaitActivationEnv(gait_eval.eval_env_config(policy.run.env, commands.shape[0], True))
     run = gait_eval.make_command_rollout(policy, mjx_env, commands.shape[0])
     out["mjx"] = summarize(jax.device_get(run(commands, headings, jax.random.PRNGKey(config.seed))))
     keys = [k for k, v in out["native"].items() if isinstance(v, float) and isinstance(out["mjx"].get(k), float)]
