@@ -119,7 +119,6 @@ def compare_commands(exported: Any, run_dir: Path, stick: str | None, config: Na
                      with_mjx: bool) -> dict[str, Any]:
   """Stage 2: the stick command or the Fig. 9 grid, natively and in MJX."""
   from vqloco.commands import stick_rollout  # noqa: PLC0415
-  from vqloco.envs import gait_activation as gait_env  # noqa: PLC0415
   from vqloco.training import gait  # noqa: PLC0415
 
   policy = gait.load_gait_policy(run_dir)
@@ -137,9 +136,7 @@ def compare_commands(exported: Any, run_dir: Path, stick: str | None, config: Na
       lambda rec: gait_eval.summarize(rec, grid_config, columns, dt))
   out: dict[str, Any] = {"native": summarize(native), "mjx_step": policy.step}
   if with_mjx:
-    mjx_env = env
-    if config.randomization:
-      mjx_env = gait_env.GaitActivationEnv(gait_eval.eval_env_config(policy.run.env, commands.shape[0], True))
+    mjx_env = gait_eval.make_eval_env(policy, commands.shape[0], randomization=True) if config.randomization else env
     run = gait_eval.make_command_rollout(policy, mjx_env, commands.shape[0])
     out["mjx"] = summarize(jax.device_get(run(commands, headings, jax.random.PRNGKey(config.seed))))
     keys = [k for k, v in out["native"].items() if isinstance(v, float) and isinstance(out["mjx"].get(k), float)]
