@@ -53,6 +53,15 @@ def test_unwrapped_directions_and_commanded_path():
   np.testing.assert_allclose(path, [[1.5, 1.0], [1.5, 2.0]], atol=1e-12)
 
 
+def test_fall_is_marked_where_the_robot_last_stood_not_where_the_env_reset_it():
+  # the fall's own row holds the reset state (the path's start); the marker goes at the last alive step
+  columns = {"time_s": np.array([0.0, 0.1, 0.2, 0.3]), "alive": np.array([1, 1, 0, 0]),
+             "x": np.array([0.0, 0.5, 0.0, 0.01]), "y": np.array([0.0, 0.2, 0.0, 0.0])}
+  assert stick_rollout.fall_point(columns) == (0.2, 0.5, 0.2)
+  assert stick_rollout.fall_point({**columns, "alive": np.ones(4, int)}) is None
+  assert stick_rollout.fall_point({**columns, "alive": np.zeros(4, int)}) == (0.0, 0.0, 0.0)
+
+
 def test_stick_cli_and_scripted_alias(tmp_path, capsys):
   assert stick_rollout.resolve_command("stop_sit").height.min() == pytest.approx(0.1)
   out = tmp_path / "cli"

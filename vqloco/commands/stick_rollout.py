@@ -84,6 +84,17 @@ def unwrapped_directions(commanded: np.ndarray, achieved: np.ndarray, speed: np.
   return cmd, np.where(speed >= min_speed, got, np.nan)
 
 
+def fall_point(columns: dict[str, np.ndarray]) -> tuple[float, float, float] | None:
+  """(time s of the first step with ``alive`` 0, x m, y m where the robot last stood) of a rollout's first
+  fall, or None without one. The position is the last alive step's: the fall's own row already holds the
+  state the env reset to, the path's start, not where the robot fell."""
+  fell = np.nonzero(columns["alive"] <= 0)[0]
+  if not len(fell):
+    return None
+  last = max(int(fell[0]) - 1, 0)
+  return float(columns["time_s"][fell[0]]), float(columns["x"][last]), float(columns["y"][last])
+
+
 def write_csv(columns: dict[str, np.ndarray], path: str | Path) -> None:
   with fileio.atomic_writer(path, "w") as f:
     writer = csv.writer(f)
@@ -114,10 +125,10 @@ def plot_rollout(columns: dict[str, np.ndarray], path: str | Path, title: str = 
     ax.plot(t, np.where(alive, got, np.nan), "C0", label="achieved (until a fall)")
     ax.set_ylabel(label)
     ax.grid(alpha=0.3)
-  fell = np.nonzero(~alive)[0]
-  if len(fell):
+  fall = fall_point(columns)
+  if fall is not None:
     for ax in axes:
-      ax.axvline(t[fell[0]], color="r", alpha=0.5, label="fall")
+      ax.axvline(fall[0], color="r", alpha=0.5, label="fall")
   axes[0].legend(loc="upper right")
   axes[-1].set_xlabel("time s")
   axes[0].set_title(title)
@@ -125,8 +136,8 @@ def plot_rollout(columns: dict[str, np.ndarray], path: str | Path, title: str = 
   top.plot(columns["cmd_x"], columns["cmd_y"], "k--", label="commanded")
   top.plot(np.where(alive, columns["x"], np.nan), np.where(alive, columns["y"], np.nan), "C0", label="achieved")
   top.plot(columns["x"][:1], columns["y"][:1], "go", label="start")
-  if len(fell):
-    top.plot(columns["x"][fell[0]], columns["y"][fell[0]], "rx", markersize=10, label="fall")
+  if fall is not None:
+    top.plot(fall[1], fall[2], "rx", markersize=10, label="fall")
   top.set_aspect("equal", adjustable="datalim")
   top.set_xlabel("x m")
   top.set_ylabel("y m")
