@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from vqloco import end_to_end as story
+from vqloco.commands import stick_rollout
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -28,4 +29,4 @@ def test_summary_markdown_from_a_recorded_demo():
   s1, s2 = summary["stage1"], summary["stage2"]
   assert f"{s1['mean_normalized_return']:.3f}" in text and f"{s2['mean_context_reward']:.3f}" in text
   assert text.count("\n| ") == len(s1["per_clip"]) + 2  # header, separator and one row per clip
-  assert f"perplexity {s1['perplexity']:.3f}" in text and "fell at none s" in text
+  assert f"perplexity {s1['perplexity']:.3f}" in text and stick_rollout.fall_text(summary["stick"]["fell_at_s"]) in text

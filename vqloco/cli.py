@@ -358,7 +358,7 @@ def _cmd_stick(args: argparse.Namespace) -> int:
   from vqloco.commands import stick_rollout  # noqa: PLC0415
 
   info = stick_rollout.run_stick(args.run_dir, args.path, args.out, seed=args.seed, force=args.force)
-  print(f"{info['steps']} steps, fell at {info['fell_at_s']} s, speed error "
+  print(f"{info['steps']} steps, {stick_rollout.fall_text(info['fell_at_s'])}, speed error "
         f"{_or_na(info['speed_error_m_s'], '.3f', ' m/s')}, "
         f"heading error {_or_na(info['heading_error_deg'], '.3f', ' deg')}, longest stall {info['stalled_s']:.2f} s -> "
         f"{info['csv']}, {info['png']}, {info['summary']}")

@@ -193,6 +193,7 @@ def _number(value: Any) -> str:
 
 
 def _markdown(summary: dict[str, Any]) -> str:
+  from vqloco.commands import stick_rollout  # noqa: PLC0415
   s1, s2, stick = summary["stage1"], summary["stage2"], summary["stick"]
   lines = [
       "# vqloco demo", "", f"Budget {summary['minutes']:g} min; took {summary['walltime_s'] / 60:.1f} min.", "",
@@ -208,7 +209,7 @@ def _markdown(summary: dict[str, Any]) -> str:
       "", f"**Stage 2** ({s2['iterations']} iterations): mean context reward over the Fig. 9 grid "
       f"{s2['mean_context_reward']:.3f}; root height per target: "
       + ", ".join(f"{k} m -> {v:.3f} m" for k, v in s2["height"].items()) + ".", "",
-      f"**Stick** ({summary['stick_path']}): {stick['steps']} steps, fell at {_number(stick['fell_at_s'])} s, "
+      f"**Stick** ({summary['stick_path']}): {stick['steps']} steps, {stick_rollout.fall_text(stick['fell_at_s'])}, "
       f"mean speed error {_number(stick['mean_speed_error'])} m/s, mean height error "
       f"{_number(stick['mean_height_error'])} m.", "",
   ]
@@ -261,7 +262,7 @@ def run_story(config: StoryConfig, print_fn: Callable[[str], None] = print) -> d
   stage2 = _stage2(config, out, say)
   stick = stick_rollout.run_stick(out / "stage2", config.stick_path, out / "stick", seed=config.seed)
   say(f"stick '{config.stick_path}': mean speed error {_number(stick['mean_speed_error'])} m/s, "
-      f"mean height error {_number(stick['mean_height_error'])} m, fell at {_number(stick['fell_at_s'])} s")
+      f"mean height error {_number(stick['mean_height_error'])} m, {stick_rollout.fall_text(stick['fell_at_s'])}")
   shipped = _shipped(config, out, say)
   files = sorted(str(p.relative_to(out)) for p in out.rglob("*")
                  if p.is_file() and p.suffix in (".png", ".mp4", ".gif", ".json", ".csv"))

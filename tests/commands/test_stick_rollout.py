@@ -60,6 +60,7 @@ def test_fall_is_marked_where_the_robot_last_stood_not_where_the_env_reset_it():
   assert stick_rollout.fall_point(columns) == (0.2, 0.5, 0.2)
   assert stick_rollout.fall_point({**columns, "alive": np.ones(4, int)}) is None
   assert stick_rollout.fall_point({**columns, "alive": np.zeros(4, int)}) == (0.0, 0.0, 0.0)
+  assert stick_rollout.fall_text(None) == "no fall" and stick_rollout.fall_text(9.8) == "fell at 9.8 s"
 
 
 def test_stick_cli_and_scripted_alias(tmp_path, capsys):

@@ -84,6 +84,11 @@ def unwrapped_directions(commanded: np.ndarray, achieved: np.ndarray, speed: np.
   return cmd, np.where(speed >= min_speed, got, np.nan)
 
 
+def fall_text(fell_at_s: float | None) -> str:
+  """A rollout's fall for a report line: "no fall" or "fell at 9.8 s"."""
+  return "no fall" if fell_at_s is None else f"fell at {float(fell_at_s):.1f} s"
+
+
 def fall_point(columns: dict[str, np.ndarray]) -> tuple[float, float, float] | None:
   """(time s of the first step with ``alive`` 0, x m, y m where the robot last stood) of a rollout's first
   fall, or None without one. The position is the last alive step's: the fall's own row already holds the
