@@ -188,7 +188,7 @@ def _shipped_markdown(shipped: dict[str, Any] | None) -> list[str]:
 
 
 def _number(value: Any) -> str:
-  """``value`` to 3 decimals, or "none" (e.g. no fall)."""
+  """``value`` to 3 decimals, or "none" where there is no value."""
   return "none" if value is None else f"{float(value):.3f}"
 
 
