@@ -177,13 +177,13 @@ def run_stick(
   write_csv(columns, out / "stick_rollout.csv")
   png = plot_rollout(columns, out / "stick_rollout.png", f"stick: {Path(str(source)).name}")
   alive = columns["alive"] > 0
-  fell = np.nonzero(~alive)[0]
+  fall = fall_point(columns)
   velocity = np.stack([columns["vx"], columns["vy"]], axis=-1)
   tracking = gait_eval.stick_tracking_metrics(columns["cmd_direction_rad"], columns["cmd_speed"], velocity, alive,
                                               policy.run.env.pd.control_dt)  # the command's step (rollout_stick)
   summary = {"csv": str(out / "stick_rollout.csv"), "png": str(png), "summary": str(out / "summary.json"),
              "run_dir": str(run_dir), "step": policy.step, "path": str(source), "steps": int(len(alive)),
-             "fell_at_s": float(columns["time_s"][fell[0]]) if len(fell) else None,
+             "fell_at_s": None if fall is None else fall[0],
              "mean_speed_error": tracking["speed_error_m_s"],
              "mean_height_error": float(np.mean(np.abs(columns["height"] - columns["cmd_height"])[alive]))
              if alive.any() else None, **tracking}
