@@ -2,7 +2,7 @@
 
   python benchmarks/ship_stage2.py runs/stage2_max/gait --demos-info runs/stage2_max/stdout.log
 
-1. ``evaluate-gait``: randomization as trained (4 episodes per command, the headline) beside the nominal
+1. ``evaluate-gait``: the protocol's randomization (4 episodes per command, the headline) beside the nominal
    block, the Fig. 9 grid, heights, switches and the scripted stick square
    (``benchmarks/results/stage2_<name>/eval.json`` + ``grid.csv`` + ``fig9_velocity_tracking.png``);
 2. ``stick --path square`` on the run (``stick_square/``: CSV, plot, summary.json);
@@ -58,8 +58,11 @@ def main(argv: list[str] | None = None) -> int:
   t0 = time.time()
   if args.eval_json is not None:
     result = json.loads(Path(args.eval_json).read_text())
-    if result["meta"]["step"] != step or result["meta"]["randomization"] != "as trained":
-      raise SystemExit(f"ship_stage2: {args.eval_json} is not the randomized evaluation of checkpoint {step}")
+    if result["meta"]["step"] != step or result["meta"]["randomization"] != "protocol":
+      raise SystemExit(f"ship_stage2: {args.eval_json}: meta.step / meta.randomization must be {step} / "
+                       f"'protocol' (the protocol's randomized evaluation of the checkpoint; an evaluate-gait "
+                       f"JSON from before 2026-12-25 says 'as trained': evaluate again), got "
+                       f"{result['meta']['step']} / {result['meta']['randomization']!r}")
   else:
     result = gait_eval.evaluate_gait(run_dir, json_path=out / "eval.json", out_dir=out,
                                      config=gait_eval.GaitEvalConfig(episodes=args.episodes))

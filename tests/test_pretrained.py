@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -53,7 +55,14 @@ def test_shipped_stage2_loads_over_its_own_stage1(name):
   assert skills.stage2.run.stage1["step"] == skills.stage1.step
   assert paths.resolve_run_dir(f"pretrained:{name}", "stage2").name == "stage2"
   evaluation = record["evaluation"]
-  assert evaluation["meta"]["randomization"] == "as trained" and "nominal" in evaluation
+  # "protocol": the paper's randomization whatever the run trained with; records shipped before 2026-12-25 say
+  # "as trained", which was the same draws only where the run trained under the protocol's randomization.
+  assert "nominal" in evaluation and evaluation["meta"]["randomization"] in ("protocol", "as trained")
+  if evaluation["meta"]["randomization"] == "as trained":
+    from vqloco.training import evaluate  # noqa: PLC0415
+
+    trained = skills.stage2.run.env.randomization
+    assert dataclasses.replace(trained, enabled=True) == evaluate.protocol_randomization(skills.stage2.run.env.robot)
   for key in ("mean_velocity_tracking_reward", "mean_velocity_tracking_reward_le_1_5", "height_apex", "stick"):
     assert key in evaluation and key in evaluation["nominal"], key
   from vqloco import play  # noqa: PLC0415

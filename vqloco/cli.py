@@ -314,7 +314,7 @@ def _cmd_evaluate_gait(args: argparse.Namespace) -> int:
   settings = [r == "on" for r in args.randomization]
   result = gait_eval.evaluate_gait(args.run_dir, json_path=args.json, out_dir=args.out_dir, config=config,
                                    randomization=settings)
-  blocks = [(f"randomized as trained ({config.episodes} episodes)", result)] if result["meta"]["randomization"] \
+  blocks = [(f"randomized ({config.episodes} episodes)", result)] if result["meta"]["randomization"] \
       else [("nominal", result)]
   if "nominal" in result:
     blocks.append(("nominal", result["nominal"]))
@@ -401,7 +401,7 @@ def _add_gait_commands(sub) -> None:
   budget.add_argument("--iterations", type=int, default=None, help="total iterations (default ppo.num_iterations)")
   train.add_argument("--resume", action="store_true", help="continue the run in --out")
   train.add_argument("--eval-every", type=int, default=0, metavar="N",
-                     help="evaluate every N iterations under the randomization as trained (Fig. 9 grid every "
+                     help="evaluate every N iterations under the protocol's randomization (Fig. 9 grid every "
                           "45 deg, heights, switches, the stick square), logged as eval/* (default 0: never)")
   train.add_argument("--eval-episodes", type=int, default=2, metavar="E",
                      help="randomized episodes per command of the periodic evaluation (default 2)")
@@ -416,7 +416,8 @@ def _add_gait_commands(sub) -> None:
   ev.add_argument("--out-dir", default=None, help="folder for grid.csv and the polar PNG")
   ev.add_argument("--seconds", type=float, default=5.0, help="horizon of every run (target switch at half)")
   ev.add_argument("--randomization", nargs="+", choices=["on", "off"], default=["on", "off"],
-                  help="on: the run's randomization as trained (the headline), off: nominal (default: both)")
+                  help="on: the protocol's randomization, the paper's whatever the run trained with (the "
+                  "headline), off: nominal (default: both)")
   ev.add_argument("--episodes", type=int, default=4, help="randomized episodes per command (default 4)")
   ev.add_argument("--stick-path", default="square", help="scripted stick path run inside the evaluation "
                   "(square|stop_and_sit|run|jump, or none)")

@@ -54,6 +54,23 @@ def test_evaluation_scores_the_papers_context_reward_whatever_the_run_trained_wi
   assert gait_env.eval_gait_config(trained).randomization != trained.randomization  # the two settings differ
 
 
+def test_randomized_evaluation_draws_the_papers_randomization_whatever_the_run_trained_with():
+  from vqloco.envs import gait_activation as gait_env
+  from vqloco.envs import randomize
+  from vqloco.training import evaluate
+
+  paper = gait_env.default_gait_config()
+  skewed = dataclasses.replace(paper, randomization=dataclasses.replace(
+      paper.randomization, friction_power=2.0, torque_limit_range=(17.0, 18.0), push_force_range=(0.0, 30.0)))
+  protocol = evaluate.protocol_randomization(paper.robot)
+  assert protocol == randomize.RandomizationConfig(torque_limit_range=(16.0, 20.0))  # the paper's Sec. II-D
+  for trained in (paper, skewed):
+    on = gait_eval.eval_env_config(trained, num_steps=10, randomization=True)
+    assert on.randomization == protocol
+    assert gait_eval.eval_env_config(trained, num_steps=10, randomization=False).randomization.enabled is False
+  assert skewed.randomization != protocol  # so the skewed run is evaluated on other draws than it trained on
+
+
 def test_switch_time_by_hand():
   # held 1.0 before step 10; target 2.5: nearer the new target once |v - 2.5| < |v - 1.0|, i.e. v > 1.75.
   values = np.concatenate([np.full(10, 1.0), [1.2, 1.5, 1.8, 2.4, 2.5]])
@@ -74,11 +91,12 @@ def test_evaluate_gait_writes_json_csv_and_polar_png(tmp_path):
   assert result["height_separated"] in (True, False, None)
   assert set(result["switch_times"]) == set(gait_eval.SWITCHES)
   assert result["meta"]["num_envs"] == (6 + 12 + 4) * 2 and result["meta"]["step"] == 4
-  assert result["meta"]["randomization"] == "as trained" and result["meta"]["settings"] == ["as trained", "off"]
+  assert result["meta"]["randomization"] == "protocol" and result["meta"]["settings"] == ["protocol", "off"]
+  assert result["meta"]["trained_randomization_is_protocol"] is True
   assert result["meta"]["protocol_reward"]["coef_direction"] == 1.0 and result["meta"]["trained_reward_is_protocol"]
   slow = [r["reward"] for r in result["grid"] if r["speed"] <= 1.5]
   assert result["mean_velocity_tracking_reward_le_1_5"] == pytest.approx(np.mean(slow))
-  for block in (result, result["nominal"]):  # the headline (randomized as trained) and the nominal block
+  for block in (result, result["nominal"]):  # the headline (the protocol's randomization) and the nominal block
     stick = block["stick"]["jump"]
     assert set(stick) == {"speed_error_m_s", "heading_error_deg", "stalled_s", "fell", "episodes"}
     assert 0.0 <= stick["stalled_s"] <= 7.0 and isinstance(stick["fell"], bool)

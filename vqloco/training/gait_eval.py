@@ -2,9 +2,12 @@
 
 All runs use the deterministic policy (most likely code) and external targets
 (vqloco.envs.GaitActivationEnv.set_targets every control step), batched as ONE vmapped rollout per setting.
-The headline setting is the run's domain randomization as trained (friction, torque limits, pushes;
-``episodes`` draws per command, the results averaged over them); the nominal setting (randomization off, the
-MJCF floor, one episode) is reported beside it under ``"nominal"``. Both score the paper's context reward
+The headline setting is the evaluation protocol's domain randomization (vqloco.training.evaluate's
+:func:`~vqloco.training.evaluate.protocol_randomization`: the paper's floor friction U(0.9, 2.0) drawn uniformly,
+the robot's torque-limit range, pushes; ``episodes`` draws per command, the results averaged over them) whatever
+randomization the run trained with, so that an arm that changes ``env.randomization.*`` is ranked on the same
+draws as its control; the nominal setting (randomization off, the MJCF floor, one episode) is reported beside it
+under ``"nominal"``. Both score the paper's context reward
 (:data:`PROTOCOL_REWARD`), whatever reward coefficients or velocity error the run trained with. Per setting:
 
 * ``grid``: target speed 0.5..3.0 m/s (step 0.5) x direction 0..337.5 deg (step 22.5), height 0.3 m, the
@@ -90,9 +93,11 @@ PROTOCOL_REWARD = context_reward.ContextRewardConfig()
 def eval_env_config(
     config: gait_env.GaitActivationEnvConfig, num_steps: int, randomization: bool = False
 ) -> gait_env.GaitActivationEnvConfig:
-  """A run's gait env config for evaluation: its domain randomization as trained (``randomization``) or off,
-  the :data:`PROTOCOL_REWARD`, and no time limit within ``num_steps`` control steps."""
-  config = config if randomization else gait_env.eval_gait_config(config)
+  """A run's gait env config for evaluation: the protocol's domain randomization
+  (:func:`vqloco.training.evaluate.protocol_randomization`, whatever the run trained with; ``randomization``)
+  or none, the :data:`PROTOCOL_REWARD`, and no time limit within ``num_steps`` control steps."""
+  config = (dataclasses.replace(config, randomization=evaluate.protocol_randomization(config.robot))
+            if randomization else gait_env.eval_gait_config(config))
   steps = max(config.max_episode_steps, num_steps + 1)
   return dataclasses.replace(config, max_episode_steps=steps, reward=PROTOCOL_REWARD)
 
@@ -439,7 +444,7 @@ def evaluate_setting(
     policy: gait_lib.LoadedGaitPolicy, config: GaitEvalConfig, randomization: bool,
     compiled: dict | None = None,
 ) -> dict[str, Any]:
-  """The result block (module docstring) of one setting: ``randomization`` as trained over
+  """The result block (module docstring) of one setting: the protocol's ``randomization`` over
   ``config.episodes`` domain draws per command (averaged, :func:`average_episodes`), or off (one episode);
   with ``"stick"`` when ``config.stick_path`` is set and ``"num_envs"`` (the grid rollout's batch).
   ``compiled``: a dict kept between calls on policies of the same run (networks and env), holding the
@@ -497,8 +502,8 @@ def periodic_metrics(result: Mapping[str, Any]) -> dict[str, float]:
 
 
 class PeriodicEvaluator:
-  """The evaluation hook of ``train-gait --eval-every``: :func:`evaluate_setting` under the run's
-  randomization as trained (``episodes`` draws per command) on a coarser grid (every 45 deg; the speeds, the
+  """The evaluation hook of ``train-gait --eval-every``: :func:`evaluate_setting` under the protocol's
+  randomization (``episodes`` draws per command) on a coarser grid (every 45 deg; the speeds, the
   height test, the switches and the stick square as in the full evaluation), its rollouts compiled once for
   the run. Called with the state's policy (vqloco.training.gait.LoadedGaitPolicy); returns the
   :class:`~vqloco.training.host_loop.Evaluation` of :func:`periodic_metrics` (the block is the record)."""
@@ -531,15 +536,16 @@ def evaluate_gait(
     out_dir: where to write ``grid.csv`` and ``fig9_velocity_tracking.png`` (optional).
     config: grid, horizon, episodes and stick path (default: the paper's grid, 5 s, 4 episodes, the square).
     step: the checkpoint step (default: the latest).
-    randomization: the settings to run: True = the run's randomization as trained (the headline, top-level
-      keys), False = off (under ``"nominal"`` when both run).
+    randomization: the settings to run: True = the protocol's randomization (the headline, top-level keys),
+      False = off (under ``"nominal"`` when both run).
 
   Returns:
     ``{"grid": [{"speed", "direction_deg", "reward"}], "mean_velocity_tracking_reward",
     "mean_velocity_tracking_reward_le_1_5", "mean_context_reward", "fall_fraction", "height": {target m: mean
     root height m}, "height_apex": {target m: apex m}, "height_separated", "switch": {...}, "switch_times",
     "stick": {"square": {"speed_error_m_s", "heading_error_deg", "stalled_s", "fell"}}, "nominal": {the
-    same keys}, "meta"}``.
+    same keys}, "meta"}`` (``meta["randomization"]``: ``"protocol"`` or False; ``"protocol_randomization"`` and
+    whether the run trained under it, ``"trained_randomization_is_protocol"``).
 
   Raises:
     FileNotFoundError / ValueError: not a stage-2 run with a checkpoint, no setting, or an output path that
@@ -553,6 +559,7 @@ def evaluate_gait(
     outputs.check_output_folder(out_dir, "output folder")
   run_dirs.check_trained_run(run_dir, run_dirs.STAGE2)
   policy = gait_lib.load_gait_policy(run_dir, step)
+  protocol = evaluate.protocol_randomization(policy.run.env.robot)
   blocks = {on: evaluate_setting(policy, config, on) for on in settings}
   headline = True in blocks
   result = dict(blocks[headline])
@@ -560,16 +567,19 @@ def evaluate_gait(
   if headline and False in blocks:
     result["nominal"] = {k: v for k, v in blocks[False].items() if k != "num_envs"}
   result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds, "num_envs": num_envs,
-                    "randomization": "as trained" if headline else False,
-                    "episodes": config.episodes if headline else 1, "settings": ["as trained" if on else "off"
-                                                                                for on in settings],
+                    "randomization": "protocol" if headline else False,
+                    "episodes": config.episodes if headline else 1,
+                    "settings": ["protocol" if on else "off" for on in settings],
+                    "protocol_randomization": dataclasses.asdict(protocol),
+                    "trained_randomization_is_protocol":
+                        dataclasses.replace(policy.run.env.randomization, enabled=True) == protocol,
                     "protocol_reward": dataclasses.asdict(PROTOCOL_REWARD),
                     "trained_reward_is_protocol": policy.run.env.reward == PROTOCOL_REWARD}
   if out_dir is not None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_grid_csv(result["grid"], out / "grid.csv")
-    grids = {("randomized as trained" if on else "nominal"): blocks[on]["grid"] for on in settings}
+    grids = {("randomized (protocol)" if on else "nominal"): blocks[on]["grid"] for on in settings}
     result["meta"]["figure"] = str(plot_polar_grids(grids, out / "fig9_velocity_tracking.png"))
   if json_path is not None:
     fileio.write_text_atomic(json_path, json.dumps(result, indent=2) + "\n")
