@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -61,8 +59,7 @@ def test_shipped_stage2_loads_over_its_own_stage1(name):
   if evaluation["meta"]["randomization"] == "as trained":
     from vqloco.training import evaluate  # noqa: PLC0415
 
-    trained = skills.stage2.run.env.randomization
-    assert dataclasses.replace(trained, enabled=True) == evaluate.protocol_randomization(skills.stage2.run.env.robot)
+    assert evaluate.trained_under_protocol(skills.stage2.run.env.randomization, skills.stage2.run.env.robot)
   for key in ("mean_velocity_tracking_reward", "mean_velocity_tracking_reward_le_1_5", "height_apex", "stick"):
     assert key in evaluation and key in evaluation["nominal"], key
   from vqloco import play  # noqa: PLC0415

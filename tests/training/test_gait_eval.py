@@ -69,6 +69,9 @@ def test_randomized_evaluation_draws_the_papers_randomization_whatever_the_run_t
     assert on.randomization == protocol
     assert gait_eval.eval_env_config(trained, num_steps=10, randomization=False).randomization.enabled is False
   assert skewed.randomization != protocol  # so the skewed run is evaluated on other draws than it trained on
+  assert evaluate.trained_under_protocol(paper.randomization, paper.robot)  # meta.trained_randomization_is_protocol
+  assert evaluate.trained_under_protocol(gait_env.eval_gait_config(paper).randomization, paper.robot)  # enabled aside
+  assert not evaluate.trained_under_protocol(skewed.randomization, paper.robot)
 
 
 def test_switch_time_by_hand():

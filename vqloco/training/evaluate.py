@@ -62,6 +62,12 @@ def protocol_randomization(robot: str) -> randomize.RandomizationConfig:
   return dataclasses.replace(PROTOCOL_RANDOMIZATION, torque_limit_range=robots.get_spec(robot).torque_limit_range)
 
 
+def trained_under_protocol(randomization: randomize.RandomizationConfig, robot: str) -> bool:
+  """Whether a run that trained with ``randomization`` drew the protocol's randomization
+  (:func:`protocol_randomization` for ``robot``; ``enabled`` aside, an evaluation turns it on or off itself)."""
+  return dataclasses.replace(randomization, enabled=True) == protocol_randomization(robot)
+
+
 def protocol_config(config: imitation_env.ImitationEnvConfig) -> imitation_env.ImitationEnvConfig:
   """``config`` under the evaluation protocol: :func:`protocol_randomization` for its robot (used when the
   randomized block is on) and the :data:`PROTOCOL_REWARD` that scores the normalized return."""
@@ -588,13 +594,11 @@ def evaluate_imitation(
   first = out.get("randomized", out.get("nominal"))
   if "jump_apex_error_m" in first:
     out["jump_apex_error_m"] = first["jump_apex_error_m"]
-  trained = policy.run.env.randomization
   out["meta"] = {
       "run_dir": str(run_dir), "step": policy.step, "episodes_randomized": episodes, "seed": seed,
       "headline": f"randomization_{headline}", "clips": list(library.names), "friction": friction,
       "protocol_randomization": dataclasses.asdict(protocol_randomization(policy.run.env.robot)),
-      "trained_randomization_is_protocol":
-          dataclasses.replace(trained, enabled=True) == protocol_randomization(policy.run.env.robot),
+      "trained_randomization_is_protocol": trained_under_protocol(policy.run.env.randomization, policy.run.env.robot),
       "protocol_reward": dataclasses.asdict(PROTOCOL_REWARD),
       "trained_reward_is_protocol": policy.run.env.reward == PROTOCOL_REWARD,
   }

@@ -559,20 +559,20 @@ def evaluate_gait(
     outputs.check_output_folder(out_dir, "output folder")
   run_dirs.check_trained_run(run_dir, run_dirs.STAGE2)
   policy = gait_lib.load_gait_policy(run_dir, step)
-  protocol = evaluate.protocol_randomization(policy.run.env.robot)
   blocks = {on: evaluate_setting(policy, config, on) for on in settings}
   headline = True in blocks
   result = dict(blocks[headline])
   num_envs = result.pop("num_envs")
   if headline and False in blocks:
     result["nominal"] = {k: v for k, v in blocks[False].items() if k != "num_envs"}
+  robot = policy.run.env.robot
   result["meta"] = {"run_dir": str(run_dir), "step": policy.step, "seconds": config.seconds, "num_envs": num_envs,
                     "randomization": "protocol" if headline else False,
                     "episodes": config.episodes if headline else 1,
                     "settings": ["protocol" if on else "off" for on in settings],
-                    "protocol_randomization": dataclasses.asdict(protocol),
+                    "protocol_randomization": dataclasses.asdict(evaluate.protocol_randomization(robot)),
                     "trained_randomization_is_protocol":
-                        dataclasses.replace(policy.run.env.randomization, enabled=True) == protocol,
+                        evaluate.trained_under_protocol(policy.run.env.randomization, robot),
                     "protocol_reward": dataclasses.asdict(PROTOCOL_REWARD),
                     "trained_reward_is_protocol": policy.run.env.reward == PROTOCOL_REWARD}
   if out_dir is not None:
